@@ -1,0 +1,41 @@
+"""lakejax: FrozenLake, MCTS and tabular RL in pure JAX.
+
+Environment dynamics identical to gymnasium's `FrozenLake-v1`, exact dynamic programming for the
+optimum and for any policy, and agents that run thousands of seeds in one `jit`.
+"""
+
+from lakejax.env import EnvState
+from lakejax.env import FrozenLake
+from lakejax.env import Transitions
+from lakejax.env import make
+from lakejax.env import reset
+from lakejax.env import step
+from lakejax.env import step_auto_reset
+from lakejax.env import to_desc
+from lakejax.env import transitions
+from lakejax.maps import MAPS
+from lakejax.maps import generate_random_map
+from lakejax.maps import random_map
+from lakejax.solve import evaluate_policy
+from lakejax.solve import optimal_success
+from lakejax.solve import value_iteration
+
+__version__ = "0.1.0"
+
+__all__ = (
+    "EnvState",
+    "FrozenLake",
+    "MAPS",
+    "Transitions",
+    "evaluate_policy",
+    "generate_random_map",
+    "make",
+    "optimal_success",
+    "random_map",
+    "reset",
+    "step",
+    "step_auto_reset",
+    "to_desc",
+    "transitions",
+    "value_iteration",
+)

@@ -1,0 +1,164 @@
+"""Exact dynamic programming over the transition tensor: the ceilings on every plot.
+
+All functions are pure, jittable and vmappable over envs (of one shape and time limit) and over
+policies. They compute in the env's float dtype: float32 by default, accurate to about 5e-6
+(1/3 is not a float32); with `jax.config.update("jax_enable_x64", True)` before `make`, float64,
+and e.g. `optimal_success` of 4x4 slippery is 0.744190 to 6 digits. The horizon is the env's static `max_episode_steps`: an episode is a success when it
+lands on a goal within that many steps.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from lakejax.env import FrozenLake, transitions
+
+
+@chex.dataclass(frozen=True)
+class OptimalSolution:
+  """Finite-horizon optimum.
+
+  Attributes:
+    success: `[]`, the maximum probability of reaching a goal within the time limit, from the
+      start distribution.
+    success_by_state: `[S]`, the same from each state with the full time limit left.
+    policy: `[T, S] int32`, the optimal action at step `t` (0-based, `T - t` steps left).
+  """
+
+  success: jax.Array
+  success_by_state: jax.Array
+  policy: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class PolicyEvaluation:
+  """Exact value of a stationary policy within the time limit, from the start distribution.
+
+  Attributes:
+    success: `[]`, probability of landing on a goal within the time limit.
+    expected_return: `[]`, expected undiscounted sum of rewards under the reward schedule.
+    expected_length: `[]`, expected number of steps (an episode ends at a hole, goal or limit).
+    success_by_state: `[S]`, success probability from each state.
+  """
+
+  success: jax.Array
+  expected_return: jax.Array
+  expected_length: jax.Array
+  success_by_state: jax.Array
+
+
+def _goal_landing(model) -> jax.Array:
+  """`[S, A]`: probability that one step from s lands on a goal (0 from terminal s)."""
+  return jnp.einsum("sat,t->sa", model.probs, model.goal.astype(model.probs.dtype))
+
+
+def optimal_success(env: FrozenLake) -> OptimalSolution:
+  """Maximum probability of reaching a goal within `env.max_episode_steps` steps.
+
+  Backward induction: with `k` steps left, `W_k(s) = max_a [P(goal | s, a) +
+  sum_{s' non-terminal} P(s' | s, a) W_{k-1}(s')]` and `W_0 = 0`; terminal states have value 0
+  (the episode is already over). Ties between actions go to the lowest action index.
+  """
+  model = transitions(env)
+  goal_now = _goal_landing(model)
+  live = (~model.terminal).astype(model.probs.dtype)
+
+  def backup(w_next, _):
+    q = goal_now + jnp.einsum("sat,t->sa", model.probs, live * w_next)
+    q = jnp.where(model.terminal[:, None], 0.0, q)
+    return q.max(axis=1), jnp.argmax(q, axis=1).astype(jnp.int32)
+
+  w0 = jnp.zeros(env.num_states, model.probs.dtype)
+  w, policies = jax.lax.scan(backup, w0, None, length=env.max_episode_steps)
+  # scan produces k = 1..T steps left; time step t has T - t left.
+  policy = policies[::-1]
+  return OptimalSolution(success=model.start @ w, success_by_state=w, policy=policy)
+
+
+def _as_action_probs(policy: jax.Array, num_actions: int, dtype) -> jax.Array:
+  if jnp.issubdtype(policy.dtype, jnp.integer):
+    return jax.nn.one_hot(policy, num_actions, dtype=dtype)
+  return policy.astype(dtype)
+
+
+def evaluate_policy(env: FrozenLake, policy: jax.Array) -> PolicyEvaluation:
+  """Exact success, expected return and expected length of a stationary policy.
+
+  Args:
+    env: a `FrozenLake` (unbatched; vmap for many).
+    policy: `[S] int` deterministic actions, or `[S, A] float` action probabilities per state.
+
+  Returns:
+    A `PolicyEvaluation` within the env's time limit, from its start distribution.
+  """
+  model = transitions(env)
+  pi = _as_action_probs(jnp.asarray(policy), env.num_actions, model.probs.dtype)
+  chex.assert_shape(pi, (env.num_states, env.num_actions))
+  p_pi = jnp.einsum("sa,sat->st", pi, model.probs)  # [S, S']
+  goal_now = jnp.einsum("sa,sa->s", pi, _goal_landing(model))
+  reward_now = jnp.einsum("sa,sat,sat->s", pi, model.probs, model.rewards)
+  live_s = ~model.terminal
+  live = live_s.astype(p_pi.dtype)
+  # Transitions into non-terminal states only: the episode goes on after them.
+  p_live = p_pi * live[None, :]
+
+  def backup(carry, _):
+    success, ret, length = carry
+    success = jnp.where(live_s, goal_now + p_live @ success, 0.0)
+    ret = jnp.where(live_s, reward_now + p_live @ ret, 0.0)
+    length = jnp.where(live_s, 1.0 + p_live @ length, 0.0)
+    return (success, ret, length), None
+
+  zeros = jnp.zeros(env.num_states, p_pi.dtype)
+  (success, ret, length), _ = jax.lax.scan(backup, (zeros, zeros, zeros), None,
+                                           length=env.max_episode_steps)
+  return PolicyEvaluation(success=model.start @ success, expected_return=model.start @ ret,
+                          expected_length=model.start @ length, success_by_state=success)
+
+
+@chex.dataclass(frozen=True)
+class ValueIterationResult:
+  """Discounted optimum (no time limit).
+
+  Attributes:
+    values: `[S]`, optimal discounted values.
+    q_values: `[S, A]`.
+    policy: `[S] int32`, greedy in `q_values`.
+    residual: `[]`, the last sup-norm change (check it against your tolerance).
+  """
+
+  values: jax.Array
+  q_values: jax.Array
+  policy: jax.Array
+  residual: jax.Array
+
+
+def value_iteration(env: FrozenLake, gamma=0.99, num_iterations: int = 2000) -> ValueIterationResult:
+  """Discounted value iteration under the reward schedule, for reference.
+
+  `num_iterations` is static (a `scan` length); `gamma` may be traced (vmap over it). Terminal
+  states have value 0; reward is collected on landing.
+  """
+  if not isinstance(gamma, jax.core.Tracer) and not 0.0 <= float(gamma) < 1.0:
+    raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
+  if not isinstance(num_iterations, int) or num_iterations < 1:
+    raise ValueError(f"num_iterations must be an int >= 1, got {num_iterations!r}")
+  model = transitions(env)
+  reward_now = jnp.einsum("sat,sat->sa", model.probs, model.rewards)
+  live = (~model.terminal).astype(model.probs.dtype)
+
+  def q_of(v):
+    q = reward_now + gamma * jnp.einsum("sat,t->sa", model.probs, live * v)
+    return jnp.where(model.terminal[:, None], 0.0, q)
+
+  def backup(v, _):
+    v_new = q_of(v).max(axis=1)
+    return v_new, jnp.abs(v_new - v).max()
+
+  v, residuals = jax.lax.scan(backup, jnp.zeros(env.num_states, model.probs.dtype), None,
+                              length=num_iterations)
+  q = q_of(v)
+  return ValueIterationResult(values=v, q_values=q, policy=jnp.argmax(q, axis=1).astype(jnp.int32),
+                              residual=residuals[-1])

@@ -183,7 +183,7 @@ def uniform_from_bits(bits: jax.Array) -> jax.Array:
   return (bits >> jnp.uint32(8)).astype(jnp.float32) * jnp.float32(2.0**-24)
 
 
-def _choose_index(bits: jax.Array, mask: jax.Array) -> jax.Array:
+def choose_index(bits: jax.Array, mask: jax.Array) -> jax.Array:
   """Uniform index among the True entries of `mask` (last axis), from one uint32 word.
 
   Returns -1 when `mask` has no True entry.
@@ -213,7 +213,7 @@ def terminal_mask(env: FrozenLake) -> jax.Array:
 
 def reset_from_bits(bits: jax.Array, env: FrozenLake):
   """`reset` from one uint32 word of random bits. Returns `(obs, state)`."""
-  pos = _choose_index(bits, start_mask(env))
+  pos = choose_index(bits, start_mask(env))
   state = EnvState(pos=pos, time=jnp.zeros((), jnp.int32))
   return pos, state
 

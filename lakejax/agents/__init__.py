@@ -1,0 +1,15 @@
+"""Agents: each a factory returning an `Agent(init, update, greedy_policy)` of pure functions."""
+
+from lakejax.agents.base import Agent
+from lakejax.agents.base import EpisodeStats
+from lakejax.agents.q_learning import QLearningState
+from lakejax.agents.q_learning import default_epsilon_schedule
+from lakejax.agents.q_learning import q_learning
+
+__all__ = (
+    "Agent",
+    "EpisodeStats",
+    "QLearningState",
+    "default_epsilon_schedule",
+    "q_learning",
+)

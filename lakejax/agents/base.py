@@ -1,0 +1,127 @@
+"""The agent protocol shared by every algorithm, and the bookkeeping of one real env step.
+
+An agent is a pair of pure functions, like an optax transformation:
+
+* `init(key, env) -> state`: fresh tables and a freshly reset environment.
+* `update(state, key) -> state`: exactly one real environment step, with whatever learning that
+  step triggers, and an auto-reset when the episode ends.
+
+plus `greedy_policy(state) -> [S] int32`, the policy that `lakejax.train` scores exactly with
+`lakejax.solve.evaluate_policy`. Every agent state carries an `EpisodeStats` in its `stats`
+field and the env in `env`, which is all the runner needs to read.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from lakejax import env as env_lib
+from lakejax import maps
+
+InitFn = Callable[[jax.Array, env_lib.FrozenLake], chex.ArrayTree]  # (key, env) -> state
+UpdateFn = Callable[[chex.ArrayTree, jax.Array], chex.ArrayTree]  # (state, key) -> state
+GreedyPolicyFn = Callable[[chex.ArrayTree], jax.Array]  # state -> [S] int32
+
+
+class Agent(NamedTuple):
+  """An algorithm as pure functions. Hyperparameters live in the state, so they vmap."""
+
+  init: InitFn
+  update: UpdateFn
+  greedy_policy: GreedyPolicyFn
+  name: str = "agent"
+
+
+@chex.dataclass(frozen=True)
+class EpisodeStats:
+  """Per-seed episode bookkeeping, updated by every real env step.
+
+  Attributes:
+    episodes: `[] int32`, episodes completed so far.
+    steps: `[] int32`, real env steps taken so far (over all episodes).
+    episode_return: `[] float`, undiscounted return of the episode in progress.
+    done: `[] bool`, the last update ended an episode (terminated or truncated).
+    last_return: `[] float`, return of the last completed episode.
+    last_length: `[] int32`, length of the last completed episode.
+    last_success: `[] bool`, whether the last completed episode landed on a goal.
+  """
+
+  episodes: jax.Array
+  steps: jax.Array
+  episode_return: jax.Array
+  done: jax.Array
+  last_return: jax.Array
+  last_length: jax.Array
+  last_success: jax.Array
+
+
+def init_stats() -> EpisodeStats:
+  return EpisodeStats(
+      episodes=jnp.zeros((), jnp.int32),
+      steps=jnp.zeros((), jnp.int32),
+      episode_return=jnp.zeros((), jnp.float32),
+      done=jnp.zeros((), bool),
+      last_return=jnp.zeros((), jnp.float32),
+      last_length=jnp.zeros((), jnp.int32),
+      last_success=jnp.zeros((), bool),
+  )
+
+
+class RealStep(NamedTuple):
+  """What one real env step produced (before the auto-reset replaced the state)."""
+
+  obs: jax.Array  # [] int32, the landing position (not the reset one)
+  reward: jax.Array  # [] float32
+  terminated: jax.Array  # [] bool
+  truncated: jax.Array  # [] bool
+  next_env_state: env_lib.EnvState  # after auto-reset: the new episode's start when done
+  stats: EpisodeStats
+
+
+def real_step(env: env_lib.FrozenLake, env_state: env_lib.EnvState, stats: EpisodeStats,
+              action: jax.Array, bits: jax.Array) -> RealStep:
+  """One real step with auto-reset and episode bookkeeping.
+
+  Args:
+    env: the environment.
+    env_state: current state.
+    stats: current `EpisodeStats`.
+    action: `[] int32`.
+    bits: `[2] uint32` random words: slip, then the next episode's start tile.
+  """
+  landing, after, reward, terminated, truncated = env_lib.step_from_bits(
+      bits[0], env_state, action, env)
+  _, reset_state = env_lib.reset_from_bits(bits[1], env)
+  done = terminated | truncated
+  next_env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, after)
+  episode_return = stats.episode_return + reward
+  success = terminated & (env.tiles.reshape(-1)[landing] == maps.GOAL)
+  new_stats = EpisodeStats(
+      episodes=stats.episodes + done.astype(jnp.int32),
+      steps=stats.steps + 1,
+      episode_return=jnp.where(done, 0.0, episode_return),
+      done=done,
+      last_return=jnp.where(done, episode_return, stats.last_return),
+      last_length=jnp.where(done, after.time, stats.last_length),
+      last_success=jnp.where(done, success, stats.last_success),
+  )
+  return RealStep(obs=landing, reward=reward, terminated=terminated, truncated=truncated,
+                  next_env_state=next_env_state, stats=new_stats)
+
+
+def argmax_random_tie(bits: jax.Array, values: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+  """Uniformly random index among the maximal entries of `values: [A]` (within `mask`).
+
+  One uint32 word of randomness. NaN-free inputs are assumed; masked-out entries never win.
+  Returns an int32 scalar; when `mask` has no True entry, a uniform index over all `A`.
+  """
+  if mask is None:
+    mask = jnp.ones(values.shape, bool)
+  any_valid = mask.any()
+  mask = jnp.where(any_valid, mask, True)
+  best = jnp.max(jnp.where(mask, values, -jnp.inf))
+  return env_lib.choose_index(bits, mask & (values == best))

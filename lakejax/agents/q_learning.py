@@ -1,0 +1,136 @@
+"""Tabular Q-learning with epsilon-greedy exploration (the paper's baseline).
+
+What lakejax implements:
+
+* `Q` starts at zero. Each real step from `s` picks a uniformly random action with probability
+  `epsilon(episode)`, else `argmax_a Q(s, a)` with ties broken uniformly at random.
+* TD target `r + gamma * max_a' Q(s', a')`, where the bootstrap is cut only when the step
+  *terminated* (hole or goal); a time-limit truncation still bootstraps from `s'`, since the state
+  itself is not terminal.
+* Epsilon is a function of the number of completed episodes, given as an optax schedule or a
+  constant. The default decays linearly from 1.0 to 0.01 over the first half of `num_episodes`,
+  then stays at 0.01. The paper does not give its schedule; this is lakejax's choice.
+* Greedy policy: `argmax_a Q(s, a)`, ties to the lowest action index.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from lakejax import env as env_lib
+from lakejax.agents import base
+
+
+@chex.dataclass(frozen=True)
+class QLearningParams:
+  """Sweepable hyperparameters (pytree leaves).
+
+  Attributes:
+    alpha: `[]`, learning rate in (0, 1].
+    gamma: `[]`, discount in [0, 1].
+    epsilon: `[]`, the constant exploration rate, used only when no schedule is given.
+  """
+
+  alpha: jax.Array
+  gamma: jax.Array
+  epsilon: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class QLearningState:
+  """Attributes:
+    q: `[S, A] float32` action values.
+    env_state: the real environment's state.
+    stats: episode bookkeeping.
+    params: hyperparameters.
+    env: the environment (carried so that vmap over maps is a vmap over states).
+  """
+
+  q: jax.Array
+  env_state: env_lib.EnvState
+  stats: base.EpisodeStats
+  params: QLearningParams
+  env: env_lib.FrozenLake
+
+
+def default_epsilon_schedule(num_episodes: int) -> optax.Schedule:
+  """Linear 1.0 -> 0.01 over the first half of `num_episodes` episodes, then held at 0.01."""
+  return optax.linear_schedule(1.0, 0.01, transition_steps=max(1, num_episodes // 2))
+
+
+def _check_unit_interval(name, value, low_open=False):
+  if isinstance(value, jax.core.Tracer):
+    return
+  v = np.asarray(value, np.float64)
+  ok = v.ndim == 0 and np.isfinite(v) and (0.0 < v <= 1.0 if low_open else 0.0 <= v <= 1.0)
+  if not ok:
+    interval = "(0, 1]" if low_open else "[0, 1]"
+    raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
+
+
+def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
+               num_episodes: int = 100_000) -> base.Agent:
+  """Tabular Q-learning.
+
+  Args:
+    alpha: learning rate in (0, 1]; may be traced (vmap over it).
+    gamma: discount in [0, 1]; may be traced.
+    epsilon: an optax schedule `episode -> epsilon`, or a constant in [0, 1] (may be traced), or
+      None for `default_epsilon_schedule(num_episodes)`.
+    num_episodes: the run length the default schedule is laid over (static).
+
+  Returns:
+    An `Agent`; its state is a `QLearningState`.
+  """
+  _check_unit_interval("alpha", alpha, low_open=True)
+  _check_unit_interval("gamma", gamma)
+  if epsilon is None:
+    schedule = default_epsilon_schedule(num_episodes)
+  elif callable(epsilon):
+    schedule = epsilon
+  else:
+    _check_unit_interval("epsilon", epsilon)
+    schedule = None
+  constant_epsilon = 0.0 if schedule is not None else epsilon
+
+  def init(key: jax.Array, env: env_lib.FrozenLake) -> QLearningState:
+    _, env_state = env_lib.reset(key, env)
+    return QLearningState(
+        q=jnp.zeros((env.num_states, env.num_actions), jnp.float32),
+        env_state=env_state,
+        stats=base.init_stats(),
+        params=QLearningParams(alpha=jnp.asarray(alpha, jnp.float32),
+                               gamma=jnp.asarray(gamma, jnp.float32),
+                               epsilon=jnp.asarray(constant_epsilon, jnp.float32)),
+        env=env,
+    )
+
+  def update(state: QLearningState, key: jax.Array) -> QLearningState:
+    bits = jax.random.bits(key, (4,), jnp.uint32)
+    s = state.env_state.pos
+    if schedule is None:
+      eps = state.params.epsilon
+    else:
+      eps = schedule(state.stats.episodes)
+    explore = env_lib.uniform_from_bits(bits[0]) < eps
+    random_action = (bits[1] >> jnp.uint32(30)).astype(jnp.int32)  # top 2 bits: uniform 0..3
+    greedy_action = base.argmax_random_tie(bits[1], state.q[s])
+    action = jnp.where(explore, random_action, greedy_action)
+
+    step = base.real_step(state.env, state.env_state, state.stats, action, bits[2:])
+    bootstrap = jnp.where(step.terminated, 0.0, state.q[step.obs].max())
+    target = step.reward + state.params.gamma * bootstrap
+    q_sa = state.q[s, action]
+    q = state.q.at[s, action].set(q_sa + state.params.alpha * (target - q_sa))
+    return state.replace(q=q, env_state=step.next_env_state, stats=step.stats)
+
+  def greedy_policy(state: QLearningState) -> jax.Array:
+    return jnp.argmax(state.q, axis=-1).astype(jnp.int32)
+
+  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="q_learning")

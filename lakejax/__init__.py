@@ -16,6 +16,11 @@ from lakejax.env import transitions
 from lakejax.maps import MAPS
 from lakejax.maps import generate_random_map
 from lakejax.maps import random_map
+from lakejax.run import TrainResult
+from lakejax.run import Timing
+from lakejax.run import run_experiment
+from lakejax.run import train
+from lakejax.run import train_timed
 from lakejax.solve import evaluate_policy
 from lakejax.solve import optimal_success
 from lakejax.solve import value_iteration
@@ -26,6 +31,8 @@ __all__ = (
     "EnvState",
     "FrozenLake",
     "MAPS",
+    "Timing",
+    "TrainResult",
     "Transitions",
     "evaluate_policy",
     "generate_random_map",
@@ -33,9 +40,12 @@ __all__ = (
     "optimal_success",
     "random_map",
     "reset",
+    "run_experiment",
     "step",
     "step_auto_reset",
     "to_desc",
+    "train",
+    "train_timed",
     "transitions",
     "value_iteration",
 )

@@ -1,0 +1,483 @@
+"""The multi-seed runner: every seed for exactly `num_episodes` episodes inside one `jit`.
+
+Layout of a run (per seed; seeds are a `vmap`):
+
+  checkpoints  (lax.scan)        -> exact greedy success after each
+    windows    (lax.scan)        -> window means of success / return / length
+      steps    (lax.while_loop)  -> `agent.update` until `log_every` more episodes ended
+
+Windows end on episode boundaries, so a window holds exactly `log_every` episodes and memory
+grows only with `num_episodes / log_every`, never with steps.
+
+Randomness is counter based: seed `i` with key `k_i` initialises from `fold_in(k_i, 0)` and its
+`t`-th real step uses `fold_in(fold_in(k_i, 1), t)`, where `t` counts that seed's own steps. So a
+seed's results do not depend on the other seeds in the batch, on chunking, or on sharding.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import time
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tqdm
+
+from lakejax import checkpoint
+from lakejax import env as env_lib
+from lakejax import solve
+from lakejax.agents.base import Agent
+
+MAX_CHECKPOINTS = 100
+
+
+@chex.dataclass(frozen=True)
+class Metrics:
+  """Per-seed learning curves.
+
+  Attributes:
+    success: `[seeds, windows]`, fraction of the window's episodes that reached a goal.
+    episode_return: `[seeds, windows]`, mean undiscounted return per episode in the window.
+    episode_length: `[seeds, windows]`, mean steps per episode in the window.
+    greedy_success: `[seeds, checkpoints]`, exact success probability (within the time limit)
+      of the agent's greedy policy at each checkpoint, by `solve.evaluate_policy`.
+  """
+
+  success: jax.Array
+  episode_return: jax.Array
+  episode_length: jax.Array
+  greedy_success: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class TrainResult:
+  """Everything `train` returns.
+
+  Attributes:
+    success, episode_return, episode_length: `[seeds, windows]` window means (see `Metrics`).
+    greedy_success: `[seeds, checkpoints]`.
+    env_steps: `[seeds] int32`, real environment steps taken by each seed.
+    agent_state: the final agent states, batched over seeds.
+  """
+
+  success: jax.Array
+  episode_return: jax.Array
+  episode_length: jax.Array
+  greedy_success: jax.Array
+  env_steps: jax.Array
+  agent_state: chex.ArrayTree
+
+
+class Schedule(NamedTuple):
+  """Static layout of a run (Python ints)."""
+
+  num_episodes: int
+  log_every: int  # episodes per window
+  eval_every: int  # episodes per greedy-success checkpoint (a multiple of log_every)
+
+  @property
+  def num_windows(self) -> int:
+    return self.num_episodes // self.log_every
+
+  @property
+  def num_checkpoints(self) -> int:
+    return self.num_episodes // self.eval_every
+
+  @property
+  def windows_per_checkpoint(self) -> int:
+    return self.eval_every // self.log_every
+
+  def window_episodes(self) -> np.ndarray:
+    """`[windows]`: episodes completed at the end of each window."""
+    return self.log_every * np.arange(1, self.num_windows + 1)
+
+  def checkpoint_episodes(self) -> np.ndarray:
+    """`[checkpoints]`: episodes completed at each greedy-success checkpoint."""
+    return self.eval_every * np.arange(1, self.num_checkpoints + 1)
+
+
+def _is_int(x) -> bool:
+  return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+def make_schedule(num_episodes: int, log_every: int = 100, eval_every: int | None = None) -> Schedule:
+  """Validates the run layout. `eval_every=None` picks the finest checkpointing with at most
+  `MAX_CHECKPOINTS` checkpoints."""
+  if not _is_int(num_episodes) or num_episodes < 1:
+    raise ValueError(f"num_episodes must be an int >= 1, got {num_episodes!r}")
+  if not _is_int(log_every) or not 1 <= log_every <= num_episodes:
+    raise ValueError(f"log_every must be an int in [1, num_episodes={num_episodes}], got {log_every!r}")
+  if num_episodes % log_every:
+    raise ValueError(
+        f"num_episodes ({num_episodes}) must be a multiple of log_every ({log_every})")
+  num_windows = num_episodes // log_every
+  if eval_every is None:
+    per = next(d for d in range(1, num_windows + 1)
+               if num_windows % d == 0 and num_windows // d <= MAX_CHECKPOINTS)
+    eval_every = per * log_every
+  if (not _is_int(eval_every) or eval_every < log_every or eval_every % log_every
+      or num_episodes % eval_every):
+    raise ValueError(
+        f"eval_every must be a multiple of log_every ({log_every}) that divides num_episodes "
+        f"({num_episodes}), got {eval_every!r}")
+  return Schedule(int(num_episodes), int(log_every), int(eval_every))
+
+
+def as_raw_keys(keys) -> jax.Array:
+  """`[seeds, 2] uint32` raw keys from raw or typed keys; `ValueError` for anything else."""
+  keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
+  if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
+    keys = jax.random.key_data(keys)
+  if keys.dtype != jnp.uint32 or keys.ndim != 2 or keys.shape[1] != 2:
+    raise ValueError(
+        "keys must be a batch of PRNG keys: shape [seeds, 2] uint32 (jax.random.split(key, n)) "
+        f"or typed keys [seeds]; got shape {keys.shape} dtype {keys.dtype}")
+  if keys.shape[0] < 1:
+    raise ValueError("keys must hold at least one seed, got 0")
+  return keys
+
+
+# ------------------------------------------------------------------------------------------------
+# One seed (unbatched). `vmap` lifts these over seeds.
+
+
+def init_seed(agent: Agent, env: env_lib.FrozenLake, seed_key: jax.Array):
+  """Initial agent state of one seed from its key `[2] uint32`."""
+  return agent.init(jax.random.fold_in(seed_key, 0), env)
+
+
+def _run_window(agent: Agent, seed_key: jax.Array, state, log_every: int):
+  """Steps one seed until `log_every` more episodes have ended. Returns (state, window sums)."""
+  step_key = jax.random.fold_in(seed_key, 1)
+  target = state.stats.episodes + log_every
+  zero = jnp.zeros((), jnp.float32)
+
+  def cond(carry):
+    state, _ = carry
+    return state.stats.episodes < target
+
+  def body(carry):
+    state, (succ, ret, length) = carry
+    state = agent.update(state, jax.random.fold_in(step_key, state.stats.steps))
+    done = state.stats.done
+    succ = succ + jnp.where(done, state.stats.last_success.astype(jnp.float32), 0.0)
+    ret = ret + jnp.where(done, state.stats.last_return, 0.0)
+    length = length + jnp.where(done, state.stats.last_length.astype(jnp.float32), 0.0)
+    return state, (succ, ret, length)
+
+  state, sums = jax.lax.while_loop(cond, body, (state, (zero, zero, zero)))
+  return state, tuple(s / log_every for s in sums)
+
+
+def greedy_success(agent: Agent, state) -> jax.Array:
+  """Exact success probability of one seed's greedy policy (`[]`)."""
+  return solve.evaluate_policy(state.env, agent.greedy_policy(state)).success
+
+
+def run_seed(agent: Agent, seed_key: jax.Array, state, schedule: Schedule, num_checkpoints: int):
+  """Advances one seed by `num_checkpoints` checkpoints. Returns (state, Metrics unbatched)."""
+
+  def window(state, _):
+    state, means = _run_window(agent, seed_key, state, schedule.log_every)
+    return state, means
+
+  def checkpoint(state, _):
+    state, (succ, ret, length) = jax.lax.scan(window, state, None,
+                                              length=schedule.windows_per_checkpoint)
+    return state, (succ, ret, length, greedy_success(agent, state))
+
+  state, (succ, ret, length, greedy) = jax.lax.scan(checkpoint, state, None,
+                                                    length=num_checkpoints)
+  metrics = Metrics(success=succ.reshape(-1), episode_return=ret.reshape(-1),
+                    episode_length=length.reshape(-1), greedy_success=greedy)
+  return state, metrics
+
+
+# ------------------------------------------------------------------------------------------------
+# Batched entry points.
+
+
+def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
+  """Initial agent states for a batch of seeds `keys: [seeds, 2] uint32`."""
+  return jax.vmap(init_seed, in_axes=(None, None, 0))(agent, env, keys)
+
+
+def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_checkpoints: int):
+  """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`."""
+  return jax.vmap(run_seed, in_axes=(None, 0, 0, None, None))(
+      agent, keys, states, schedule, num_checkpoints)
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "schedule"))
+def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, schedule: Schedule):
+  states = init_states(agent, env, keys)
+  states, metrics = advance(agent, keys, states, schedule, schedule.num_checkpoints)
+  return TrainResult(success=metrics.success, episode_return=metrics.episode_return,
+                     episode_length=metrics.episode_length,
+                     greedy_success=metrics.greedy_success,
+                     env_steps=states.stats.steps, agent_state=states)
+
+
+def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+          log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+  """Trains every seed for exactly `num_episodes` episodes, in one `jit`.
+
+  Args:
+    agent: an `Agent` (e.g. `lakejax.agents.q_learning()`); static.
+    env: the `FrozenLake` every seed learns on.
+    keys: `[seeds, 2] uint32` (or typed `[seeds]`) keys, one per seed.
+    num_episodes: episodes per seed (static), a multiple of `log_every`.
+    log_every: episodes per metrics window (static).
+    eval_every: episodes between exact greedy-success checkpoints (static, a multiple of
+      `log_every` dividing `num_episodes`); default: at most 100 checkpoints.
+
+  Returns:
+    A `TrainResult`: window means `[seeds, num_episodes // log_every]`, greedy success
+    `[seeds, num_episodes // eval_every]`, `env_steps [seeds]`, final batched agent states.
+    Pure and jittable: it can be `vmap`ped over hyperparameters or maps by the caller.
+  """
+  schedule = make_schedule(num_episodes, log_every, eval_every)
+  return _train(agent, env, as_raw_keys(keys), schedule)
+
+
+class Timing(NamedTuple):
+  compile_s: float
+  run_s: float
+
+
+def train_timed(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+                log_every: int = 100, eval_every: int | None = None):
+  """`train`, with compile time and run time measured apart. Returns `(TrainResult, Timing)`."""
+  schedule = make_schedule(num_episodes, log_every, eval_every)
+  keys = as_raw_keys(keys)
+  t0 = time.perf_counter()
+  compiled = _train.lower(agent, env, keys, schedule).compile()
+  t1 = time.perf_counter()
+  result = jax.block_until_ready(compiled(env, keys))
+  t2 = time.perf_counter()
+  return result, Timing(compile_s=t1 - t0, run_s=t2 - t1)
+
+
+# ------------------------------------------------------------------------------------------------
+# The driver for long runs: chunks, progress, checkpoints, resume, devices, memory bounds.
+
+
+def _tree_bytes(tree) -> int:
+  return int(sum(np.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
+
+
+def estimate_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int,
+                    schedule: Schedule) -> dict[str, int]:
+  """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys."""
+  states = jax.eval_shape(lambda k: init_states(agent, env, k),
+                          jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32))
+  state_bytes = _tree_bytes(states)
+  metrics_bytes = num_seeds * (3 * schedule.num_windows + schedule.num_checkpoints) * 4
+  total = metrics_bytes + 3 * state_bytes + num_seeds * 8
+  return {"metrics": metrics_bytes, "agent_states": state_bytes, "total": total}
+
+
+def _fmt_bytes(n: float) -> str:
+  for unit in ("B", "KiB", "MiB", "GiB"):
+    if n < 1024 or unit == "GiB":
+      return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+    n /= 1024
+  return f"{n:.1f} GiB"
+
+
+def available_memory_bytes() -> int:
+  """Physical memory currently available (Linux `SC_AVPHYS_PAGES`), or 4 GiB if unknown."""
+  try:
+    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+  except (ValueError, OSError, AttributeError):
+    return 4 << 30
+
+
+def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, schedule: Schedule,
+                 max_memory_bytes: int | None = None) -> dict[str, int]:
+  """Raises `ValueError` with the estimate and what would fit when a run would not fit."""
+  limit = int(0.8 * available_memory_bytes()) if max_memory_bytes is None else int(max_memory_bytes)
+  need = estimate_memory(agent, env, num_seeds, schedule)
+  if need["total"] > limit:
+    per_seed = need["total"] / num_seeds
+    max_seeds = int(limit // per_seed)
+    per_episode = need["metrics"] / max(1, schedule.num_episodes)
+    spare = limit - (need["total"] - need["metrics"])
+    max_episodes = int(spare // per_episode) if spare > 0 else 0
+    raise ValueError(
+        f"run needs about {_fmt_bytes(need['total'])} (metrics {_fmt_bytes(need['metrics'])}, "
+        f"agent states {_fmt_bytes(need['agent_states'])} x3) but the limit is "
+        f"{_fmt_bytes(limit)}; at most {max_seeds} seeds at {schedule.num_episodes} episodes, "
+        f"or about {max_episodes} episodes at {num_seeds} seeds, would fit (or raise log_every)")
+  return need
+
+
+def env_config(env: env_lib.FrozenLake) -> dict:
+  """A JSON-able description of an (unbatched) env."""
+  return {"desc": env_lib.to_desc(env), "is_slippery": bool(env.is_slippery),
+          "success_rate": float(env.success_rate),
+          "reward_schedule": [float(x) for x in np.asarray(env.reward_schedule)],
+          "max_episode_steps": env.max_episode_steps}
+
+
+def _fingerprint(arrays) -> str:
+  digest = hashlib.sha256()
+  for a in jax.tree.leaves(arrays):
+    a = np.asarray(a)
+    digest.update(str((a.shape, a.dtype.str)).encode())
+    digest.update(np.ascontiguousarray(a).tobytes())
+  return digest.hexdigest()[:16]
+
+
+def _seed_mesh(devices):
+  devices = list(jax.devices() if devices is None else devices)
+  return jax.sharding.Mesh(np.array(devices), ("seeds",))
+
+
+def make_advance_fn(agent: Agent, schedule: Schedule, chunk_checkpoints: int, mesh):
+  """A jitted `(keys, states) -> (states, Metrics)` over `chunk_checkpoints` checkpoints, with
+  the seed axis split over the devices of `mesh` (each device runs its own seeds)."""
+  spec = jax.sharding.PartitionSpec("seeds")
+
+  def local(keys, states):
+    return advance(agent, keys, states, schedule, chunk_checkpoints)
+
+  if mesh.size == 1:
+    return jax.jit(local)
+  # Seeds never talk to each other, so no varying-axis bookkeeping is needed.
+  return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec),
+                               check_vma=False))
+
+
+def _pad_keys(keys: jax.Array, multiple: int) -> jax.Array:
+  pad = (-keys.shape[0]) % multiple
+  if pad:
+    # Padding seeds are run and dropped; each seed's stream is its own, so they change nothing.
+    keys = jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (pad, 2))], axis=0)
+  return keys
+
+
+def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+                   log_every: int = 100, eval_every: int | None = None,
+                   chunk_episodes: int | None = None, checkpoint_path: str | None = None,
+                   resume: bool = False, config: dict | None = None, progress: bool = True,
+                   devices=None, max_memory_bytes: int | None = None,
+                   description: str | None = None):
+  """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
+
+  Args:
+    agent, env, keys, num_episodes, log_every, eval_every: as in `train`.
+    chunk_episodes: episodes per chunk (a multiple of `eval_every` dividing `num_episodes`);
+      default about 10 chunks. One compile serves every chunk.
+    checkpoint_path: `.npz` file written atomically after every chunk (full carry: agent states,
+      keys and metrics so far). None: no checkpoints.
+    resume: continue from `checkpoint_path` if it exists. A checkpoint written for another
+      config (agent, hyperparameters, env, seeds, keys, schedule or `config`) is refused.
+    config: extra JSON-able identification of the run, compared on resume.
+    progress: show a tqdm progress bar with ETA.
+    devices: devices to split the seed axis over (default: all of `jax.devices()`).
+    max_memory_bytes: refuse a run estimated to need more (default: 80% of available memory).
+
+  Returns:
+    `(TrainResult, Timing)` with NumPy arrays; `Timing.run_s` excludes compilation and, on
+    resume, counts only this process's chunks.
+  """
+  schedule = make_schedule(num_episodes, log_every, eval_every)
+  keys = as_raw_keys(keys)
+  num_seeds = keys.shape[0]
+  if chunk_episodes is None:
+    per = schedule.num_checkpoints
+    chunk_checkpoints = next(d for d in range(1, per + 1) if per % d == 0 and per // d <= 10)
+  else:
+    if (not _is_int(chunk_episodes) or chunk_episodes < schedule.eval_every
+        or chunk_episodes % schedule.eval_every or num_episodes % chunk_episodes):
+      raise ValueError(
+          f"chunk_episodes must be a multiple of eval_every ({schedule.eval_every}) dividing "
+          f"num_episodes ({num_episodes}), got {chunk_episodes!r}")
+    chunk_checkpoints = chunk_episodes // schedule.eval_every
+  num_chunks = schedule.num_checkpoints // chunk_checkpoints
+  if resume and checkpoint_path is None:
+    raise ValueError("resume=True needs a checkpoint_path")
+  check_memory(agent, env, num_seeds, schedule, max_memory_bytes)
+
+  mesh = _seed_mesh(devices)
+  padded = _pad_keys(keys, mesh.size)
+  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+  padded = jax.device_put(padded, sharding)
+  init_fn = jax.jit(lambda k: init_states(agent, env, k), out_shardings=sharding)
+  states = init_fn(padded)
+  identity = {
+      "agent": agent.name, "env": env_config(env), "schedule": schedule._asdict(),
+      "num_seeds": num_seeds, "keys": _fingerprint(keys),
+      "initial_state": _fingerprint(jax.tree.map(lambda x: x[:1], states)),
+      "config": config or {},
+  }
+
+  windows_per_chunk = chunk_checkpoints * schedule.windows_per_checkpoint
+  host = {
+      "success": np.zeros((num_seeds, schedule.num_windows), np.float32),
+      "episode_return": np.zeros((num_seeds, schedule.num_windows), np.float32),
+      "episode_length": np.zeros((num_seeds, schedule.num_windows), np.float32),
+      "greedy_success": np.zeros((num_seeds, schedule.num_checkpoints), np.float32),
+  }
+  start_chunk = 0
+  elapsed_before = 0.0
+  if resume and os.path.exists(checkpoint_path):
+    arrays, meta = checkpoint.load_arrays(checkpoint_path)
+    if meta.get("identity") != json.loads(json.dumps(identity)):
+      theirs = meta.get("identity", {})
+      differ = sorted(k for k in set(identity) | set(theirs) if theirs.get(k) != json.loads(
+          json.dumps(identity)).get(k))
+      raise ValueError(
+          f"checkpoint {checkpoint_path} was written for another run (differs in {differ}); "
+          "use another checkpoint path or drop --resume")
+    like = jax.eval_shape(lambda: states)
+    restored = checkpoint.arrays_to_tree(arrays, "state", like)
+    states = jax.device_put(restored, sharding)
+    for name in host:
+      host[name] = arrays[f"metrics/{name}"]
+    start_chunk = int(meta["chunks_done"])
+    elapsed_before = float(meta.get("run_s", 0.0))
+
+  compile_s = 0.0
+  if start_chunk < num_chunks:
+    advance_fn = make_advance_fn(agent, schedule, chunk_checkpoints, mesh)
+    t0 = time.perf_counter()
+    compiled = advance_fn.lower(padded, states).compile()
+    compile_s = time.perf_counter() - t0
+
+  bar = tqdm.tqdm(total=num_episodes, initial=start_chunk * chunk_checkpoints * schedule.eval_every,
+                  unit="ep", desc=description or agent.name, disable=not progress,
+                  dynamic_ncols=True, mininterval=1.0)
+  run_s = 0.0
+  try:
+    for chunk in range(start_chunk, num_chunks):
+      t1 = time.perf_counter()
+      states, metrics = compiled(padded, states)
+      metrics = jax.device_get(metrics)
+      run_s += time.perf_counter() - t1
+      w0, c0 = chunk * windows_per_chunk, chunk * chunk_checkpoints
+      for name in ("success", "episode_return", "episode_length"):
+        host[name][:, w0:w0 + windows_per_chunk] = getattr(metrics, name)[:num_seeds]
+      host["greedy_success"][:, c0:c0 + chunk_checkpoints] = metrics.greedy_success[:num_seeds]
+      if checkpoint_path is not None:
+        arrays = checkpoint.tree_to_arrays(jax.device_get(states), "state")
+        arrays.update({f"metrics/{k}": v for k, v in host.items()})
+        checkpoint.save_arrays(checkpoint_path, arrays, {
+            "identity": identity, "chunks_done": chunk + 1, "num_chunks": num_chunks,
+            "run_s": elapsed_before + run_s})
+      bar.update(chunk_checkpoints * schedule.eval_every)
+  finally:
+    bar.close()
+  final = jax.device_get(jax.tree.map(lambda x: x[:num_seeds], states))
+  result = TrainResult(success=host["success"], episode_return=host["episode_return"],
+                       episode_length=host["episode_length"],
+                       greedy_success=host["greedy_success"],
+                       env_steps=np.asarray(final.stats.steps), agent_state=final)
+  return result, Timing(compile_s=compile_s, run_s=run_s)

@@ -177,11 +177,24 @@ def _run_window(agent: Agent, seed_key: jax.Array, state, log_every: int):
 
 def greedy_success(agent: Agent, state) -> jax.Array:
   """Exact success probability of one seed's greedy policy (`[]`)."""
-  return solve.evaluate_policy(state.env, agent.greedy_policy(state)).success
+  env = state.env if state.env is not None else agent.evaluate_env
+  return solve.evaluate_policy(env, agent.greedy_policy(state)).success
 
 
-def run_seed(agent: Agent, seed_key: jax.Array, state, schedule: Schedule, num_checkpoints: int):
-  """Advances one seed by `num_checkpoints` checkpoints. Returns (state, Metrics unbatched)."""
+def run_seed(agent: Agent, seed_key: jax.Array, state, schedule: Schedule, num_checkpoints: int,
+             env: env_lib.FrozenLake | None = None):
+  """Advances one seed by `num_checkpoints` checkpoints. Returns (state, Metrics unbatched).
+
+  With `env` given (unbatched, shared by the seeds), the loops carry the state without its env
+  and read `env` from outside: the map is then loop invariant and XLA hoists everything derived
+  from it (start and terminal masks, tile lookups) out of the step loop.
+  """
+  if env is not None:
+    own_env = state.env
+    inner = _shared_env_agent(agent, env)
+    state, metrics = run_seed(inner, seed_key, state.replace(env=None), schedule,
+                              num_checkpoints)
+    return state.replace(env=own_env), metrics
 
   def window(state, _):
     state, means = _run_window(agent, seed_key, state, schedule.log_every)
@@ -199,6 +212,16 @@ def run_seed(agent: Agent, seed_key: jax.Array, state, schedule: Schedule, num_c
   return state, metrics
 
 
+def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
+  """`agent` acting on states whose `env` field is stripped, with `env` supplied from outside."""
+  return Agent(
+      init=agent.init,
+      update=lambda state, key: agent.update(state.replace(env=env), key).replace(env=None),
+      greedy_policy=lambda state: agent.greedy_policy(state.replace(env=env)),
+      name=agent.name,
+      evaluate_env=env)
+
+
 # ------------------------------------------------------------------------------------------------
 # Batched entry points.
 
@@ -208,16 +231,20 @@ def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
   return jax.vmap(init_seed, in_axes=(None, None, 0))(agent, env, keys)
 
 
-def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_checkpoints: int):
-  """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`."""
-  return jax.vmap(run_seed, in_axes=(None, 0, 0, None, None))(
-      agent, keys, states, schedule, num_checkpoints)
+def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_checkpoints: int,
+            env: env_lib.FrozenLake | None = None):
+  """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`.
+
+  `env`: the env shared by every seed (faster); None to use each state's own `env`.
+  """
+  return jax.vmap(run_seed, in_axes=(None, 0, 0, None, None, None))(
+      agent, keys, states, schedule, num_checkpoints, env)
 
 
 @functools.partial(jax.jit, static_argnames=("agent", "schedule"))
 def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, schedule: Schedule):
   states = init_states(agent, env, keys)
-  states, metrics = advance(agent, keys, states, schedule, schedule.num_checkpoints)
+  states, metrics = advance(agent, keys, states, schedule, schedule.num_checkpoints, env)
   return TrainResult(success=metrics.success, episode_return=metrics.episode_return,
                      episode_length=metrics.episode_length,
                      greedy_success=metrics.greedy_success,
@@ -340,13 +367,14 @@ def _seed_mesh(devices):
   return jax.sharding.Mesh(np.array(devices), ("seeds",))
 
 
-def make_advance_fn(agent: Agent, schedule: Schedule, chunk_checkpoints: int, mesh):
+def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, schedule: Schedule,
+                    chunk_checkpoints: int, mesh):
   """A jitted `(keys, states) -> (states, Metrics)` over `chunk_checkpoints` checkpoints, with
   the seed axis split over the devices of `mesh` (each device runs its own seeds)."""
   spec = jax.sharding.PartitionSpec("seeds")
 
   def local(keys, states):
-    return advance(agent, keys, states, schedule, chunk_checkpoints)
+    return advance(agent, keys, states, schedule, chunk_checkpoints, env)
 
   if mesh.size == 1:
     return jax.jit(local)
@@ -368,7 +396,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
                    chunk_episodes: int | None = None, checkpoint_path: str | None = None,
                    resume: bool = False, config: dict | None = None, progress: bool = True,
                    devices=None, max_memory_bytes: int | None = None,
-                   description: str | None = None):
+                   description: str | None = None, sweep: dict | None = None):
   """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
 
   Args:
@@ -383,13 +411,21 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     progress: show a tqdm progress bar with ETA.
     devices: devices to split the seed axis over (default: all of `jax.devices()`).
     max_memory_bytes: refuse a run estimated to need more (default: 80% of available memory).
+    sweep: optional `{param_name: [P] values}` over fields of the agent state's `params` (e.g.
+      `{"c": [0, 0.5, 1.4]}`): every value runs with the same seed keys (common random numbers)
+      in the same compiled batch, as one `vmap` of `P * seeds` runs.
 
   Returns:
     `(TrainResult, Timing)` with NumPy arrays; `Timing.run_s` excludes compilation and, on
-    resume, counts only this process's chunks.
+    resume, counts only this process's chunks. With `sweep`, every array has a leading `[P]`
+    axis before the seeds.
   """
   schedule = make_schedule(num_episodes, log_every, eval_every)
   keys = as_raw_keys(keys)
+  seed_keys = keys
+  sweep, num_values = _check_sweep(agent, env, sweep)
+  if sweep:
+    keys = jnp.tile(keys, (num_values, 1))
   num_seeds = keys.shape[0]
   if chunk_episodes is None:
     per = schedule.num_checkpoints
@@ -410,12 +446,15 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   padded = _pad_keys(keys, mesh.size)
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
   padded = jax.device_put(padded, sharding)
-  init_fn = jax.jit(lambda k: init_states(agent, env, k), out_shardings=sharding)
-  states = init_fn(padded)
+  overrides = _sweep_overrides(sweep, seed_keys.shape[0], mesh.size)
+  init_fn = jax.jit(lambda k, o: _with_params(init_states(agent, env, k), o),
+                    out_shardings=sharding)
+  states = init_fn(padded, overrides)
   identity = {
       "agent": agent.name, "env": env_config(env), "schedule": schedule._asdict(),
       "num_seeds": num_seeds, "keys": _fingerprint(keys),
       "initial_state": _fingerprint(jax.tree.map(lambda x: x[:1], states)),
+      "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
       "config": config or {},
   }
 
@@ -447,7 +486,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
 
   compile_s = 0.0
   if start_chunk < num_chunks:
-    advance_fn = make_advance_fn(agent, schedule, chunk_checkpoints, mesh)
+    advance_fn = make_advance_fn(agent, env, schedule, chunk_checkpoints, mesh)
     t0 = time.perf_counter()
     compiled = advance_fn.lower(padded, states).compile()
     compile_s = time.perf_counter() - t0
@@ -480,4 +519,45 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
                        episode_length=host["episode_length"],
                        greedy_success=host["greedy_success"],
                        env_steps=np.asarray(final.stats.steps), agent_state=final)
+  if sweep:
+    result = jax.tree.map(lambda x: np.reshape(x, (num_values, -1) + np.shape(x)[1:]), result)
   return result, Timing(compile_s=compile_s, run_s=run_s)
+
+
+def _check_sweep(agent: Agent, env: env_lib.FrozenLake, sweep):
+  """Validates `sweep` against the agent's params. Returns `(dict of float32 [P], P)`."""
+  if not sweep:
+    return {}, 1
+  params = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), env)).params
+  names = sorted(k for k in params.keys()) if hasattr(params, "keys") else []
+  lengths = set()
+  out = {}
+  for name, values in sweep.items():
+    if name not in names:
+      raise ValueError(f"sweep parameter {name!r} is not a field of {agent.name}'s params {names}")
+    arr = np.asarray(values, np.float64)
+    if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
+      raise ValueError(f"sweep[{name!r}] must be a non-empty 1-D list of finite numbers, got {values!r}")
+    lengths.add(arr.size)
+    out[name] = arr.astype(np.float32)
+  if len(lengths) != 1:
+    raise ValueError(f"sweep values must all have the same length, got lengths {sorted(lengths)}")
+  return out, lengths.pop()
+
+
+def _sweep_overrides(sweep: dict, num_seed_keys: int, num_devices: int) -> dict:
+  """`{name: [P * seeds (+ padding)]}` per-run parameter values, sweep-major like the keys."""
+  out = {}
+  for name, values in sweep.items():
+    flat = np.repeat(values, num_seed_keys)
+    pad = (-flat.shape[0]) % num_devices
+    out[name] = jnp.asarray(np.concatenate([flat, np.repeat(flat[-1:], pad)]))
+  return out
+
+
+def _with_params(states, overrides: dict):
+  if not overrides:
+    return states
+  params = states.params.replace(**{k: v.astype(getattr(states.params, k).dtype)
+                                    for k, v in overrides.items()})
+  return states.replace(params=params)

@@ -4,6 +4,7 @@ Environment dynamics identical to gymnasium's `FrozenLake-v1`, exact dynamic pro
 optimum and for any policy, and agents that run thousands of seeds in one `jit`.
 """
 
+from lakejax import stats
 from lakejax.env import EnvState
 from lakejax.env import FrozenLake
 from lakejax.env import Transitions
@@ -41,6 +42,7 @@ __all__ = (
     "random_map",
     "reset",
     "run_experiment",
+    "stats",
     "step",
     "step_auto_reset",
     "to_desc",

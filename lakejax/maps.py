@@ -170,12 +170,17 @@ def random_map(key: jax.Array, size: int = 8, p=0.8, max_attempts: int = DEFAULT
 def generate_random_map(key: jax.Array, size: int = 8, p: float = 0.8,
                         max_attempts: int = DEFAULT_MAX_ATTEMPTS) -> list[str]:
   """Eager wrapper of `random_map`: gymnasium's list of strings, or `ValueError` if none found."""
-  tiles, valid = random_map(key, size, p, max_attempts)
+  _check_random_map_args(size, p, max_attempts)
+  # Jitted with static shape arguments, so repeated calls reuse one compilation.
+  tiles, valid = _random_map_jit(key, size, p, max_attempts)
   if not bool(valid):
     raise ValueError(
         f"random_map found no valid {size}x{size} map with p={p} in max_attempts={max_attempts} "
         "draws; raise p or max_attempts")
   return tiles_to_desc(tiles)
+
+
+_random_map_jit = jax.jit(random_map, static_argnums=(1, 3))
 
 
 def _check_random_map_args(size, p, max_attempts):
@@ -184,6 +189,9 @@ def _check_random_map_args(size, p, max_attempts):
   if not isinstance(max_attempts, (int, np.integer)) or max_attempts < 1:
     raise ValueError(f"max_attempts must be an int >= 1, got {max_attempts!r}")
   if not isinstance(p, jax.core.Tracer):
-    p_arr = np.asarray(p, dtype=np.float64)
+    try:
+      p_arr = np.asarray(p, dtype=np.float64)
+    except (TypeError, ValueError):
+      raise ValueError(f"p must be a number in [0, 1], got {p!r}") from None
     if p_arr.ndim != 0 or not np.isfinite(p_arr) or not 0.0 <= float(p_arr) <= 1.0:
       raise ValueError(f"p must be a number in [0, 1], got {p!r}")

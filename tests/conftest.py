@@ -1,0 +1,112 @@
+"""Shared test helpers: gymnasium's FrozenLake as dense NumPy float64 reference arrays.
+
+The reference model is read from gymnasium's own `env.unwrapped.P`, never from lakejax, so tests
+comparing against it are independent of lakejax's transition code. Use through the `gym_ref`
+fixture (a namespace of the functions below), so test files need not import this module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+
+@dataclasses.dataclass
+class GymModel:
+  """gymnasium's `P` as dense arrays.
+
+  Attributes:
+    probs: `[S, A, S']`, duplicate outcomes summed.
+    rewards: `[S, A, S']`, the reward gymnasium lists for landing on s' (NaN where none listed).
+    done: `[S, A, S']`, gymnasium's `terminated` flag for that outcome (False where none listed).
+    listed: `[S, A, S']` bool, whether gymnasium lists an outcome (even of probability 0).
+    start: `[S]`, `initial_state_distrib`.
+    goal: `[S]` bool, `G` tiles.
+    terminal: `[S]` bool, `G` and `H` tiles.
+  """
+
+  probs: np.ndarray
+  rewards: np.ndarray
+  done: np.ndarray
+  listed: np.ndarray
+  start: np.ndarray
+  goal: np.ndarray
+  terminal: np.ndarray
+
+
+def model_of(env: gym.Env) -> GymModel:
+  """Reads gymnasium's `env.unwrapped.P` into a `GymModel`."""
+  u = env.unwrapped
+  num_states, num_actions = u.observation_space.n, u.action_space.n
+  probs = np.zeros((num_states, num_actions, num_states))
+  rewards = np.full(probs.shape, np.nan)
+  done = np.zeros(probs.shape, bool)
+  listed = np.zeros(probs.shape, bool)
+  for s in range(num_states):
+    for a in range(num_actions):
+      for p, s_next, r, t in u.P[s][a]:
+        probs[s, a, s_next] += p
+        if listed[s, a, s_next]:
+          # Duplicates of one landing must agree, or summing them would lose information.
+          assert rewards[s, a, s_next] == r and done[s, a, s_next] == t
+        rewards[s, a, s_next] = r
+        done[s, a, s_next] = t
+        listed[s, a, s_next] = True
+  flat = u.desc.ravel()
+  return GymModel(probs=probs, rewards=rewards, done=done, listed=listed,
+                  start=np.asarray(u.initial_state_distrib, np.float64),
+                  goal=flat == b"G", terminal=(flat == b"G") | (flat == b"H"))
+
+
+def optimal_success(model: GymModel, horizon: int):
+  """Finite-horizon max P(goal within `horizon` steps), by backward induction.
+
+  Returns `(success, policy)`, `policy: [T, S]` (ties to the lowest action).
+  """
+  goal_now = model.probs @ model.goal.astype(float)  # [S, A]
+  live = (~model.terminal).astype(float)
+  w = np.zeros(model.probs.shape[0])
+  policies = []
+  for _ in range(horizon):
+    q = goal_now + model.probs @ (live * w)
+    q[model.terminal] = 0.0
+    policies.append(q.argmax(axis=1))
+    w = q.max(axis=1)
+  return float(model.start @ w), np.array(policies[::-1])
+
+
+def evaluate(model: GymModel, policy: np.ndarray, horizon: int):
+  """Forward propagation of the state distribution under a policy.
+
+  Args:
+    model: a `GymModel`.
+    policy: `[S, A]` action probabilities (stationary) or `[T, S, A]` (time-dependent).
+    horizon: the time limit T.
+
+  Returns:
+    `(success, expected_return, expected_length)` within `horizon` steps.
+  """
+  rewards = np.nan_to_num(model.rewards)
+  dist = model.start.copy()
+  success = ret = length = 0.0
+  for t in range(horizon):
+    pi = policy[t] if policy.ndim == 3 else policy
+    alive = dist * ~model.terminal  # mass still inside an episode
+    length += alive.sum()
+    flow = alive[:, None, None] * pi[:, :, None] * model.probs  # [S, A, S']
+    ret += (flow * rewards).sum()
+    landed = flow.sum(axis=(0, 1))
+    success += landed @ model.goal
+    dist = landed + dist * model.terminal
+  return float(success), float(ret), float(length)
+
+
+@pytest.fixture
+def gym_ref():
+  """Namespace: `model_of(gym_env)`, `optimal_success(model, T)`, `evaluate(model, pi, T)`."""
+  return types.SimpleNamespace(model_of=model_of, optimal_success=optimal_success,
+                               evaluate=evaluate, make=gym.make)

@@ -1,0 +1,236 @@
+"""lakejax.solve: exact finite-horizon optimum and policy evaluation, against gymnasium's P and
+against Monte Carlo rollouts of `lakejax.step`."""
+
+from __future__ import annotations
+
+import contextlib
+
+import chex
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import maps
+
+NUM_SE = 4.0
+
+
+def enable_x64():
+  """Context manager turning on float64 (`jax.enable_x64` in new JAX, experimental in old)."""
+  if hasattr(jax, "enable_x64"):
+    return jax.enable_x64(True)
+  from jax.experimental import enable_x64 as legacy  # pylint: disable=g-import-not-at-top
+  return legacy()
+
+
+@contextlib.contextmanager
+def precision(name):
+  with (enable_x64() if name == "float64" else contextlib.nullcontext()):
+    yield
+
+
+KNOWN_OPTIMA = [("FrozenLake-v1", 100, 0.744190), ("FrozenLake8x8-v1", 200, 0.913220)]
+
+
+@pytest.mark.parametrize("env_id,steps,expected", KNOWN_OPTIMA)
+def test_optimal_success_known_values_float64(gym_ref, env_id, steps, expected):
+  with enable_x64():
+    env = lakejax.make(env_id)
+    assert env.max_episode_steps == steps
+    solution = jax.jit(lakejax.optimal_success)(env)
+    assert solution.success.dtype == jnp.float64
+    chex.assert_shape(solution.policy, (steps, env.num_states))
+    chex.assert_shape(solution.success_by_state, (env.num_states,))
+    success = float(solution.success)
+    assert round(success, 6) == expected, success
+    # Independent float64 DP on gymnasium's own P.
+    model = gym_ref.model_of(gym.make(env_id))
+    ref_success, _ = gym_ref.optimal_success(model, steps)
+    assert abs(success - ref_success) < 1e-10
+    # The returned time-dependent policy attains the optimum (forward evaluation on gym's P).
+    pi_t = np.eye(4)[np.asarray(solution.policy)]  # [T, S, A]
+    assert abs(gym_ref.evaluate(model, pi_t, steps)[0] - success) < 1e-10
+    # Its time-0 action alone, used as a stationary policy, cannot beat the optimum.
+    time0 = float(lakejax.evaluate_policy(env, solution.policy[0]).success)
+    assert time0 <= success + 1e-12
+
+
+@pytest.mark.parametrize("env_id,steps,expected", KNOWN_OPTIMA)
+def test_optimal_success_known_values_float32(env_id, steps, expected):
+  solution = lakejax.optimal_success(lakejax.make(env_id))
+  assert solution.success.dtype == jnp.float32
+  assert abs(float(solution.success) - expected) < 1e-5
+
+
+def test_best_stationary_policy_4x4():
+  with enable_x64():
+    env = lakejax.make()
+    vi = lakejax.value_iteration(env, gamma=0.999)
+    assert float(vi.residual) < 1e-10
+    value = float(lakejax.evaluate_policy(env, vi.policy).success)
+    assert round(value, 6) == 0.740165, value
+    assert value < float(lakejax.optimal_success(env).success)
+    # Locally optimal among stationary policies: no change of one state's action helps.
+    live = np.flatnonzero(~np.asarray(lakejax.transitions(env).terminal))
+    base = np.asarray(vi.policy)
+    deviations = []
+    for s in live:
+      for a in range(4):
+        if a != base[s]:
+          policy = base.copy()
+          policy[s] = a
+          deviations.append(policy)
+    values = jax.jit(jax.vmap(lakejax.evaluate_policy, in_axes=(None, 0)))(
+        env, jnp.asarray(np.stack(deviations))).success
+    assert float(values.max()) <= value + 1e-12
+    assert float(values.min()) < value - 1e-3  # the deviations do change something
+
+
+def test_hand_solved_corridor():
+  # "SG": RIGHT reaches G w.p. 1/3 per step, its perpendiculars (UP, DOWN) bump and stay.
+  with enable_x64():
+    env = lakejax.make(desc=["SG"], max_episode_steps=5, reward_schedule=(3.0, 0.0, -1.0))
+    q = 2.0 / 3.0
+    solution = lakejax.optimal_success(env)
+    np.testing.assert_allclose(solution.success, 1 - q**5, rtol=1e-12)
+    assert set(np.asarray(solution.policy[:, 0]).tolist()) <= {1, 2, 3}  # never LEFT
+    result = lakejax.evaluate_policy(env, jnp.array([2, 0]))
+    np.testing.assert_allclose(result.success, 1 - q**5, rtol=1e-12)
+    np.testing.assert_allclose(result.expected_length, sum(q**t for t in range(5)), rtol=1e-12)
+    # Each step that stays on S pays -1 (S counts as frozen), the landing on G pays 3.
+    expected_return = 3 * (1 - q**5) - sum(q**t * q for t in range(5))
+    np.testing.assert_allclose(result.expected_return, expected_return, rtol=1e-12)
+    left = lakejax.evaluate_policy(env, jnp.array([0, 0]))
+    np.testing.assert_allclose(left.success, 0.0, atol=1e-15)
+    np.testing.assert_allclose(left.expected_length, 5.0, rtol=1e-12)
+
+
+EVAL_CASES = {
+    "4x4": dict(desc=list(maps.MAPS["4x4"]), success_rate=1.0 / 3.0, max_episode_steps=100),
+    "multi_s": dict(desc=["SFFS", "FHFH", "SFFH", "HFFG"], success_rate=0.6, max_episode_steps=12),
+    "rect": dict(desc=["SFHFG", "FSFFH", "GFHFS"], success_rate=0.8, max_episode_steps=30),
+}
+
+
+@pytest.mark.parametrize("case", sorted(EVAL_CASES))
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_evaluate_policy_equals_reference(gym_ref, case, dtype):
+  kwargs = dict(EVAL_CASES[case], reward_schedule=(2.5, -3.0, 0.5))
+  steps = kwargs.pop("max_episode_steps")
+  model = gym_ref.model_of(gym.make("FrozenLake-v1", **kwargs))
+  num_states = model.probs.shape[0]
+  rng = np.random.default_rng(len(case))
+  stochastic = rng.dirichlet(np.ones(4) * 0.7, size=num_states)
+  deterministic = rng.integers(0, 4, size=num_states)
+  tol = 1e-10 if dtype == "float64" else 2e-5
+  with precision(dtype):
+    env = lakejax.make(**kwargs, max_episode_steps=steps)
+    for policy, pi in ((stochastic, stochastic), (deterministic, np.eye(4)[deterministic])):
+      result = jax.jit(lakejax.evaluate_policy)(env, jnp.asarray(policy))
+      success, ret, length = gym_ref.evaluate(model, pi, steps)
+      np.testing.assert_allclose(result.success, success, atol=tol, rtol=0)
+      np.testing.assert_allclose(result.expected_return, ret, atol=tol * 10, rtol=tol)
+      np.testing.assert_allclose(result.expected_length, length, atol=tol * 10, rtol=tol)
+    # The optimum on these maps too.
+    ref_success, _ = gym_ref.optimal_success(model, steps)
+    np.testing.assert_allclose(lakejax.optimal_success(env).success, ref_success, atol=tol)
+
+
+def _monte_carlo(env, pi, key, num_episodes):
+  """Per-episode (success, return, length) of `num_episodes` rollouts of `pi: [S, A]`."""
+  goal = env.tiles.reshape(-1) == maps.GOAL
+  log_pi = jnp.log(pi)
+
+  def episode(key):
+    reset_key, steps_key = jax.random.split(key)
+    _, state = lakejax.reset(reset_key, env)
+
+    def body(carry, key_t):
+      state, done, success, ret, length = carry
+      action_key, step_key = jax.random.split(key_t)
+      action = jax.random.categorical(action_key, log_pi[state.pos])
+      _, state, reward, terminated, truncated = lakejax.step(step_key, state, action, env)
+      live = ~done
+      success = success | (live & terminated & goal[state.pos])
+      ret = ret + jnp.where(live, reward, 0.0)
+      length = length + live.astype(jnp.int32)
+      return (state, done | terminated | truncated, success, ret, length), None
+
+    init = (state, jnp.array(False), jnp.array(False), jnp.float32(0.0), jnp.int32(0))
+    keys = jax.random.split(steps_key, env.max_episode_steps)
+    (_, done, success, ret, length), _ = jax.lax.scan(body, init, keys)
+    return done, success, ret, length
+
+  return jax.jit(jax.vmap(episode))(jax.random.split(key, num_episodes))
+
+
+@pytest.mark.parametrize("case,policy_kind,num_episodes", [
+    ("4x4", "uniform", 50_000),
+    ("multi_s", "dirichlet", 50_000),
+    ("rect", "dirichlet", 50_000),
+])
+def test_evaluate_policy_equals_monte_carlo(case, policy_kind, num_episodes):
+  kwargs = dict(EVAL_CASES[case], reward_schedule=(2.5, -3.0, 0.5))
+  env = lakejax.make(**kwargs)
+  if policy_kind == "uniform":
+    pi = jnp.full((env.num_states, 4), 0.25)
+  else:
+    pi = jnp.asarray(np.random.default_rng(7).dirichlet(np.ones(4), size=env.num_states),
+                     jnp.float32)
+  exact = lakejax.evaluate_policy(env, pi)
+  done, success, ret, length = _monte_carlo(env, pi, jax.random.PRNGKey(11), num_episodes)
+  assert bool(done.all())  # every episode ended within the limit
+  for name, sample, value in (("success", success, exact.success),
+                              ("return", ret, exact.expected_return),
+                              ("length", length, exact.expected_length)):
+    sample = np.asarray(sample, np.float64)
+    se = sample.std(ddof=1) / np.sqrt(num_episodes)
+    assert se > 0, name
+    assert abs(sample.mean() - float(value)) <= NUM_SE * se, (name, sample.mean(), float(value), se)
+
+
+def test_jit_vmap_over_envs_matches_separate_calls():
+  rates = (0.1, 1.0 / 3.0, 0.75, 1.0)
+  schedules = ((1.0, 0.0, 0.0), (1.0, -1.0, -0.01), (2.5, -3.0, 0.5), (1.0, 0.0, 0.0))
+  envs = [lakejax.make(success_rate=r, reward_schedule=s) for r, s in zip(rates, schedules)]
+  batch = jax.tree.map(lambda *x: jnp.stack(x), *envs)
+  policies = jnp.asarray(np.random.default_rng(0).integers(0, 4, size=(len(envs), 16)))
+  optimum = jax.jit(jax.vmap(lakejax.optimal_success))(batch)
+  evaluation = jax.jit(jax.vmap(lakejax.evaluate_policy))(batch, policies)
+  vi = jax.jit(jax.vmap(lakejax.value_iteration, in_axes=(0, None)))(batch, 0.95)
+  chex.assert_shape(optimum.policy, (len(envs), 100, 16))
+  for i, env in enumerate(envs):
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], optimum), lakejax.optimal_success(env),
+                                atol=1e-6)
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], evaluation),
+                                lakejax.evaluate_policy(env, policies[i]), atol=1e-5)
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], vi.values),
+                                lakejax.value_iteration(env, 0.95).values, atol=1e-5)
+  # Different parameters give different answers (the batch is not collapsed).
+  assert len(set(np.round(np.asarray(optimum.success), 6).tolist())) == len(envs)
+  np.testing.assert_allclose(optimum.success[-1], 1.0)  # never slips: 4x4 is solvable surely
+
+
+def test_value_iteration_equals_reference(gym_ref):
+  schedule = (2.5, -3.0, 0.5)
+  env = lakejax.make(reward_schedule=schedule, success_rate=0.5)
+  model = gym_ref.model_of(gym.make("FrozenLake-v1", reward_schedule=schedule, success_rate=0.5))
+  gamma = 0.9
+  v = np.zeros(16)
+  r = np.einsum("sat,sat->sa", model.probs, np.nan_to_num(model.rewards))
+  for _ in range(500):
+    q = r + gamma * model.probs @ (v * ~model.terminal)
+    q[model.terminal] = 0.0
+    v = q.max(axis=1)
+  result = lakejax.value_iteration(env, gamma)
+  np.testing.assert_allclose(result.values, v, atol=1e-4)
+  np.testing.assert_allclose(result.q_values, q, atol=1e-4)
+
+
+@pytest.mark.parametrize("gamma", [1.0, -0.1, 1.5, float("nan")])
+def test_value_iteration_bad_gamma(gamma):
+  with pytest.raises(ValueError, match="gamma"):
+    lakejax.value_iteration(lakejax.make(), gamma)

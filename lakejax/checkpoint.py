@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from typing import Any
 
 import jax
@@ -48,6 +49,10 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, Any], meta: dict | No
   payload = {name: np.asarray(value) for name, value in arrays.items()}
   if _META_KEY in payload:
     raise ValueError(f"array name {_META_KEY!r} is reserved")
+  for name, value in payload.items():
+    if value.dtype.hasobject:
+      # It would be pickled, and `load_arrays` (rightly) refuses to unpickle.
+      raise ValueError(f"array {name!r} has dtype object: only plain numeric arrays can be saved")
   payload[_META_KEY] = np.asarray(json.dumps(meta or {}, sort_keys=True))
   buffer = io.BytesIO()
   np.savez(buffer, **payload)
@@ -55,10 +60,25 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, Any], meta: dict | No
 
 
 def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
-  """Loads what `save_arrays` wrote, never unpickling. Returns `(arrays, meta)`."""
-  with np.load(os.fspath(path), allow_pickle=False) as data:
-    arrays = {name: data[name] for name in data.files if name != _META_KEY}
-    meta = json.loads(str(data[_META_KEY])) if _META_KEY in data.files else {}
+  """Loads what `save_arrays` wrote, never unpickling. Returns `(arrays, meta)`.
+
+  Raises `ValueError` for a file that holds pickled objects or is not a readable `.npz` (e.g.
+  truncated), and `FileNotFoundError` when there is no file.
+  """
+  path = os.fspath(path)
+  try:
+    data = np.load(path, allow_pickle=False)
+    if not isinstance(data, np.lib.npyio.NpzFile):
+      raise ValueError("it holds a single array, not an .npz archive")
+    with data:
+      arrays = {name: data[name] for name in data.files if name != _META_KEY}
+      meta = json.loads(str(data[_META_KEY])) if _META_KEY in data.files else {}
+  except FileNotFoundError:
+    raise
+  except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as e:
+    raise ValueError(f"cannot load {path!r} as a lakejax .npz (no pickles allowed): {e}") from e
+  if not isinstance(meta, dict):
+    raise ValueError(f"cannot load {path!r}: its metadata is not a JSON object")
   return arrays, meta
 
 

@@ -44,6 +44,9 @@ ENV_IDS: dict[str, dict[str, Any]] = {
     "FrozenLake8x8-v1": {"map_name": "8x8", "max_episode_steps": 200},
 }
 
+# Largest time limit: the step counter `EnvState.time` is int32.
+MAX_EPISODE_STEPS = 2**31 - 1
+
 # Row and column offsets of the four actions.
 _DROW = np.array([0, 1, 0, -1], np.int32)
 _DCOL = np.array([-1, 0, 1, 0], np.int32)
@@ -134,14 +137,17 @@ def make(env_id: str = "FrozenLake-v1", *, desc=None, map_name: str | None = Non
   if env_id not in ENV_IDS:
     raise ValueError(f"env_id must be one of {sorted(ENV_IDS)}, got {env_id!r}")
   defaults = ENV_IDS[env_id]
+  if map_name is not None and not isinstance(map_name, str):
+    raise ValueError(f"map_name must be a string such as '4x4' or '8x8', got {map_name!r}")
   if desc is None:
     desc = maps.named_map(defaults["map_name"] if map_name is None else map_name)
   tiles = maps.parse_desc(desc)
   if max_episode_steps is None:
     max_episode_steps = defaults["max_episode_steps"]
   if (not isinstance(max_episode_steps, (int, np.integer)) or isinstance(max_episode_steps, bool)
-      or max_episode_steps < 1):
-    raise ValueError(f"max_episode_steps must be an int >= 1, got {max_episode_steps!r}")
+      or not 1 <= max_episode_steps <= MAX_EPISODE_STEPS):
+    raise ValueError(
+        f"max_episode_steps must be an int in [1, {MAX_EPISODE_STEPS}], got {max_episode_steps!r}")
   if not isinstance(is_slippery, (bool, np.bool_)):
     raise ValueError(f"is_slippery must be a bool, got {is_slippery!r}")
   try:

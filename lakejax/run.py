@@ -129,6 +129,19 @@ def make_schedule(num_episodes: int, log_every: int = 100, eval_every: int | Non
   return Schedule(int(num_episodes), int(log_every), int(eval_every))
 
 
+def check_agent_env(agent, env) -> None:
+  """`ValueError` unless `agent` is an `Agent` and `env` an unbatched `FrozenLake`."""
+  if not isinstance(agent, Agent):
+    raise ValueError(
+        f"agent must be an Agent (e.g. lakejax.agents.q_learning()), got {type(agent).__name__}")
+  if not isinstance(env, env_lib.FrozenLake):
+    raise ValueError(f"env must be a FrozenLake (lakejax.make(...)), got {type(env).__name__}")
+  if env.tiles.ndim != 2:
+    raise ValueError(
+        f"env must be a single (unbatched) FrozenLake, got tiles of shape {env.tiles.shape}; "
+        "to run many maps, jax.vmap train over them")
+
+
 def as_raw_keys(keys) -> jax.Array:
   """`[seeds, 2] uint32` raw keys from raw or typed keys; `ValueError` for anything else."""
   keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
@@ -269,6 +282,7 @@ def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
     `[seeds, num_episodes // eval_every]`, `env_steps [seeds]`, final batched agent states.
     Pure and jittable: it can be `vmap`ped over hyperparameters or maps by the caller.
   """
+  check_agent_env(agent, env)
   schedule = make_schedule(num_episodes, log_every, eval_every)
   return _train(agent, env, as_raw_keys(keys), schedule)
 
@@ -281,6 +295,7 @@ class Timing(NamedTuple):
 def train_timed(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
                 log_every: int = 100, eval_every: int | None = None):
   """`train`, with compile time and run time measured apart. Returns `(TrainResult, Timing)`."""
+  check_agent_env(agent, env)
   schedule = make_schedule(num_episodes, log_every, eval_every)
   keys = as_raw_keys(keys)
   t0 = time.perf_counter()
@@ -301,13 +316,18 @@ def _tree_bytes(tree) -> int:
 
 def estimate_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int,
                     schedule: Schedule) -> dict[str, int]:
-  """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys."""
+  """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys, and the
+  exact greedy evaluation (`solve.evaluate_policy` builds the `[S, A, S']` model per seed, with
+  a `[S, A, 3, S']` one-hot on the way: 4 such tensors, which dominate on large maps)."""
   states = jax.eval_shape(lambda k: init_states(agent, env, k),
                           jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32))
   state_bytes = _tree_bytes(states)
   metrics_bytes = num_seeds * (3 * schedule.num_windows + schedule.num_checkpoints) * 4
-  total = metrics_bytes + 3 * state_bytes + num_seeds * 8
-  return {"metrics": metrics_bytes, "agent_states": state_bytes, "total": total}
+  itemsize = np.dtype(env.success_rate.dtype).itemsize
+  evaluation_bytes = num_seeds * 4 * env.num_states * env.num_actions * env.num_states * itemsize
+  total = metrics_bytes + 3 * state_bytes + evaluation_bytes + num_seeds * 8
+  return {"metrics": metrics_bytes, "agent_states": state_bytes,
+          "evaluation": evaluation_bytes, "total": total}
 
 
 def _fmt_bytes(n: float) -> str:
@@ -329,6 +349,8 @@ def available_memory_bytes() -> int:
 def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, schedule: Schedule,
                  max_memory_bytes: int | None = None) -> dict[str, int]:
   """Raises `ValueError` with the estimate and what would fit when a run would not fit."""
+  if max_memory_bytes is not None and (not _is_int(max_memory_bytes) or max_memory_bytes < 1):
+    raise ValueError(f"max_memory_bytes must be an int >= 1 or None, got {max_memory_bytes!r}")
   limit = int(0.8 * available_memory_bytes()) if max_memory_bytes is None else int(max_memory_bytes)
   need = estimate_memory(agent, env, num_seeds, schedule)
   if need["total"] > limit:
@@ -339,7 +361,8 @@ def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, schedule
     max_episodes = int(spare // per_episode) if spare > 0 else 0
     raise ValueError(
         f"run needs about {_fmt_bytes(need['total'])} (metrics {_fmt_bytes(need['metrics'])}, "
-        f"agent states {_fmt_bytes(need['agent_states'])} x3) but the limit is "
+        f"agent states {_fmt_bytes(need['agent_states'])} x3, greedy evaluation "
+        f"{_fmt_bytes(need['evaluation'])}) but the limit is "
         f"{_fmt_bytes(limit)}; at most {max_seeds} seeds at {schedule.num_episodes} episodes, "
         f"or about {max_episodes} episodes at {num_seeds} seeds, would fit (or raise log_every)")
   return need
@@ -360,6 +383,17 @@ def _fingerprint(arrays) -> str:
     digest.update(str((a.shape, a.dtype.str)).encode())
     digest.update(np.ascontiguousarray(a).tobytes())
   return digest.hexdigest()[:16]
+
+
+def _program_fingerprint(agent: Agent, env: env_lib.FrozenLake) -> str:
+  """Hash of the jaxprs of one `update` and of `greedy_policy`. It tells apart agents whose
+  states look alike but whose programs differ: static flags, closed-over schedules (e.g.
+  Q-learning's default epsilon decay, laid over its `num_episodes`), or another lakejax version."""
+  key = jax.ShapeDtypeStruct((2,), jnp.uint32)
+  state = jax.eval_shape(lambda k: init_seed(agent, env, k), key)
+  text = str(jax.make_jaxpr(agent.update)(state, key))
+  text += str(jax.make_jaxpr(agent.greedy_policy)(state))
+  return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _seed_mesh(devices):
@@ -420,6 +454,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     resume, counts only this process's chunks. With `sweep`, every array has a leading `[P]`
     axis before the seeds.
   """
+  check_agent_env(agent, env)
   schedule = make_schedule(num_episodes, log_every, eval_every)
   keys = as_raw_keys(keys)
   seed_keys = keys
@@ -454,6 +489,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       "agent": agent.name, "env": env_config(env), "schedule": schedule._asdict(),
       "num_seeds": num_seeds, "keys": _fingerprint(keys),
       "initial_state": _fingerprint(jax.tree.map(lambda x: x[:1], states)),
+      "program": _program_fingerprint(agent, env),
       "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
       "config": config or {},
   }
@@ -470,14 +506,18 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   if resume and os.path.exists(checkpoint_path):
     arrays, meta = checkpoint.load_arrays(checkpoint_path)
     if meta.get("identity") != json.loads(json.dumps(identity)):
-      theirs = meta.get("identity", {})
+      theirs = meta.get("identity") if isinstance(meta.get("identity"), dict) else {}
       differ = sorted(k for k in set(identity) | set(theirs) if theirs.get(k) != json.loads(
           json.dumps(identity)).get(k))
       raise ValueError(
           f"checkpoint {checkpoint_path} was written for another run (differs in {differ}); "
           "use another checkpoint path or drop --resume")
-    like = jax.eval_shape(lambda: states)
+    like = jax.eval_shape(lambda: jax.tree.map(lambda x: x[:num_seeds], states))
     restored = checkpoint.arrays_to_tree(arrays, "state", like)
+    # Padding runs repeat the last run (same key, same params), so their state is its state.
+    pad = padded.shape[0] - num_seeds
+    restored = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]),
+                            restored)
     states = jax.device_put(restored, sharding)
     for name in host:
       host[name] = arrays[f"metrics/{name}"]
@@ -506,7 +546,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
         host[name][:, w0:w0 + windows_per_chunk] = getattr(metrics, name)[:num_seeds]
       host["greedy_success"][:, c0:c0 + chunk_checkpoints] = metrics.greedy_success[:num_seeds]
       if checkpoint_path is not None:
-        arrays = checkpoint.tree_to_arrays(jax.device_get(states), "state")
+        arrays = checkpoint.tree_to_arrays(
+            jax.tree.map(lambda x: x[:num_seeds], jax.device_get(states)), "state")
         arrays.update({f"metrics/{k}": v for k, v in host.items()})
         checkpoint.save_arrays(checkpoint_path, arrays, {
             "identity": identity, "chunks_done": chunk + 1, "num_chunks": num_chunks,

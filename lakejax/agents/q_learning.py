@@ -67,10 +67,14 @@ def default_epsilon_schedule(num_episodes: int) -> optax.Schedule:
 def _check_unit_interval(name, value, low_open=False):
   if isinstance(value, jax.core.Tracer):
     return
+  interval = "(0, 1]" if low_open else "[0, 1]"
+  # Real numbers only: no strings, bools, complex numbers or other objects.
+  kind = np.asarray(value).dtype.kind if not isinstance(value, (str, bytes)) else "U"
+  if kind not in "iuf":
+    raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
   v = np.asarray(value, np.float64)
   ok = v.ndim == 0 and np.isfinite(v) and (0.0 < v <= 1.0 if low_open else 0.0 <= v <= 1.0)
   if not ok:
-    interval = "(0, 1]" if low_open else "[0, 1]"
     raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
 
 
@@ -90,6 +94,9 @@ def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
   """
   _check_unit_interval("alpha", alpha, low_open=True)
   _check_unit_interval("gamma", gamma)
+  if (not isinstance(num_episodes, (int, np.integer)) or isinstance(num_episodes, bool)
+      or num_episodes < 1):
+    raise ValueError(f"num_episodes must be an int >= 1, got {num_episodes!r}")
   if epsilon is None:
     schedule = default_epsilon_schedule(num_episodes)
   elif callable(epsilon):

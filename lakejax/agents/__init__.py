@@ -2,6 +2,8 @@
 
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
+from lakejax.agents.optimized_mcts import OptimizedMCTSState
+from lakejax.agents.optimized_mcts import optimized_mcts
 from lakejax.agents.q_learning import QLearningState
 from lakejax.agents.q_learning import default_epsilon_schedule
 from lakejax.agents.q_learning import q_learning
@@ -9,7 +11,9 @@ from lakejax.agents.q_learning import q_learning
 __all__ = (
     "Agent",
     "EpisodeStats",
+    "OptimizedMCTSState",
     "QLearningState",
     "default_epsilon_schedule",
+    "optimized_mcts",
     "q_learning",
 )

@@ -1,0 +1,181 @@
+"""The paper's "Optimized MCTS": UCT over persistent `Q`/`N` tables, one backup per episode.
+
+What lakejax implements (the paper's pseudocode, "for each episode: select actions by UCT along
+the real trajectory, then backpropagate the reward along the path"):
+
+* Tables `Q(s, a)` (cumulative return) and `N(s, a)` (visit count) start at zero and persist
+  across episodes. There is no search tree and no model: every step is a real env step.
+* Selection, in the current state `s`: if some action has `N(s, a) = 0`, a uniformly random one
+  of those untried actions; otherwise
+  `argmax_a Q(s, a) / N(s, a) + c * sqrt(ln N(s) / N(s, a))` with `N(s) = sum_a N(s, a)` (the
+  paper says only "the total visit count for state s"; lakejax defines it as this sum), ties
+  broken uniformly at random. `c = 0` is pure greedy in `Q / N`.
+* Backup: the tables change only when an episode ends (terminated *or* truncated by the time
+  limit). Then every `(s, a)` on the episode's path gets `N += 1` and `Q += G`, where `G` is the
+  episode's undiscounted return. Within an episode selection therefore reads the tables as they
+  were when it started (a state revisited before any of its actions was ever tried is still
+  "untried" on the second visit).
+* Repeats: a pair visited `k` times in one episode gets `N += k`, `Q += k * G` (every-visit, the
+  paper's loop `for (s, a) in path: N += 1; Q += G` taken literally). `first_visit=True` counts
+  each pair at most once per episode instead; this is an interpretation, as the paper does not
+  say whether its path can repeat.
+* Implementation: instead of a path list (O(T) work per step under `vmap`), an episode count
+  table `C[s, a]` gets `+1` per step; at the episode end `N += C`, `Q += G * C`, `C = 0`, which is
+  exactly the loop over the path, repeats included. Per step that is one scatter and one fused
+  elementwise pass over the `[S, A]` tables. `N` and `C` are int32; `Q` is float32, exact for
+  integer returns up to 2**24 per pair (100,000 episodes of at most 100 steps give at most 1e7).
+* Greedy policy: `argmax_a Q(s, a) / N(s, a)` over tried actions (untried ones count as -inf),
+  ties to the lowest index, action 0 where no action was tried (e.g. holes and the goal).
+
+No NaN or inf is produced: `N = 0` is masked before any division, and `ln N(s) >= ln 4 > 0`
+whenever the formula is used (every action tried at least once).
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lakejax import env as env_lib
+from lakejax.agents import base
+
+
+@chex.dataclass(frozen=True)
+class OptimizedMCTSParams:
+  """Sweepable hyperparameters (pytree leaves).
+
+  Attributes:
+    c: `[] float32`, the UCT exploration constant, >= 0.
+  """
+
+  c: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class OptimizedMCTSState:
+  """Attributes:
+    q: `[S, A] float32`, cumulative episode return of each pair over completed episodes.
+    n: `[S, A] int32`, visit count of each pair over completed episodes.
+    episode_counts: `[S, A] int32`, visits of each pair in the episode in progress (the path).
+    env_state: the real environment's state.
+    stats: episode bookkeeping.
+    params: hyperparameters.
+    env: the environment (carried so that vmap over maps is a vmap over states).
+  """
+
+  q: jax.Array
+  n: jax.Array
+  episode_counts: jax.Array
+  env_state: env_lib.EnvState
+  stats: base.EpisodeStats
+  params: OptimizedMCTSParams
+  env: env_lib.FrozenLake
+
+
+def _check_c(c):
+  if isinstance(c, jax.core.Tracer):
+    return
+  message = f"c must be a finite real number >= 0, got {c!r}"
+  # Real numbers only: no strings, bools, complex numbers or other objects.
+  kind = np.asarray(c).dtype.kind if not isinstance(c, (str, bytes)) else "U"
+  if kind not in "iuf":
+    raise ValueError(message)
+  v = np.asarray(c, np.float64)
+  if not (v.ndim == 0 and np.isfinite(v) and v >= 0.0):
+    raise ValueError(message)
+
+
+def uct_scores(q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
+  """UCT values of one state's actions, finite everywhere.
+
+  Args:
+    q_s: `[A] float32`, cumulative returns `Q(s, .)` (unbatched).
+    n_s: `[A] int`, visit counts `N(s, .)`.
+    c: `[]`, exploration constant.
+
+  Returns:
+    `[A] float32`: `Q / N + c * sqrt(ln N(s) / N)` with `N(s) = sum(n_s)`, and 0 where `N = 0`
+    (those entries are never compared with the others; see `select_action`).
+  """
+  n = n_s.astype(jnp.float32)
+  tried = n_s > 0
+  safe_n = jnp.where(tried, n, 1.0)
+  log_total = jnp.log(jnp.maximum(n.sum(), 1.0))
+  scores = q_s / safe_n + c * jnp.sqrt(log_total / safe_n)
+  return jnp.where(tried, scores, 0.0)
+
+
+def select_action(bits: jax.Array, q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
+  """UCT selection in one state: uniform among untried actions if any, else UCT argmax.
+
+  Args:
+    bits: `[] uint32`, one random word (picks among untried actions or among tied maxima).
+    q_s: `[A] float32`, `Q(s, .)` (unbatched).
+    n_s: `[A] int`, `N(s, .)`.
+    c: `[]`, exploration constant.
+
+  Returns:
+    `[] int32` action.
+  """
+  untried = n_s == 0
+  any_untried = untried.any()
+  # Untried actions all score 0 and only they are eligible: a uniform draw among them.
+  mask = jnp.where(any_untried, untried, True)
+  return base.argmax_random_tie(bits, uct_scores(q_s, n_s, c), mask)
+
+
+def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
+  """The paper's Optimized MCTS (see the module docstring for exactly what runs).
+
+  Args:
+    c: UCT exploration constant, finite and >= 0 (0 is pure greedy); may be traced (vmap over
+      it is one compile).
+    first_visit: static; False (default) backs up a pair once per visit (`N += k` for `k`
+      visits in the episode), True once per episode.
+
+  Returns:
+    An `Agent`; its state is an `OptimizedMCTSState`.
+  """
+  _check_c(c)
+  if not isinstance(first_visit, (bool, np.bool_)):
+    raise ValueError(f"first_visit must be a bool, got {first_visit!r}")
+
+  def init(key: jax.Array, env: env_lib.FrozenLake) -> OptimizedMCTSState:
+    _, env_state = env_lib.reset(key, env)
+    shape = (env.num_states, env.num_actions)
+    return OptimizedMCTSState(
+        q=jnp.zeros(shape, jnp.float32),
+        n=jnp.zeros(shape, jnp.int32),
+        episode_counts=jnp.zeros(shape, jnp.int32),
+        env_state=env_state,
+        stats=base.init_stats(),
+        params=OptimizedMCTSParams(c=jnp.asarray(c, jnp.float32)),
+        env=env,
+    )
+
+  def update(state: OptimizedMCTSState, key: jax.Array) -> OptimizedMCTSState:
+    bits = jax.random.bits(key, (3,), jnp.uint32)  # tie-break, slip, reset
+    s = state.env_state.pos
+    action = select_action(bits[0], state.q[s], state.n[s], state.params.c)
+    step = base.real_step(state.env, state.env_state, state.stats, action, bits[1:])
+
+    if first_visit:
+      counts = state.episode_counts.at[s, action].set(1)
+    else:
+      counts = state.episode_counts.at[s, action].add(1)
+    done = step.stats.done
+    episode_return = state.stats.episode_return + step.reward
+    # Episode end: N += C, Q += G * C, C = 0 (one fused elementwise pass; nothing otherwise).
+    n = state.n + jnp.where(done, counts, 0)
+    q = state.q + jnp.where(done, episode_return, 0.0) * counts.astype(jnp.float32)
+    counts = jnp.where(done, 0, counts)
+    return state.replace(q=q, n=n, episode_counts=counts, env_state=step.next_env_state,
+                         stats=step.stats)
+
+  def greedy_policy(state: OptimizedMCTSState) -> jax.Array:
+    mean = state.q / jnp.maximum(state.n, 1).astype(jnp.float32)
+    return jnp.argmax(jnp.where(state.n > 0, mean, -jnp.inf), axis=-1).astype(jnp.int32)
+
+  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="optimized_mcts")

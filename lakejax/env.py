@@ -134,7 +134,7 @@ def make(env_id: str = "FrozenLake-v1", *, desc=None, map_name: str | None = Non
   Returns:
     A `FrozenLake`. Raises `ValueError` naming the field for any invalid argument.
   """
-  if env_id not in ENV_IDS:
+  if not isinstance(env_id, str) or env_id not in ENV_IDS:
     raise ValueError(f"env_id must be one of {sorted(ENV_IDS)}, got {env_id!r}")
   defaults = ENV_IDS[env_id]
   if map_name is not None and not isinstance(map_name, str):

@@ -144,7 +144,19 @@ def check_agent_env(agent, env) -> None:
 
 def as_raw_keys(keys) -> jax.Array:
   """`[seeds, 2] uint32` raw keys from raw or typed keys; `ValueError` for anything else."""
-  keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
+  if not isinstance(keys, jax.Array):
+    try:
+      host_keys = np.asarray(keys)
+    except (TypeError, ValueError):
+      host_keys = None
+    # Checked on the host: jnp would silently narrow uint64 (x64 off) to uint32.
+    if host_keys is None or host_keys.dtype != np.uint32 or host_keys.shape[1:] != (2,):
+      raise ValueError(
+          "keys must be a batch of PRNG keys: shape [seeds, 2] uint32 (jax.random.split(key, n)) "
+          f"or typed keys [seeds]; got {type(keys).__name__} {keys!r:.80}")
+    if host_keys.shape[0] < 1:
+      raise ValueError("keys must hold at least one seed, got 0")
+    keys = jax.device_put(host_keys)  # (jnp.asarray would compile a copy)
   if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
     keys = jax.random.key_data(keys)
   if keys.dtype != jnp.uint32 or keys.ndim != 2 or keys.shape[1] != 2:
@@ -358,13 +370,16 @@ def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, schedule
     max_seeds = int(limit // per_seed)
     per_episode = need["metrics"] / max(1, schedule.num_episodes)
     spare = limit - (need["total"] - need["metrics"])
+    # At the same eval_every, metrics are linear in episodes: this many fit exactly.
     max_episodes = int(spare // per_episode) if spare > 0 else 0
+    max_episodes -= max_episodes % schedule.eval_every
     raise ValueError(
         f"run needs about {_fmt_bytes(need['total'])} (metrics {_fmt_bytes(need['metrics'])}, "
         f"agent states {_fmt_bytes(need['agent_states'])} x3, greedy evaluation "
         f"{_fmt_bytes(need['evaluation'])}) but the limit is "
         f"{_fmt_bytes(limit)}; at most {max_seeds} seeds at {schedule.num_episodes} episodes, "
-        f"or about {max_episodes} episodes at {num_seeds} seeds, would fit (or raise log_every)")
+        f"or {max_episodes} episodes at {num_seeds} seeds (eval_every={schedule.eval_every}), "
+        "would fit (or raise log_every)")
   return need
 
 
@@ -475,6 +490,21 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   num_chunks = schedule.num_checkpoints // chunk_checkpoints
   if resume and checkpoint_path is None:
     raise ValueError("resume=True needs a checkpoint_path")
+  # Checked now, not when the first chunk's checkpoint is written.
+  if checkpoint_path is not None and (not isinstance(checkpoint_path, (str, os.PathLike))
+                                      or not os.fspath(checkpoint_path)):
+    raise ValueError(f"checkpoint_path must be a file path or None, got {checkpoint_path!r}")
+  if config is not None:
+    try:
+      ok = isinstance(config, dict) and json.loads(json.dumps(config)) == config
+    except (TypeError, ValueError):
+      ok = False
+    if not ok:
+      raise ValueError(f"config must be a dict of JSON values (str keys), got {config!r:.200}")
+  if devices is not None:
+    if (not isinstance(devices, (list, tuple)) or not devices
+        or not all(isinstance(d, jax.Device) for d in devices)):
+      raise ValueError(f"devices must be a non-empty list of jax devices or None, got {devices!r}")
   check_memory(agent, env, num_seeds, schedule, max_memory_bytes)
 
   mesh = _seed_mesh(devices)
@@ -567,6 +597,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
 
 def _check_sweep(agent: Agent, env: env_lib.FrozenLake, sweep):
   """Validates `sweep` against the agent's params. Returns `(dict of float32 [P], P)`."""
+  if sweep is not None and not isinstance(sweep, dict):
+    raise ValueError(f"sweep must be a dict {{param_name: [values]}} or None, got {sweep!r}")
   if not sweep:
     return {}, 1
   params = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), env)).params
@@ -576,7 +608,10 @@ def _check_sweep(agent: Agent, env: env_lib.FrozenLake, sweep):
   for name, values in sweep.items():
     if name not in names:
       raise ValueError(f"sweep parameter {name!r} is not a field of {agent.name}'s params {names}")
-    arr = np.asarray(values, np.float64)
+    try:
+      arr = np.asarray(values, np.float64)
+    except (TypeError, ValueError):
+      arr = np.zeros((0,))
     if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
       raise ValueError(f"sweep[{name!r}] must be a non-empty 1-D list of finite numbers, got {values!r}")
     lengths.add(arr.size)

@@ -17,9 +17,9 @@ Conventions (gymnax-style, checked against gymnasium in `tests/test_env.py`):
   cannot raise, so it leaves the state unchanged and returns reward NaN, which every metric
   downstream propagates visibly instead of hiding.
 
-Randomness: `step`, `reset` and `step_auto_reset` draw the random bits they need with a single
-`jax.random.bits` call on the key they are given. The `*_from_bits` variants take those bits
-directly, which lets a training loop draw the bits of many steps with one counter-based call.
+Randomness: `step`, `reset` and `step_auto_reset` draw the random words they need from the key
+they are given with `random_words` (Threefry in counter mode, one block per two words). The
+`*_from_bits` variants take those bits directly, which lets a training loop draw the bits of many steps with one counter-based call.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lakejax import maps
+from lakejax.rng import random_words
 
 LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3
 NUM_ACTIONS = 4
@@ -277,7 +278,7 @@ def reset(key: jax.Array, env: FrozenLake):
 
   Unbatched; vmap over `key` (and `env`) for many episodes.
   """
-  return reset_from_bits(jax.random.bits(key, (), jnp.uint32), env)
+  return reset_from_bits(random_words(key, 1)[0], env)
 
 
 def _check_eager_action(action):
@@ -290,7 +291,7 @@ def step(key: jax.Array, state: EnvState, action, env: FrozenLake):
   """One environment step, gymnasium's `FrozenLake-v1` under its `TimeLimit`.
 
   Args:
-    key: a `jax.random` key (one `jax.random.bits` draw is made from it).
+    key: a `jax.random` key (one random word is drawn from it with `random_words`).
     state: the current `EnvState`.
     action: `[] int32` in 0..3 (left, down, right, up).
     env: a `FrozenLake`.
@@ -300,7 +301,7 @@ def step(key: jax.Array, state: EnvState, action, env: FrozenLake):
     `terminated, truncated: [] bool`. No auto-reset: see `step_auto_reset`.
   """
   _check_eager_action(action)
-  return step_from_bits(jax.random.bits(key, (), jnp.uint32), state, action, env)
+  return step_from_bits(random_words(key, 1)[0], state, action, env)
 
 
 def step_auto_reset_from_bits(bits: jax.Array, state: EnvState, action, env: FrozenLake):
@@ -320,7 +321,7 @@ def step_auto_reset(key: jax.Array, state: EnvState, action, env: FrozenLake):
   `reward`, `terminated` and `truncated` describe the step that was taken.
   """
   _check_eager_action(action)
-  return step_auto_reset_from_bits(jax.random.bits(key, (2,), jnp.uint32), state, action, env)
+  return step_auto_reset_from_bits(random_words(key, 2), state, action, env)
 
 
 # ----------------------------------------------------------------------------------------------

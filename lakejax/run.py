@@ -1,13 +1,14 @@
 """The multi-seed runner: every seed for exactly `num_episodes` episodes inside one `jit`.
 
-Layout of a run (per seed; seeds are a `vmap`):
+Layout of a run (a batch of seeds, each step a `vmap` of `agent.update` over seeds):
 
-  checkpoints  (lax.scan)        -> exact greedy success after each
-    windows    (lax.scan)        -> window means of success / return / length
-      steps    (lax.while_loop)  -> `agent.update` until `log_every` more episodes ended
+  checkpoints  (lax.scan)        -> exact greedy success of every seed after each
+    steps      (lax.while_loop)  -> until every seed has `eval_every` more episodes; each ended
+                                    episode is added to its window's sums (`log_every` episodes
+                                    per window, by the seed's own episode count)
 
-Windows end on episode boundaries, so a window holds exactly `log_every` episodes and memory
-grows only with `num_episodes / log_every`, never with steps.
+A window holds exactly `log_every` episodes of its seed and memory grows only with
+`num_episodes / log_every`, never with steps.
 
 Randomness is counter based: seed `i` with key `k_i` initialises from `fold_in(k_i, 0)` and its
 `t`-th real step uses `fold_in(fold_in(k_i, 1), t)`, where `t` counts that seed's own steps. So a
@@ -31,6 +32,7 @@ import tqdm
 
 from lakejax import checkpoint
 from lakejax import env as env_lib
+from lakejax import rng
 from lakejax import solve
 from lakejax.agents.base import Agent
 
@@ -174,67 +176,13 @@ def as_raw_keys(keys) -> jax.Array:
 
 def init_seed(agent: Agent, env: env_lib.FrozenLake, seed_key: jax.Array):
   """Initial agent state of one seed from its key `[2] uint32`."""
-  return agent.init(jax.random.fold_in(seed_key, 0), env)
-
-
-def _run_window(agent: Agent, seed_key: jax.Array, state, log_every: int):
-  """Steps one seed until `log_every` more episodes have ended. Returns (state, window sums)."""
-  step_key = jax.random.fold_in(seed_key, 1)
-  target = state.stats.episodes + log_every
-  zero = jnp.zeros((), jnp.float32)
-
-  def cond(carry):
-    state, _ = carry
-    return state.stats.episodes < target
-
-  def body(carry):
-    state, (succ, ret, length) = carry
-    state = agent.update(state, jax.random.fold_in(step_key, state.stats.steps))
-    done = state.stats.done
-    succ = succ + jnp.where(done, state.stats.last_success.astype(jnp.float32), 0.0)
-    ret = ret + jnp.where(done, state.stats.last_return, 0.0)
-    length = length + jnp.where(done, state.stats.last_length.astype(jnp.float32), 0.0)
-    return state, (succ, ret, length)
-
-  state, sums = jax.lax.while_loop(cond, body, (state, (zero, zero, zero)))
-  return state, tuple(s / log_every for s in sums)
+  return agent.init(rng.fold_in(seed_key, 0), env)
 
 
 def greedy_success(agent: Agent, state) -> jax.Array:
   """Exact success probability of one seed's greedy policy (`[]`)."""
   env = state.env if state.env is not None else agent.evaluate_env
   return solve.evaluate_policy(env, agent.greedy_policy(state)).success
-
-
-def run_seed(agent: Agent, seed_key: jax.Array, state, schedule: Schedule, num_checkpoints: int,
-             env: env_lib.FrozenLake | None = None):
-  """Advances one seed by `num_checkpoints` checkpoints. Returns (state, Metrics unbatched).
-
-  With `env` given (unbatched, shared by the seeds), the loops carry the state without its env
-  and read `env` from outside: the map is then loop invariant and XLA hoists everything derived
-  from it (start and terminal masks, tile lookups) out of the step loop.
-  """
-  if env is not None:
-    own_env = state.env
-    inner = _shared_env_agent(agent, env)
-    state, metrics = run_seed(inner, seed_key, state.replace(env=None), schedule,
-                              num_checkpoints)
-    return state.replace(env=own_env), metrics
-
-  def window(state, _):
-    state, means = _run_window(agent, seed_key, state, schedule.log_every)
-    return state, means
-
-  def checkpoint(state, _):
-    state, (succ, ret, length) = jax.lax.scan(window, state, None,
-                                              length=schedule.windows_per_checkpoint)
-    return state, (succ, ret, length, greedy_success(agent, state))
-
-  state, (succ, ret, length, greedy) = jax.lax.scan(checkpoint, state, None,
-                                                    length=num_checkpoints)
-  metrics = Metrics(success=succ.reshape(-1), episode_return=ret.reshape(-1),
-                    episode_length=length.reshape(-1), greedy_success=greedy)
-  return state, metrics
 
 
 def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
@@ -247,8 +195,65 @@ def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
       evaluate_env=env)
 
 
-# ------------------------------------------------------------------------------------------------
-# Batched entry points.
+def _select(mask: jax.Array, new, old):
+  """Leaf-wise `where(mask, new, old)` with `mask: [B]` over the leading batch axis."""
+  def pick(n, o):
+    return jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o)
+  return jax.tree.map(pick, new, old)
+
+
+def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedule):
+  """Steps a batch of seeds until each has `schedule.eval_every` more episodes.
+
+  Batched by hand rather than by `vmap` of a per-seed loop: a vmapped `while_loop` with a
+  per-seed predicate selects every carried array after every step, which forces a copy of each
+  seed's tables per step. Here phase A steps every seed unmasked while no seed can overshoot
+  (each still needs at least one episode, and one step ends at most one), and only phase B, the
+  short tail after the first seed is done, masks finished seeds. A seed's `t`-th step always uses
+  `fold_in(step_key, t)`, so its results do not depend on the batch.
+
+  Returns `(states, sums [B, windows_per_checkpoint, 3])`: per window the sums of success,
+  return and length over its `log_every` episodes.
+  """
+  num_windows = schedule.windows_per_checkpoint
+  batch = step_keys.shape[0]
+  first_episode = states.stats.episodes
+  target = first_episode + schedule.eval_every
+  update = jax.vmap(agent.update)
+  rows = jnp.arange(batch)
+
+  def step(states, sums, active):
+    keys = jax.vmap(rng.fold_in)(step_keys, states.stats.steps)
+    new = update(states, keys)
+    stats = new.stats
+    ended = stats.done & active
+    window = jnp.clip((stats.episodes - 1 - first_episode) // schedule.log_every, 0,
+                      num_windows - 1)
+    values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
+                        stats.last_length.astype(jnp.float32)], axis=-1)
+    sums = sums.at[rows, window].add(jnp.where(ended[:, None], values, 0.0))
+    return new, sums
+
+  def unmasked_cond(carry):
+    states, _ = carry
+    return jnp.min(target - states.stats.episodes) >= 1
+
+  def unmasked_body(carry):
+    return step(*carry, jnp.ones((batch,), bool))
+
+  def masked_cond(carry):
+    states, _ = carry
+    return jnp.any(states.stats.episodes < target)
+
+  def masked_body(carry):
+    states, sums = carry
+    active = states.stats.episodes < target
+    new, sums = step(states, sums, active)
+    return _select(active, new, states), sums
+
+  sums = jnp.zeros((batch, num_windows, 3), jnp.float32)
+  carry = jax.lax.while_loop(unmasked_cond, unmasked_body, (states, sums))
+  return jax.lax.while_loop(masked_cond, masked_body, carry)
 
 
 def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
@@ -260,10 +265,32 @@ def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_check
             env: env_lib.FrozenLake | None = None):
   """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`.
 
-  `env`: the env shared by every seed (faster); None to use each state's own `env`.
+  Args:
+    agent: the agent.
+    keys: `[seeds, 2] uint32` seed keys (as given to `init_states`).
+    states: batched agent states.
+    schedule: the run layout.
+    num_checkpoints: checkpoints to run now (static).
+    env: the env shared by every seed; the loops then carry the states without their env, so
+      XLA hoists everything derived from the map out of the step loop. None: each state's own.
   """
-  return jax.vmap(run_seed, in_axes=(None, 0, 0, None, None, None))(
-      agent, keys, states, schedule, num_checkpoints, env)
+  own_env = states.env
+  if env is not None:
+    agent = _shared_env_agent(agent, env)
+    states = states.replace(env=None)
+  step_keys = jax.vmap(rng.fold_in, in_axes=(0, None))(keys, 1)
+
+  def checkpoint(states, _):
+    states, sums = _run_checkpoint(agent, step_keys, states, schedule)
+    greedy = jax.vmap(functools.partial(greedy_success, agent))(states)
+    return states, (sums / schedule.log_every, greedy)
+
+  states, (means, greedy) = jax.lax.scan(checkpoint, states, None, length=num_checkpoints)
+  # [checkpoints, B, windows, 3] -> [B, checkpoints * windows] per metric.
+  means = jnp.moveaxis(means, 1, 0).reshape(means.shape[1], -1, 3)
+  metrics = Metrics(success=means[..., 0], episode_return=means[..., 1],
+                    episode_length=means[..., 2], greedy_success=greedy.T)
+  return states.replace(env=own_env), metrics
 
 
 @functools.partial(jax.jit, static_argnames=("agent", "schedule"))

@@ -156,7 +156,7 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
     )
 
   def update(state: OptimizedMCTSState, key: jax.Array) -> OptimizedMCTSState:
-    bits = jax.random.bits(key, (3,), jnp.uint32)  # tie-break, slip, reset
+    bits = env_lib.random_words(key, 3)  # tie-break, slip, reset
     s = state.env_state.pos
     action = select_action(bits[0], state.q[s], state.n[s], state.params.c)
     step = base.real_step(state.env, state.env_state, state.stats, action, bits[1:])

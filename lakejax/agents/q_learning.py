@@ -119,7 +119,7 @@ def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
     )
 
   def update(state: QLearningState, key: jax.Array) -> QLearningState:
-    bits = jax.random.bits(key, (4,), jnp.uint32)
+    bits = env_lib.random_words(key, 4)
     s = state.env_state.pos
     if schedule is None:
       eps = state.params.epsilon

@@ -221,8 +221,9 @@ NUM_CHUNKS = KILL_RUN["episodes"] // KILL_RUN["chunk_episodes"]
 class KillAndResumeTest(absltest.TestCase):
 
   def _run_until_killed(self, proc, path, rng, min_new_chunks, max_delay_s, loads):
-    """Polls (and loads) the checkpoint; SIGKILLs `proc` at a random time once it has written
-    `min_new_chunks` more chunks. Returns chunks_done at the kill (None if it finished first)."""
+    """Polls (and loads) the checkpoint; SIGKILLs `proc` up to `max_delay_s` (uniform) after it
+    has written `min_new_chunks` more chunks. Returns chunks_done at the kill (None if it
+    finished first)."""
     start_chunks = self._chunks_done(path, loads)
     kill_at = None
     while proc.poll() is None:
@@ -234,7 +235,7 @@ class KillAndResumeTest(absltest.TestCase):
         proc.communicate()
         self.assertEqual(proc.returncode, -signal.SIGKILL)
         return self._chunks_done(path, loads)
-      time.sleep(0.01)
+      time.sleep(0.005)
     self.assertIn("done", _run_worker.finish(proc))
     self._chunks_done(path, loads)
     return None
@@ -257,15 +258,19 @@ class KillAndResumeTest(absltest.TestCase):
       # 1: two devices (8 seeds split 4 + 4), killed soon after its first checkpoint.
       proc = _run_worker.start(out, num_devices=2, devices=2, checkpoint=path, resume=True,
                                **KILL_RUN)
-      first = self._run_until_killed(proc, path, rng, min_new_chunks=1, max_delay_s=0.5,
-                                     loads=loads)
+      # The kill points are random chunk counts (plus up to 20 ms, to land anywhere inside a
+      # chunk or a write), so they stay inside the run however fast it steps.
+      first = self._run_until_killed(proc, path, rng, min_new_chunks=rng.randint(1, 12),
+                                     max_delay_s=0.02, loads=loads)
       self.assertIsNotNone(first, "the first worker finished before it could be killed")
       self.assertLess(first, NUM_CHUNKS)
       # 2: resumed on one device, killed at a random point after it made progress.
       proc = _run_worker.start(out, num_devices=1, devices=1, checkpoint=path, resume=True,
                                **KILL_RUN)
-      second = self._run_until_killed(proc, path, rng, min_new_chunks=1, max_delay_s=0.3,
-                                      loads=loads)
+      second = self._run_until_killed(proc, path, rng, min_new_chunks=rng.randint(1, 12),
+                                      max_delay_s=0.02, loads=loads)
+      self.assertIsNotNone(second, "the second worker finished before it could be killed")
+      self.assertLess(second, NUM_CHUNKS)
       self.assertFalse(os.path.exists(out))  # no result file from a killed run
       # 3: resumed on two devices, to the end (still loading the checkpoint as it goes).
       proc = _run_worker.start(out, num_devices=2, devices=2, checkpoint=path, resume=True,

@@ -261,8 +261,15 @@ def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
   return jax.vmap(init_seed, in_axes=(None, None, 0))(agent, env, keys)
 
 
+# Seeds stepped together in one batch. Measured on a 2-core CPU: the time per seed-step of the
+# tabular agents is lowest around 128-256 seeds per batch and 2-3x higher at 1024 (the working
+# set of every step's kernels falls out of cache), so larger seed counts run as a sequence of
+# groups of this size inside the same compiled program.
+GROUP_SIZE = 128
+
+
 def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_checkpoints: int,
-            env: env_lib.FrozenLake | None = None):
+            env: env_lib.FrozenLake | None = None, group_size: int = GROUP_SIZE):
   """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`.
 
   Args:
@@ -273,7 +280,29 @@ def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_check
     num_checkpoints: checkpoints to run now (static).
     env: the env shared by every seed; the loops then carry the states without their env, so
       XLA hoists everything derived from the map out of the step loop. None: each state's own.
+    group_size: seeds per batch (static); more seeds run as consecutive groups (`lax.map`).
+      Results do not depend on it.
   """
+  num_seeds = keys.shape[0]
+  if num_seeds > group_size:
+    num_groups = -(-num_seeds // group_size)
+    pad = num_groups * group_size - num_seeds
+
+    def grouped(x):
+      # Padding repeats the last seed; its copies are dropped below.
+      x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+      return x.reshape((num_groups, group_size) + x.shape[1:])
+
+    def one_group(args):
+      return _advance_group(agent, *args, schedule, num_checkpoints, env)
+
+    out = jax.lax.map(one_group, (grouped(keys), jax.tree.map(grouped, states)))
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:num_seeds], out)
+  return _advance_group(agent, keys, states, schedule, num_checkpoints, env)
+
+
+def _advance_group(agent: Agent, keys: jax.Array, states, schedule: Schedule,
+                   num_checkpoints: int, env: env_lib.FrozenLake | None):
   own_env = states.env
   if env is not None:
     agent = _shared_env_agent(agent, env)

@@ -1,0 +1,120 @@
+"""Training throughput of each agent against a plain Python + gymnasium loop of the same algorithm.
+
+    python benchmarks/train_throughput.py                  # 1000 seeds, one device
+    python benchmarks/train_throughput.py --devices 2      # the seed axis split over 2 CPU devices
+
+For each agent: env-steps/s and episodes/s of `lakejax.run_experiment` at `--seeds` seeds on 4x4
+(compile time excluded and printed apart), the same figures for the plain loop in
+`tests/reference_*.py` run for about `--baseline-seconds`, and the ratio. For MCTS with Policy
+the figure of merit is simulated (model) steps per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def parse_args(argv=None):
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--seeds", type=int, default=1000)
+  parser.add_argument("--episodes", type=int, default=5000, help="episodes per seed")
+  parser.add_argument("--policy-seeds", type=int, default=64)
+  parser.add_argument("--policy-episodes", type=int, default=20)
+  parser.add_argument("--simulations", type=int, default=100)
+  parser.add_argument("--devices", type=int, default=1, help="CPU devices to shard seeds over")
+  parser.add_argument("--baseline-seconds", type=float, default=3.0)
+  parser.add_argument("--agents", nargs="+",
+                      default=["q_learning", "optimized_mcts", "mcts_with_policy"])
+  args = parser.parse_args(argv)
+  for name in ("seeds", "episodes", "policy_seeds", "policy_episodes", "simulations", "devices"):
+    if getattr(args, name) < 1:
+      parser.error(f"--{name.replace('_', '-')} must be >= 1")
+  return args
+
+
+def main(argv=None):
+  args = parse_args(argv)
+  if args.devices > 1:
+    # Must be set before JAX initialises its CPU backend.
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                               f" --xla_force_host_platform_device_count={args.devices}")
+  import jax
+  import numpy as np
+
+  import lakejax
+  from lakejax import agents
+
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  sys.path.insert(0, os.path.join(root, "tests"))
+  import reference_loops
+  import reference_mcts_with_policy
+
+  env = lakejax.make("FrozenLake-v1")
+  print(f"devices: {jax.devices()}")
+  rows = []
+  for name in args.agents:
+    if name == "mcts_with_policy":
+      seeds, episodes = args.policy_seeds, args.policy_episodes
+      agent = agents.mcts_with_policy(num_simulations=args.simulations)
+      log_every = episodes
+    else:
+      seeds, episodes = args.seeds, args.episodes
+      agent = agents.q_learning(num_episodes=episodes) if name == "q_learning" else agents.optimized_mcts()
+      log_every = 100
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    result, timing = lakejax.run_experiment(agent, env, keys, episodes, log_every=log_every,
+                                            chunk_episodes=episodes, progress=False)
+    steps = float(np.asarray(result.env_steps, np.int64).sum())
+    jax_rate = steps / timing.run_s
+    model_rate = None
+    if name == "mcts_with_policy":
+      model_rate = float(np.asarray(result.agent_state.model_steps, np.float64).sum()) / timing.run_s
+
+    # The plain loop, one seed, doubled until it has run for the time budget.
+    if name == "q_learning":
+      plain = lambda n: reference_loops.q_learning_numpy(n, seed=0)
+    elif name == "optimized_mcts":
+      plain = lambda n: reference_loops.optimized_mcts_numpy(n, seed=0)
+    else:
+      plain = lambda n: reference_mcts_with_policy.run_reference(
+          n, seed=0, num_simulations=args.simulations)
+    n, elapsed, out = 1, 0.0, None
+    while elapsed < args.baseline_seconds:
+      t0 = time.perf_counter()
+      out = plain(n)
+      elapsed = time.perf_counter() - t0
+      n *= 2
+    n //= 2
+    if name == "mcts_with_policy":
+      plain_steps = float(out["length"].sum())
+      plain_model = float(out["model_steps"])
+    else:
+      plain_steps = float(np.asarray(out.length, np.float64).sum())
+      plain_model = None
+    plain_rate = plain_steps / elapsed
+    row = {"agent": name, "seeds": seeds, "episodes": episodes, "compile_s": timing.compile_s,
+           "run_s": timing.run_s, "env_steps_per_s": jax_rate,
+           "episodes_per_s": seeds * episodes / timing.run_s,
+           "plain_env_steps_per_s": plain_rate, "plain_episodes_per_s": n / elapsed,
+           "ratio": jax_rate / plain_rate}
+    if model_rate is not None:
+      row["model_steps_per_s"] = model_rate
+      row["plain_model_steps_per_s"] = plain_model / elapsed
+      row["ratio"] = model_rate / row["plain_model_steps_per_s"]
+    rows.append(row)
+    extra = ""
+    if model_rate is not None:
+      extra = (f", simulation steps/s {model_rate:.3g} vs plain {row['plain_model_steps_per_s']:.3g}")
+    print(f"{name:18s} {seeds} seeds x {episodes} episodes: {jax_rate:.3g} env-steps/s, "
+          f"{row['episodes_per_s']:.3g} episodes/s (compile {timing.compile_s:.1f} s, run "
+          f"{timing.run_s:.1f} s); plain loop {plain_rate:.3g} env-steps/s, "
+          f"{row['plain_episodes_per_s']:.3g} episodes/s{extra}; ratio {row['ratio']:.0f}x",
+          flush=True)
+  return rows
+
+
+if __name__ == "__main__":
+  main()

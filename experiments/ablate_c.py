@@ -170,11 +170,29 @@ def counting(agent):
 
 def run_sweep(agent, env, keys, grid, num_episodes: int, log_every: int, **kwargs):
   """ONE `run_experiment` call for every value of c: `(TrainResult [P, seeds, ...], Timing,
-  update_traces)`."""
+  update_traces)`.
+
+  With a `checkpoint_path`, `Timing.run_s` is the run time summed over every process that
+  worked on the run (read from the checkpoint), so a resumed or re-reported run keeps its
+  measured wall time; `compile_s` is this process's.
+  """
   agent, counter = counting(agent)
   result, timing = run.run_experiment(agent, env, keys, num_episodes, log_every=log_every,
                                       sweep={"c": [float(c) for c in grid]}, **kwargs)
+  path = kwargs.get("checkpoint_path")
+  if path is not None and os.path.exists(path):
+    timing = run.Timing(compile_s=timing.compile_s, run_s=checkpoint_run_seconds(path, timing.run_s))
   return result, timing, counter["update_traces"]
+
+
+def checkpoint_run_seconds(path: str, default: float) -> float:
+  """The total run time a `run_experiment` checkpoint records (its metadata only is read)."""
+  try:
+    with np.load(path, allow_pickle=False) as data:
+      meta = json.loads(str(data[checkpoint._META_KEY]))
+    return float(meta.get("run_s", default))
+  except (OSError, ValueError, KeyError):
+    return default
 
 
 # ------------------------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
+from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
+from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import OptimizedMCTSState
 from lakejax.agents.optimized_mcts import optimized_mcts
 from lakejax.agents.q_learning import QLearningState
@@ -11,9 +13,11 @@ from lakejax.agents.q_learning import q_learning
 __all__ = (
     "Agent",
     "EpisodeStats",
+    "MCTSWithPolicyState",
     "OptimizedMCTSState",
     "QLearningState",
     "default_epsilon_schedule",
+    "mcts_with_policy",
     "optimized_mcts",
     "q_learning",
 )

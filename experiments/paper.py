@@ -24,6 +24,7 @@ import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
 from lakejax import plots  # noqa: E402
 from lakejax import run  # noqa: E402
+from lakejax import solve  # noqa: E402
 from lakejax import stats  # noqa: E402
 
 ALGORITHMS = ("q_learning", "optimized_mcts", "mcts_with_policy")
@@ -104,9 +105,10 @@ def plain_loop(name: str, config: PaperConfig):
                                           map_name=config.map_name)
   if name == "optimized_mcts":
     return lambda n: ref.optimized_mcts_numpy(n, seed=0, c=config.c, map_name=config.map_name)
-  policy_ref = common.reference_mcts_with_policy()
-  return lambda n: policy_ref(n, seed=0, c=config.c, num_simulations=config.simulations,
-                              map_name=config.map_name)
+  policy_ref = common.reference_module("reference_mcts_with_policy")
+  return lambda n: policy_ref.run_reference(n, seed=0, c=config.c,
+                                            num_simulations=config.simulations,
+                                            env_kwargs={"map_name": config.map_name})
 
 
 def run_algorithm(name: str, config: PaperConfig, env, key):
@@ -272,12 +274,16 @@ def comparisons(summary_finals: dict[str, np.ndarray]) -> list[dict]:
   return out
 
 
-def main(argv=None) -> dict:
+def main(argv=None) -> tuple[dict, dict]:
+  """Runs the reproduction. Returns `(summary, {figure stem: Figure})`."""
   config = resolve(common.parse_config(PaperConfig, argv, __doc__))
   os.makedirs(config.out, exist_ok=True)
   env = lakejax.make("FrozenLake-v1", map_name=config.map_name, is_slippery=True)
-  optimum = float(lakejax.optimal_success(env).success)
-  stationary = float(lakejax.evaluate_policy(env, lakejax.value_iteration(env, 0.9999, 5000).policy).success)
+  with solve.enable_x64():  # the ceilings in float64, to 6 digits
+    env64 = lakejax.make("FrozenLake-v1", map_name=config.map_name, is_slippery=True)
+    optimum = float(lakejax.optimal_success(env64).success)
+    stationary_policy = lakejax.value_iteration(env64, 0.9999, 5000).policy
+    stationary = float(lakejax.evaluate_policy(env64, stationary_policy).success)
   key = jax.random.PRNGKey(config.seed)
   print(f"lakejax paper reproduction -> {config.out}: {config.seeds} seeds x {config.episodes:,} "
         f"episodes (Q-learning, Optimized MCTS), {config.policy_seeds} seeds x "
@@ -308,12 +314,12 @@ def main(argv=None) -> dict:
       "paper_seconds": common.PAPER_SECONDS,
   }
   common.save_curves(os.path.join(config.out, "curves.npz"), results)
-  make_figures(config, env, results, summary)
+  figures = make_figures(config, env, results, summary)
   common.write_json(os.path.join(config.out, "summary.json"), summary)
   from lakejax import checkpoint
   checkpoint.atomic_write_text(os.path.join(config.out, "REPORT.md"), build_report(summary))
   print(f"wrote {config.out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
-  return summary
+  return summary, figures
 
 
 def greedy_policies(name: str, config: PaperConfig, result) -> np.ndarray:
@@ -324,37 +330,38 @@ def greedy_policies(name: str, config: PaperConfig, result) -> np.ndarray:
                                                                 result.agent_state)))
 
 
-def make_figures(config: PaperConfig, env, results: dict, summary: dict) -> list[str]:
-  """The paper's three figures and four more; PNG and PDF each. Returns the stems written."""
+def make_figures(config: PaperConfig, env, results: dict, summary: dict) -> dict:
+  """The paper's three figures and four more; PNG and PDF each. Returns `{stem: Figure}`."""
   out = config.out
   optimum = summary["optimal_success"]
   label = lambda n: common.DISPLAY_NAMES[n]
   by = lambda field: {label(n): np.asarray(getattr(r, field)) for n, r in results.items()}
   episodes_per_window = config.log_every
-  stems = {name: os.path.join(out, name) for name in (
-      "fig1_average_reward", "fig2_steps_per_episode", "fig3_success_rate",
-      "fig4_greedy_success", "fig5_execution_time", "fig6_policy_maps",
-      "fig7_final_success_distribution")}
-  plots.reward_curves(by("episode_return"), episodes_per_window, stems["fig1_average_reward"],
-                      optimum=optimum, smooth_window=config.smooth_windows)
-  plots.steps_curves(by("episode_length"), episodes_per_window, stems["fig2_steps_per_episode"],
-                     smooth_window=config.smooth_windows)
-  plots.success_curves(by("success"), episodes_per_window, stems["fig3_success_rate"],
-                       optimum=optimum, smooth_window=config.smooth_windows)
+  figures = {}
+  stem = lambda name: os.path.join(out, name)
+  figures["fig1_average_reward"] = plots.reward_curves(
+      by("episode_return"), episodes_per_window, stem("fig1_average_reward"), optimum=optimum,
+      smooth_window=config.smooth_windows)
+  figures["fig2_steps_per_episode"] = plots.steps_curves(
+      by("episode_length"), episodes_per_window, stem("fig2_steps_per_episode"),
+      smooth_window=config.smooth_windows)
+  figures["fig3_success_rate"] = plots.success_curves(
+      by("success"), episodes_per_window, stem("fig3_success_rate"), optimum=optimum,
+      smooth_window=config.smooth_windows)
   checkpoints = {}
   for n, r in results.items():
     episodes = config.policy_episodes if n == "mcts_with_policy" else config.episodes
     num_checkpoints = np.asarray(r.greedy_success).shape[1]
     checkpoints[label(n)] = (episodes // num_checkpoints) * np.arange(1, num_checkpoints + 1)
-  plots.greedy_success_curves(by("greedy_success"), checkpoints, stems["fig4_greedy_success"],
-                              optimum=optimum)
+  figures["fig4_greedy_success"] = plots.greedy_success_curves(
+      by("greedy_success"), checkpoints, stem("fig4_greedy_success"), optimum=optimum)
   blocks = summary["algorithms"]
-  plots.execution_times(
-      {f"lakejax, all seeds": {label(n): b["wall_time_s"] for n, b in blocks.items()},
+  figures["fig5_execution_time"] = plots.execution_times(
+      {"lakejax, all seeds": {label(n): b["wall_time_s"] for n, b in blocks.items()},
        "lakejax, per seed": {label(n): b["time_per_seed_s"] for n, b in blocks.items()},
        "plain loop (extrapolated)": {label(n): b["plain_loop"]["extrapolated_seconds"]
                                      for n, b in blocks.items()}},
-      stems["fig5_execution_time"])
+      stem("fig5_execution_time"))
   policies, values, notes = {}, {}, {}
   for n, r in results.items():
     modal, agreement = stats.modal_policy(greedy_policies(n, config, r))
@@ -363,13 +370,14 @@ def make_figures(config: PaperConfig, env, results: dict, summary: dict) -> list
     values[label(n)] = np.asarray(evaluation.success_by_state)
     notes[label(n)] = (f"success {float(evaluation.success):.3f}, "
                        f"{100 * float(np.mean(agreement)):.0f}% agree")
-  plots.policy_maps(np.asarray(env.tiles), policies, values, stems["fig6_policy_maps"],
-                    value_label="exact success from state", annotations=notes,
-                    title="Most common greedy policy across seeds", vmin=0.0, vmax=1.0)
-  plots.final_success_distribution({label(n): stats.tail_mean(r.success, 0.1)
-                                    for n, r in results.items()},
-                                   stems["fig7_final_success_distribution"], optimum=optimum)
-  return list(stems.values())
+  figures["fig6_policy_maps"] = plots.policy_maps(
+      np.asarray(env.tiles), policies, values, stem("fig6_policy_maps"),
+      value_label="exact success from state", annotations=notes,
+      title="Most common greedy policy across seeds", vmin=0.0, vmax=1.0)
+  finals = {label(n): stats.tail_mean(r.success, 0.1) for n, r in results.items()}
+  figures["fig7_final_success_distribution"] = plots.final_success_distribution(
+      finals, stem("fig7_final_success_distribution"), optimum=optimum)
+  return figures
 
 
 if __name__ == "__main__":

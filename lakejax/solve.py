@@ -16,6 +16,17 @@ import jax.numpy as jnp
 from lakejax.env import FrozenLake, transitions
 
 
+def enable_x64():
+  """Context manager turning on float64 (`jax.enable_x64` in new JAX, experimental in old).
+
+  Make the env inside it (`lakejax.make` then stores float64 parameters) for 6-digit DP values.
+  """
+  if hasattr(jax, "enable_x64"):
+    return jax.enable_x64(True)
+  from jax.experimental import enable_x64 as legacy  # pylint: disable=g-import-not-at-top
+  return legacy()
+
+
 @chex.dataclass(frozen=True)
 class OptimalSolution:
   """Finite-horizon optimum.

@@ -14,16 +14,12 @@ import pytest
 
 import lakejax
 from lakejax import maps
+from lakejax import solve
 
 NUM_SE = 4.0
 
 
-def enable_x64():
-  """Context manager turning on float64 (`jax.enable_x64` in new JAX, experimental in old)."""
-  if hasattr(jax, "enable_x64"):
-    return jax.enable_x64(True)
-  from jax.experimental import enable_x64 as legacy  # pylint: disable=g-import-not-at-top
-  return legacy()
+enable_x64 = solve.enable_x64
 
 
 @contextlib.contextmanager

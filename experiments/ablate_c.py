@@ -12,7 +12,8 @@ and exact greedy success vs c, 95% bands, the DP optimum), `learning_curves_<map
 means with its CI).
 
     python experiments/ablate_c.py              # 1000 seeds x 8 values of c on 4x4 and 8x8
-    python experiments/ablate_c.py --quick      # a smoke run in well under a minute
+                                                # (about 9 minutes on a shared 2-core CPU)
+    python experiments/ablate_c.py --quick      # a smoke run, about 20-50 s
     python experiments/ablate_c.py --grid 0.5 1 1.4 2 --maps 4x4 --episodes-4x4 100000
 """
 
@@ -268,7 +269,7 @@ def analyse(result, grid, reference_c: float, num_episodes: int, timing, update_
       "env_steps": env_steps,
       "env_steps_per_s": env_steps / max(float(timing.run_s), 1e-9),
       "update_traces": int(update_traces),
-      "compiles": 1,
+      "compiles": int(timing.compile_s > 0),  # 0 when a finished checkpoint was loaded
   }
   return block, scores
 
@@ -327,8 +328,14 @@ def build_report(summary: dict) -> str:
       "advantage over the reference is biased upwards (winner's curse); a difference whose CI "
       "contains 0, or a probability of improvement whose CI contains 0.5, is no evidence that "
       f"the best c beats c = {ref:g}. The paired difference uses the common random numbers "
-      "(seed i ran with the same key for every c) and is usually the tighter interval. When the "
-      "best c is the reference itself, the comparison is trivially 0.5 / 0.",
+      "(seed i ran with the same key for every c); it is tighter than the unpaired interval only "
+      "insofar as runs that share a key stay correlated. The probability of improvement and the "
+      "difference of means answer different questions (how often a random seed of one beats a "
+      "random seed of the other; how far apart the averages are): with spread-out, bimodal "
+      "per-seed scores one can favour c while the other is at 0.5. When the best c is the "
+      "reference itself, the comparison is trivially 0.5 / 0. The ranking depends on the episode "
+      "budget: a larger c explores longer, so its training success rises later (see the "
+      "learning curves) while its greedy policy may already be the best.",
       "",
   ]
   for map_name, m in summary["maps"].items():
@@ -345,9 +352,14 @@ def build_report(summary: dict) -> str:
         lines.append(f"| {c:g} | {_ci(block['final_success'][i])} | "
                      f"{_ci(block['greedy_success'][i])} | "
                      f"{_ci(block['steps_per_episode'][i], digits=1)} |")
+      if block["compiles"]:
+        how = (f"`update` traced {block['update_traces']} time(s) in all (the run's program "
+               "fingerprint and the one compile), whatever the number of values of c")
+      else:
+        how = "loaded from a finished checkpoint this time, nothing recompiled"
       lines += ["", f"All {len(block['c'])} values in one compile: {block['wall_time_s']:.1f} s "
                 f"run + {block['compile_time_s']:.1f} s compile, {block['env_steps']:,} env "
-                f"steps; `update` traced {block['update_traces']} time(s).", ""]
+                f"steps; {how}.", ""]
   lines += ["Figures: `success_vs_c_<map>` (both scores vs c), `learning_curves_<map>_<algo>` and "
             "`greedy_curves_<map>_<algo>` (one curve per c).", ""]
   return "\n".join(lines)
@@ -376,6 +388,12 @@ def band_vs_param(ax, x, blocks: list[dict], label: str, color, marker: str = "o
   ax.fill_between(x, low, high, color=color, alpha=0.25, linewidth=0)
 
 
+def series_label(algo: str, block: dict) -> str:
+  extra = f", {block['simulations']} sims" if "simulations" in block else ""
+  return (f"{common.DISPLAY_NAMES[algo]} (n={block['num_seeds']}, "
+          f"{block['num_episodes']:,} ep.{extra})")
+
+
 def set_c_axis(ax, grid) -> None:
   """A symlog x axis (linear below 0.25, so c = 0 fits) from 0, ticked at the grid values."""
   grid = sorted(float(c) for c in grid)
@@ -395,8 +413,7 @@ def success_vs_c_figure(map_name: str, m: dict, path):
     grid = sorted({c for block in m["algorithms"].values() for c in block["c"]})
     for ax, metric in zip(axes, METRICS):
       for algo, block in m["algorithms"].items():
-        band_vs_param(ax, block["c"], block[metric],
-                      f"{common.DISPLAY_NAMES[algo]} (n={block['num_seeds']})", colors[algo])
+        band_vs_param(ax, block["c"], block[metric], series_label(algo, block), colors[algo])
       opt = m["optimal_success"]
       ax.axhline(opt, color="black", linestyle="--", linewidth=0.9,
                  label=f"exact optimum ({opt:.3f})")
@@ -504,6 +521,8 @@ def main(argv=None) -> dict:
         description=f"{common.DISPLAY_NAMES[algo]} {map_name}, {len(grid)} c x {seeds} seeds")
     results[(map_name, algo)] = result
     block, _ = analyse(result, grid, config.reference_c, episodes, timing, traces)
+    if algo == "mcts_with_policy":
+      block["simulations"] = config.policy_simulations
     summary["maps"][map_name]["algorithms"][algo] = block
     b = block["best"]["final_success"]
     print(f"  {common.DISPLAY_NAMES[algo]} {map_name}: best c {b['best_c']:g} (final success "

@@ -10,12 +10,13 @@ success over all episodes, model steps per real step, and wall time: measured pe
 count (all values of c together) and attributed to each c by its share of the model steps.
 
 Writes to `--out` (default `results/ablate_simulations/`): `success_vs_simulations.png/.pdf`
-(both scores vs simulations, log x, 95% bands, the DP optimum), `cost_vs_simulations.png/.pdf`
+(final, all-episode and exact greedy success vs simulations, log x, 95% bands, the DP optimum), `cost_vs_simulations.png/.pdf`
 (wall time vs simulations, and success vs seconds per episode), `summary.json`, `curves.npz`,
 `REPORT.md`.
 
     python experiments/ablate_simulations.py           # 5 simulation counts x 3 c x 8 seeds
-    python experiments/ablate_simulations.py --quick   # a smoke run in well under a minute
+                                                       # (about 4 minutes on a shared 2-core CPU)
+    python experiments/ablate_simulations.py --quick   # a smoke run, about 15-20 s
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ from lakejax import stats  # noqa: E402
 from lakejax.agents.mcts_with_policy import mcts_with_policy  # noqa: E402
 
 METRICS = ("final_success", "greedy_success")
+PLOTTED = {"final_success": "final success (last 10% of episodes)",
+           "success_all_episodes": "success over all episodes",
+           "greedy_success": "exact greedy-policy success"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,8 +203,8 @@ def build_report(summary: dict) -> str:
       "not a separate measurement. The best setting is picked on the same data (biased "
       "upwards).",
       "",
-      "Figures: `success_vs_simulations` (both scores vs simulations, log x), "
-      "`cost_vs_simulations` (wall time vs simulations; success vs seconds per episode).",
+      "Figures: `success_vs_simulations` (final, all-episode and exact greedy "
+      "success vs simulations, log x), `cost_vs_simulations` (wall time vs simulations; success vs seconds per episode).",
       "",
   ]
   return "\n".join(lines)
@@ -223,8 +227,8 @@ def make_figures(config: AblateSimulationsConfig, summary: dict) -> list[str]:
   stems = []
   with plots._style():
     fig = plots._new_figure(plots.WIDE_FIGSIZE)
-    axes = fig.subplots(1, 2, sharey=True)
-    for ax, metric in zip(axes, METRICS):
+    axes = fig.subplots(1, 3, sharey=True)
+    for ax, metric in zip(axes, PLOTTED):
       for c in grid:
         rows = _rows_for(settings, c)
         ablate_c.band_vs_param(ax, [r["simulations"] for r in rows], [r[metric] for r in rows],
@@ -232,10 +236,10 @@ def make_figures(config: AblateSimulationsConfig, summary: dict) -> list[str]:
       ax.axhline(optimum, color="black", linestyle="--", linewidth=0.9,
                  label=f"exact optimum ({optimum:.3f})")
       _log_sims_axis(ax, sims)
-      ax.set_title(ablate_c.METRIC_LABELS[metric])
+      ax.set_title(PLOTTED[metric])
       ax.set_ylim(0.0, 1.0)
     axes[0].set_ylabel("success probability")
-    axes[1].legend(frameon=False, loc="best")
+    axes[-1].legend(frameon=False, loc="best")
     fig.suptitle(f"MCTS with Policy, FrozenLake {config.map_name}: success vs planning effort "
                  f"(mean and 95% bootstrap CI, {config.seeds} seeds x {config.episodes} episodes)",
                  fontsize=8)

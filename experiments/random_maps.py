@@ -22,8 +22,9 @@ Writes to `--out` (default `results/random_maps/`): `performance_profile`, `aggr
 `per_map` (PNG + PDF), `summary.json`, `curves.npz`, `REPORT.md`.
 
     python experiments/random_maps.py            # 100 random 8x8 maps x 10 seeds x 10,000 episodes
-    python experiments/random_maps.py --quick    # a smoke run in well under a minute
-    python experiments/random_maps.py --seeds 100   # the issue's 100 seeds per map (10x longer)
+                                                 # (about 10 minutes on a shared 2-core CPU)
+    python experiments/random_maps.py --quick    # a smoke run (4x4 maps), about 25 s
+    python experiments/random_maps.py --seeds 100   # 100 seeds per map: about 10x longer
 """
 
 from __future__ import annotations

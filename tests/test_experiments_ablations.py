@@ -87,6 +87,7 @@ def test_ablate_c_end_to_end(tmp_path):
       assert best["reference_c"] == 1.4
     # One sweep, one compile: the trace count is the same for every (map, algorithm).
     assert block["update_traces"] == m["algorithms"]["optimized_mcts"]["update_traces"]
+    assert block["compiles"] == 1
   assert len(on_disk["best_c_table"]) == 2 * len(ablate_c.METRICS)
   assert curves["4x4/optimized_mcts/success"].shape == (3, 4, 10)  # [P, seeds, windows]
   assert curves["4x4/mcts_with_policy/success"].shape == (3, 1, 2)
@@ -170,7 +171,8 @@ def test_ablate_c_report_on_hand_made_summary():
            "greedy_success": [interval(0.7), interval(0.5)],
            "steps_per_episode": [interval(30.0), interval(20.0)],
            "best": {"final_success": best, "greedy_success": best},
-           "wall_time_s": 1.0, "compile_time_s": 2.0, "env_steps": 10, "update_traces": 3}
+           "wall_time_s": 1.0, "compile_time_s": 2.0, "env_steps": 10, "update_traces": 3,
+           "compiles": 1}
   summary = {"config": {"grid": [1.0, 1.4], "reference_c": 1.4, "policy_simulations": 5},
              "maps": {"4x4": {"env": {"max_episode_steps": 100}, "optimal_success": 0.744,
                               "algorithms": {"optimized_mcts": block}}}}

@@ -202,58 +202,86 @@ def _select(mask: jax.Array, new, old):
   return jax.tree.map(pick, new, old)
 
 
-def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedule):
-  """Steps a batch of seeds until each has `schedule.eval_every` more episodes.
+def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedule,
+                    num_slots: int):
+  """Steps every seed until it has `schedule.eval_every` more episodes, `num_slots` at a time.
 
-  Batched by hand rather than by `vmap` of a per-seed loop: a vmapped `while_loop` with a
-  per-seed predicate selects every carried array after every step, which forces a copy of each
-  seed's tables per step. Here phase A steps every seed unmasked while no seed can overshoot
-  (each still needs at least one episode, and one step ends at most one), and only phase B, the
-  short tail after the first seed is done, masks finished seeds. A seed's `t`-th step always uses
-  `fold_in(step_key, t)`, so its results do not depend on the batch.
+  Seeds differ a lot in how many steps their episodes take (a seed whose policy survives runs
+  episodes several times longer than one that falls into a hole early), so stepping all seeds
+  in lockstep until the slowest is done wastes most of the batch. Instead a fixed pool of
+  `num_slots` slots is stepped together (a `vmap` of `agent.update`) until some slot's seed has
+  its episodes; that seed's state is handed back and its slot takes the next waiting seed. Only
+  the last seeds of the pass leave slots idle. The step loop carries only the slots, unmasked:
+  a finished slot leaves the loop before its next step, and idle slots are never written back.
+  (A `cond` for the swap inside the step loop would make XLA copy every seed's state on every
+  step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend
+  on which slot runs it, or when.
 
-  Returns `(states, sums [B, windows_per_checkpoint, 3])`: per window the sums of success,
+  Returns `(states, sums [N, windows_per_checkpoint, 3])`: per window the sums of success,
   return and length over its `log_every` episodes.
   """
   num_windows = schedule.windows_per_checkpoint
-  batch = step_keys.shape[0]
-  first_episode = states.stats.episodes
+  num_seeds = step_keys.shape[0]
+  first_episode = states.stats.episodes  # [N]
   target = first_episode + schedule.eval_every
   update = jax.vmap(agent.update)
-  rows = jnp.arange(batch)
+  slots = jnp.arange(num_slots)
 
-  def step(states, sums, active):
-    keys = jax.vmap(rng.fold_in)(step_keys, states.stats.steps)
-    new = update(states, keys)
-    stats = new.stats
-    ended = stats.done & active
-    window = jnp.clip((stats.episodes - 1 - first_episode) // schedule.log_every, 0,
-                      num_windows - 1)
+  def gather(tree, index):
+    return jax.tree.map(lambda x: x[jnp.minimum(index, num_seeds - 1)], tree)
+
+  def finished_slots(slot, slot_states):
+    valid = slot < num_seeds
+    return valid & (slot_states.stats.episodes >= target[jnp.minimum(slot, num_seeds - 1)])
+
+  # The hot loop carries only the slots: steps until some slot's seed is done.
+  def step(carry):
+    slot, slot_states, slot_sums = carry
+    keys = jax.vmap(rng.fold_in)(step_keys[jnp.minimum(slot, num_seeds - 1)],
+                                 slot_states.stats.steps)
+    slot_states = update(slot_states, keys)
+    stats = slot_states.stats
+    first = first_episode[jnp.minimum(slot, num_seeds - 1)]
+    window = jnp.clip((stats.episodes - 1 - first) // schedule.log_every, 0, num_windows - 1)
     values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
                         stats.last_length.astype(jnp.float32)], axis=-1)
-    sums = sums.at[rows, window].add(jnp.where(ended[:, None], values, 0.0))
-    return new, sums
+    ended = stats.done & (slot < num_seeds)
+    slot_sums = slot_sums.at[slots, window].add(jnp.where(ended[:, None], values, 0.0))
+    return slot, slot_states, slot_sums
 
-  def unmasked_cond(carry):
-    states, _ = carry
-    return jnp.min(target - states.stats.episodes) >= 1
+  def stepping(carry):
+    slot, slot_states, _ = carry
+    # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
+    # also runs for batch members whose slots are all idle already.
+    return ~finished_slots(slot, slot_states).any() & (slot < num_seeds).any()
 
-  def unmasked_body(carry):
-    return step(*carry, jnp.ones((batch,), bool))
+  # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
+  def swap(carry):
+    all_states, all_sums, slot, slot_states, slot_sums, next_seed = carry
+    slot, slot_states, slot_sums = jax.lax.while_loop(stepping, step,
+                                                      (slot, slot_states, slot_sums))
+    finished = finished_slots(slot, slot_states)
+    back = jnp.where(finished, slot, num_seeds)  # out of range: dropped
+    all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), all_states,
+                              slot_states)
+    all_sums = all_sums.at[back].set(slot_sums, mode="drop")
+    new_slot = jnp.where(finished, next_seed + jnp.cumsum(finished) - 1, slot)
+    new_slot = jnp.where(finished & (new_slot >= num_seeds), num_seeds, new_slot)
+    slot_states = _select(finished, gather(all_states, new_slot), slot_states)
+    slot_sums = jnp.where(finished[:, None, None], 0.0, slot_sums)
+    return (all_states, all_sums, new_slot, slot_states, slot_sums,
+            next_seed + finished.sum())
 
-  def masked_cond(carry):
-    states, _ = carry
-    return jnp.any(states.stats.episodes < target)
+  def busy(carry):
+    return jnp.any(carry[2] < num_seeds)
 
-  def masked_body(carry):
-    states, sums = carry
-    active = states.stats.episodes < target
-    new, sums = step(states, sums, active)
-    return _select(active, new, states), sums
-
-  sums = jnp.zeros((batch, num_windows, 3), jnp.float32)
-  carry = jax.lax.while_loop(unmasked_cond, unmasked_body, (states, sums))
-  return jax.lax.while_loop(masked_cond, masked_body, carry)
+  sums = jnp.zeros((num_seeds, num_windows, 3), jnp.float32)
+  slot = slots  # num_slots <= num_seeds: every slot starts with a seed
+  slot_states = gather(states, slot)
+  slot_sums = jnp.zeros((num_slots, num_windows, 3), jnp.float32)
+  carry = (states, sums, slot, slot_states, slot_sums, jnp.int32(num_slots))
+  states, sums, *_ = jax.lax.while_loop(busy, swap, carry)
+  return states, sums
 
 
 def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
@@ -261,15 +289,14 @@ def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
   return jax.vmap(init_seed, in_axes=(None, None, 0))(agent, env, keys)
 
 
-# Seeds stepped together in one batch. Measured on a 2-core CPU: the time per seed-step of the
-# tabular agents is lowest around 128-256 seeds per batch and 2-3x higher at 1024 (the working
-# set of every step's kernels falls out of cache), so larger seed counts run as a sequence of
-# groups of this size inside the same compiled program.
-GROUP_SIZE = 128
+# Slots stepped together. Measured on a 2-core CPU: the time per seed-step of the tabular agents
+# is lowest around 128-256 seeds per batch and 2-3x higher at 1024 (the working set of every
+# step's kernels falls out of cache), so more seeds than this queue for the slots.
+NUM_SLOTS = 128
 
 
 def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_checkpoints: int,
-            env: env_lib.FrozenLake | None = None, group_size: int = GROUP_SIZE):
+            env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS):
   """Advances every seed by `num_checkpoints` checkpoints: `(states, Metrics [seeds, ...])`.
 
   Args:
@@ -280,29 +307,10 @@ def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_check
     num_checkpoints: checkpoints to run now (static).
     env: the env shared by every seed; the loops then carry the states without their env, so
       XLA hoists everything derived from the map out of the step loop. None: each state's own.
-    group_size: seeds per batch (static); more seeds run as consecutive groups (`lax.map`).
-      Results do not depend on it.
+    num_slots: seeds stepped at once (static; see `_run_checkpoint`). Results do not depend on
+      it.
   """
-  num_seeds = keys.shape[0]
-  if num_seeds > group_size:
-    num_groups = -(-num_seeds // group_size)
-    pad = num_groups * group_size - num_seeds
-
-    def grouped(x):
-      # Padding repeats the last seed; its copies are dropped below.
-      x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
-      return x.reshape((num_groups, group_size) + x.shape[1:])
-
-    def one_group(args):
-      return _advance_group(agent, *args, schedule, num_checkpoints, env)
-
-    out = jax.lax.map(one_group, (grouped(keys), jax.tree.map(grouped, states)))
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:num_seeds], out)
-  return _advance_group(agent, keys, states, schedule, num_checkpoints, env)
-
-
-def _advance_group(agent: Agent, keys: jax.Array, states, schedule: Schedule,
-                   num_checkpoints: int, env: env_lib.FrozenLake | None):
+  num_slots = min(num_slots, keys.shape[0])
   own_env = states.env
   if env is not None:
     agent = _shared_env_agent(agent, env)
@@ -310,7 +318,7 @@ def _advance_group(agent: Agent, keys: jax.Array, states, schedule: Schedule,
   step_keys = jax.vmap(rng.fold_in, in_axes=(0, None))(keys, 1)
 
   def checkpoint(states, _):
-    states, sums = _run_checkpoint(agent, step_keys, states, schedule)
+    states, sums = _run_checkpoint(agent, step_keys, states, schedule, num_slots)
     greedy = jax.vmap(functools.partial(greedy_success, agent))(states)
     return states, (sums / schedule.log_every, greedy)
 

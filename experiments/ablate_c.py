@@ -25,12 +25,13 @@ import os
 import re
 import sys
 
-import jax
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+
+import jax  # noqa: E402
 import matplotlib
 import matplotlib.ticker
 import numpy as np
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import common  # noqa: E402
 import lakejax  # noqa: E402

@@ -26,10 +26,11 @@ import json
 import os
 import sys
 
-import jax
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+
+import jax  # noqa: E402
+import numpy as np
 
 import ablate_c  # noqa: E402
 import common  # noqa: E402

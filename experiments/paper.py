@@ -14,10 +14,11 @@ import dataclasses
 import os
 import sys
 
-import jax
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+
+import jax  # noqa: E402
+import numpy as np
 
 import common  # noqa: E402
 import lakejax  # noqa: E402
@@ -38,9 +39,9 @@ class PaperConfig:
   seeds: int = dataclasses.field(default=1000, metadata={
       "help": "seeds for Q-learning and Optimized MCTS"})
   episodes: int = dataclasses.field(default=100_000, metadata={"help": "episodes per seed"})
-  policy_seeds: int = dataclasses.field(default=8, metadata={
+  policy_seeds: int = dataclasses.field(default=64, metadata={
       "help": "seeds for MCTS with Policy (it plans num_simulations rollouts per real step)"})
-  policy_episodes: int = dataclasses.field(default=2_000, metadata={
+  policy_episodes: int = dataclasses.field(default=100, metadata={
       "help": "episodes per seed for MCTS with Policy"})
   map_name: str = dataclasses.field(default="4x4", metadata={"help": "4x4 or 8x8"})
   c: float = dataclasses.field(default=1.4, metadata={"help": "UCT exploration constant"})
@@ -48,6 +49,8 @@ class PaperConfig:
   alpha: float = dataclasses.field(default=0.1, metadata={"help": "Q-learning step size"})
   gamma: float = dataclasses.field(default=0.99, metadata={"help": "Q-learning discount"})
   log_every: int = dataclasses.field(default=100, metadata={"help": "episodes per window"})
+  policy_log_every: int = dataclasses.field(default=10, metadata={
+      "help": "episodes per window for MCTS with Policy"})
   smooth_windows: int = dataclasses.field(default=10, metadata={
       "help": "windows in the trailing moving average of the curves"})
   seed: int = dataclasses.field(default=0, metadata={"help": "root PRNG seed"})
@@ -62,7 +65,7 @@ class PaperConfig:
       "help": "smoke run: few seeds and episodes (under a minute)"})
 
 
-QUICK = dict(seeds=16, episodes=1_000, policy_seeds=4, policy_episodes=100, simulations=10,
+QUICK = dict(seeds=16, episodes=1_000, policy_seeds=4, policy_episodes=20, simulations=10,
              baseline_seconds=0.2)
 
 
@@ -72,6 +75,7 @@ def resolve(config: PaperConfig) -> PaperConfig:
     config = dataclasses.replace(config, **{k: v for k, v in QUICK.items()
                                             if getattr(config, k) == PaperConfig.__dataclass_fields__[k].default})
   for name in ("seeds", "episodes", "policy_seeds", "policy_episodes", "simulations", "log_every",
+               "policy_log_every",
                "smooth_windows"):
     common.check_positive_int(name, getattr(config, name))
   if config.map_name not in lakejax.MAPS:
@@ -79,14 +83,20 @@ def resolve(config: PaperConfig) -> PaperConfig:
   unknown = sorted(set(config.algorithms) - set(ALGORITHMS))
   if unknown or not config.algorithms:
     raise ValueError(f"algorithms must be a non-empty subset of {list(ALGORITHMS)}, got {unknown}")
-  for name, episodes in (("episodes", config.episodes), ("policy_episodes", config.policy_episodes)):
-    if episodes % config.log_every:
-      raise ValueError(f"{name} ({episodes}) must be a multiple of log_every ({config.log_every})")
+  for name, episodes, every in (("episodes", config.episodes, "log_every"),
+                                ("policy_episodes", config.policy_episodes, "policy_log_every")):
+    if episodes % getattr(config, every):
+      raise ValueError(f"{name} ({episodes}) must be a multiple of {every} "
+                       f"({getattr(config, every)})")
   if not config.c >= 0 or not np.isfinite(config.c):
     raise ValueError(f"c must be a finite number >= 0, got {config.c!r}")
   if not config.baseline_seconds > 0:
     raise ValueError(f"baseline_seconds must be > 0, got {config.baseline_seconds!r}")
   return config
+
+
+def log_every_of(name: str, config: PaperConfig) -> int:
+  return config.policy_log_every if name == "mcts_with_policy" else config.log_every
 
 
 def make_agent(name: str, config: PaperConfig, num_episodes: int) -> agents.Agent:
@@ -119,7 +129,7 @@ def run_algorithm(name: str, config: PaperConfig, env, key):
   identity = {k: v for k, v in dataclasses.asdict(config).items()
               if k not in ("out", "progress", "resume", "baseline_seconds", "algorithms")}
   return run.run_experiment(
-      agent, env, keys, episodes, log_every=config.log_every,
+      agent, env, keys, episodes, log_every=log_every_of(name, config),
       checkpoint_path=os.path.join(config.out, "checkpoints", f"{name}.npz"),
       resume=config.resume, config=identity, progress=config.progress,
       description=common.DISPLAY_NAMES[name])
@@ -296,7 +306,7 @@ def main(argv=None) -> tuple[dict, dict]:
       continue
     result, timing = run_algorithm(name, config, env, key)
     results[name] = result
-    block = common.summarize(result, timing, config.log_every, config.smooth_windows)
+    block = common.summarize(result, timing, log_every_of(name, config), config.smooth_windows)
     target = config.policy_episodes if name == "mcts_with_policy" else config.episodes
     block["plain_loop"] = common.time_plain_loop(plain_loop(name, config), config.baseline_seconds,
                                                  target)
@@ -336,17 +346,19 @@ def make_figures(config: PaperConfig, env, results: dict, summary: dict) -> dict
   optimum = summary["optimal_success"]
   label = lambda n: common.DISPLAY_NAMES[n]
   by = lambda field: {label(n): np.asarray(getattr(r, field)) for n, r in results.items()}
-  episodes_per_window = config.log_every
+  # x positions per algorithm: episodes completed at the end of each window.
+  windows = {label(n): log_every_of(n, config) * np.arange(1, np.asarray(r.success).shape[1] + 1)
+             for n, r in results.items()}
   figures = {}
   stem = lambda name: os.path.join(out, name)
   figures["fig1_average_reward"] = plots.reward_curves(
-      by("episode_return"), episodes_per_window, stem("fig1_average_reward"), optimum=optimum,
-      smooth_window=config.smooth_windows)
+      by("episode_return"), None, stem("fig1_average_reward"), checkpoints=windows,
+      optimum=optimum, smooth_window=config.smooth_windows)
   figures["fig2_steps_per_episode"] = plots.steps_curves(
-      by("episode_length"), episodes_per_window, stem("fig2_steps_per_episode"),
+      by("episode_length"), None, stem("fig2_steps_per_episode"), checkpoints=windows,
       smooth_window=config.smooth_windows)
   figures["fig3_success_rate"] = plots.success_curves(
-      by("success"), episodes_per_window, stem("fig3_success_rate"), optimum=optimum,
+      by("success"), None, stem("fig3_success_rate"), checkpoints=windows, optimum=optimum,
       smooth_window=config.smooth_windows)
   checkpoints = {}
   for n, r in results.items():

@@ -14,7 +14,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 import paper  # noqa: E402
 
 QUICK = ["--quick", "--no-progress", "--seeds", "8", "--episodes", "500", "--policy-seeds", "2",
-         "--policy-episodes", "100", "--simulations", "4", "--baseline-seconds", "0.05"]
+         "--policy-episodes", "20", "--simulations", "4", "--baseline-seconds", "0.05"]
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +58,7 @@ def test_summary_schema(quick_run):
   assert {"x", "y", "poi", "diff"} <= set(on_disk["comparisons"][0])
   curves = np.load(out / "curves.npz", allow_pickle=False)
   assert curves["q_learning/success"].shape == (8, 5)
-  assert curves["mcts_with_policy/success"].shape == (2, 1)
+  assert curves["mcts_with_policy/success"].shape == (2, 2)  # 20 episodes, windows of 10
 
 
 def test_figures_have_one_line_per_algorithm_and_the_optimum(quick_run):

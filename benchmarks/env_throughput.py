@@ -1,16 +1,16 @@
 """Env-steps per second of vmapped random-action FrozenLake stepping with auto-reset.
 
 One `jit` holds the whole rollout: `lax.scan` over `num_steps`, `vmap` over `num_envs`. Each
-env draws the random bits of many steps with one counter-based call,
-`jax.random.bits(key, (chunk, 3))` (action, slip, reset) per chunk of `chunk` steps, instead of
-splitting a key per step, and steps with `step_from_bits` / `reset_from_bits`.
+env draws the random bits of many steps with one counter-based call (Threefry in counter mode,
+`lakejax.rng.random_words`, 3 words per step: action, slip, reset) per chunk of `chunk` steps,
+instead of splitting a key per step, and steps with `step_from_bits` / `reset_from_bits`.
 
 Usage:
   python benchmarks/env_throughput.py [--num-envs 4096] [--num-steps 1000] [--repeats 5]
-                                      [--chunk 100] [--prng-impl threefry2x32|rbg|unsafe_rbg]
+                                      [--chunk 100]
 
-On CPU, generating the random bits (threefry, JAX's default) is most of the cost; `--prng-impl
-rbg` uses XLA's RngBitGenerator instead, which is several times faster there.
+On CPU, JAX lowers Threefry as a rolled loop, which made random bits most of the cost of a
+step; `lakejax.rng` computes the same Threefry unrolled (bit-identical, tested).
 
 Prints the compile time (excluded from the rate) and env-steps/s (best and median of the
 repeats). If `gymnax` happens to be installed, its vmapped FrozenLake (one key split per step,
@@ -28,13 +28,14 @@ import numpy as np
 
 import lakejax
 from lakejax import env as env_lib
+from lakejax import rng
 
 
 def make_rollout(env: env_lib.FrozenLake, num_envs: int, num_steps: int, chunk: int = 100):
   """Returns `rollout(key) -> (total_reward, episodes)`, the whole run in one function.
 
-  The bits are drawn `chunk` steps at a time (one `jax.random.bits` call per env per chunk, on
-  `fold_in(env_key, chunk_index)`) so that they stay in cache; `num_steps % chunk == 0`.
+  The bits are drawn `chunk` steps at a time (one counter-mode Threefry draw per env per chunk,
+  keyed by `fold_in(env_key, chunk_index)`) so that they stay in cache; `num_steps % chunk == 0`.
   """
   if num_steps % chunk:
     raise ValueError(f"num_steps ({num_steps}) must be a multiple of chunk ({chunk})")
@@ -62,8 +63,9 @@ def make_rollout(env: env_lib.FrozenLake, num_envs: int, num_steps: int, chunk: 
 
     def chunk_body(carry, chunk_index):
       # RANDOM BITS: one counter-based draw per env for a chunk of steps, [chunk, num_envs, 3].
-      bits = jax.vmap(lambda k: jax.random.bits(jax.random.fold_in(k, chunk_index), (chunk, 3),
-                                                jnp.uint32))(env_keys)
+      # (lakejax.rng: the same Threefry as jax.random, unrolled; JAX's CPU lowering is a loop.)
+      bits = jax.vmap(lambda k: rng.random_words(rng.fold_in(k, chunk_index), chunk * 3)
+                      .reshape(chunk, 3))(env_keys)
       carry, _ = jax.lax.scan(step_body, carry, jnp.swapaxes(bits, 0, 1))
       return carry, None
 
@@ -104,10 +106,9 @@ def make_gymnax_rollout(num_envs: int, num_steps: int):
   return rollout
 
 
-def time_rollout(name: str, rollout, num_envs: int, num_steps: int, repeats: int,
-                 prng_impl: str = "threefry2x32"):
+def time_rollout(name: str, rollout, num_envs: int, num_steps: int, repeats: int):
   """Compiles `rollout`, runs it `repeats` times on fresh keys, prints and returns steps/s."""
-  key = jax.random.key(0, impl=prng_impl)
+  key = jax.random.PRNGKey(0)
   start = time.perf_counter()
   compiled = jax.jit(rollout).lower(key).compile()
   compile_s = time.perf_counter() - start
@@ -135,8 +136,6 @@ def main():
   parser.add_argument("--chunk", type=int, default=100,
                       help="steps whose random bits are drawn at once (divides --num-steps)")
   parser.add_argument("--env-id", default="FrozenLake-v1")
-  parser.add_argument("--prng-impl", default="threefry2x32",
-                      choices=["threefry2x32", "rbg", "unsafe_rbg"])
   args = parser.parse_args()
   if min(args.num_envs, args.num_steps, args.repeats, args.chunk) < 1:
     parser.error("--num-envs, --num-steps, --repeats and --chunk must be >= 1")
@@ -145,18 +144,18 @@ def main():
 
   print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({len(jax.devices())} device(s))")
   env = lakejax.make(args.env_id)
-  rate = time_rollout(f"lakejax {args.env_id} ({args.prng_impl})",
+  rate = time_rollout(f"lakejax {args.env_id}",
                       make_rollout(env, args.num_envs, args.num_steps, args.chunk),
-                      args.num_envs, args.num_steps, args.repeats, args.prng_impl)
+                      args.num_envs, args.num_steps, args.repeats)
   try:
     import gymnax  # pylint: disable=g-import-not-at-top,unused-import
   except ImportError:
-    print("gymnax not installed: no side-by-side comparison (about 5.7e6 env-steps/s reported "
-          "for its vmapped FrozenLake on a 2-core CPU)")
+    print("gymnax not installed: no side-by-side comparison (the issue quotes about 5.7e6 "
+          "env-steps/s for its vmapped FrozenLake on a 2-core CPU)")
     return
-  gymnax_rate = time_rollout(f"gymnax FrozenLake-v1 ({args.prng_impl})",
+  gymnax_rate = time_rollout("gymnax FrozenLake-v1",
                              make_gymnax_rollout(args.num_envs, args.num_steps),
-                             args.num_envs, args.num_steps, args.repeats, args.prng_impl)
+                             args.num_envs, args.num_steps, args.repeats)
   print(f"lakejax / gymnax: {rate / gymnax_rate:.1f}x")
 
 

@@ -138,20 +138,27 @@ def reference_module(name: str = "reference_loops"):
   return importlib.import_module(name)
 
 
-def time_plain_loop(run_fn: Callable[[int], Any], budget_s: float, target_episodes: int) -> dict:
-  """Times `run_fn(num_episodes)` (one seed) for about `budget_s` seconds, doubling the episode
-  count, and extrapolates linearly to `target_episodes` episodes."""
-  episodes, elapsed = 1, 0.0
+def time_plain_loop(run_fn: Callable[[int], int], budget_s: float, target_episodes: int,
+                    target_steps: float) -> dict:
+  """Times a plain loop of one seed and extrapolates it to a full run.
+
+  `run_fn(num_episodes)` runs that many episodes and returns the env steps it took; the episode
+  count doubles until a run lasts `budget_s`. Early episodes are shorter than late ones (a
+  policy that avoids holes survives longer), so the time per env step, not per episode, is
+  extrapolated: to `target_steps`, the env steps one lakejax seed took for `target_episodes`.
+  """
+  episodes = 1
   while True:
     t0 = time.perf_counter()
-    run_fn(episodes)
+    steps = int(run_fn(episodes))
     elapsed = time.perf_counter() - t0
     if elapsed >= budget_s or episodes >= target_episodes:
       break
     episodes = min(target_episodes, episodes * 2)
-  per_episode = elapsed / episodes
-  return {"episodes_timed": episodes, "seconds_timed": elapsed,
-          "seconds_per_episode": per_episode,
-          "extrapolated_seconds": per_episode * target_episodes,
-          "note": f"plain NumPy + gymnasium loop timed for {episodes} episodes on this machine "
-                  f"and extrapolated linearly to {target_episodes} episodes (one seed)"}
+  per_step = elapsed / max(steps, 1)
+  return {"episodes_timed": episodes, "steps_timed": steps, "seconds_timed": elapsed,
+          "seconds_per_step": per_step, "extrapolated_seconds": per_step * target_steps,
+          "note": f"plain NumPy + gymnasium loop of one seed timed for {episodes} episodes "
+                  f"({steps} env steps) on this machine; its time per env step times the "
+                  f"{target_steps:,.0f} env steps one lakejax seed took for {target_episodes:,} "
+                  "episodes"}

@@ -112,13 +112,15 @@ def plain_loop(name: str, config: PaperConfig):
   ref = common.reference_module()
   if name == "q_learning":
     return lambda n: ref.q_learning_numpy(n, seed=0, alpha=config.alpha, gamma=config.gamma,
-                                          map_name=config.map_name)
+                                          map_name=config.map_name).length.sum()
   if name == "optimized_mcts":
-    return lambda n: ref.optimized_mcts_numpy(n, seed=0, c=config.c, map_name=config.map_name)
+    return lambda n: ref.optimized_mcts_numpy(n, seed=0, c=config.c,
+                                              map_name=config.map_name).length.sum()
   policy_ref = common.reference_module("reference_mcts_with_policy")
+  env_kwargs = {"map_name": config.map_name}
   return lambda n: policy_ref.run_reference(n, seed=0, c=config.c,
                                             num_simulations=config.simulations,
-                                            env_kwargs={"map_name": config.map_name})
+                                            env_kwargs=env_kwargs)["length"].sum()
 
 
 def run_algorithm(name: str, config: PaperConfig, env, key):
@@ -262,12 +264,15 @@ def build_report(summary: dict) -> str:
             "|---|---|---|---|---|---|"]
   for algo, v in algos.items():
     plain = v.get("plain_loop")
-    plain_s = "-" if plain is None else f"{plain['extrapolated_seconds']:.1f} (timed {plain['episodes_timed']} episodes)"
+    plain_s = ("-" if plain is None else f"{plain['extrapolated_seconds']:.1f} (timed "
+               f"{plain['episodes_timed']} episodes, {plain['steps_timed']:,} steps)")
     lines.append(f"| {common.DISPLAY_NAMES[algo]} | {common.PAPER_SECONDS[algo]:,.2f} | "
                  f"{v['wall_time_s']:.1f} (+{v['compile_time_s']:.1f} compile) | "
                  f"{v['time_per_seed_s']:.4f} | {v['num_seeds']} x {v['num_episodes']:,} | {plain_s} |")
-  lines += ["", "The plain-loop column is extrapolated linearly from a short timed run of one seed "
-            "and is labelled as such; the paper's seconds come from other hardware.", ""]
+  lines += ["", "The plain-loop column is an extrapolation, not a measurement: one seed of the same "
+            "algorithm as a plain NumPy + gymnasium loop is timed for a few seconds, and its time "
+            "per env step is multiplied by the env steps one lakejax seed took for the whole run. "
+            "The paper's seconds come from other hardware.", ""]
   return "\n".join(lines)
 
 
@@ -308,8 +313,9 @@ def main(argv=None) -> tuple[dict, dict]:
     results[name] = result
     block = common.summarize(result, timing, log_every_of(name, config), config.smooth_windows)
     target = config.policy_episodes if name == "mcts_with_policy" else config.episodes
-    block["plain_loop"] = common.time_plain_loop(plain_loop(name, config), config.baseline_seconds,
-                                                 target)
+    block["plain_loop"] = common.time_plain_loop(
+        plain_loop(name, config), config.baseline_seconds, target,
+        target_steps=float(np.mean(np.asarray(result.env_steps, np.float64))))
     blocks[name] = block
     finals[name] = stats.tail_mean(result.success, 0.1)
     print(f"  {common.DISPLAY_NAMES[name]}: final success {block['final_success']['mean']:.4f} "

@@ -4,6 +4,8 @@ Environment dynamics identical to gymnasium's `FrozenLake-v1`, exact dynamic pro
 optimum and for any policy, and agents that run thousands of seeds in one `jit`.
 """
 
+from lakejax import agents
+from lakejax import solve
 from lakejax import stats
 from lakejax.env import EnvState
 from lakejax.env import FrozenLake
@@ -28,6 +30,8 @@ from lakejax.solve import value_iteration
 
 __version__ = "0.1.0"
 
+# `lakejax.plots` (matplotlib) is imported on demand: `from lakejax import plots`.
+
 __all__ = (
     "EnvState",
     "FrozenLake",
@@ -35,6 +39,7 @@ __all__ = (
     "Timing",
     "TrainResult",
     "Transitions",
+    "agents",
     "evaluate_policy",
     "generate_random_map",
     "make",
@@ -42,6 +47,7 @@ __all__ = (
     "random_map",
     "reset",
     "run_experiment",
+    "solve",
     "stats",
     "step",
     "step_auto_reset",

@@ -18,6 +18,7 @@ from typing import Callable, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from lakejax import env as env_lib
 from lakejax import maps
@@ -127,3 +128,17 @@ def argmax_random_tie(bits: jax.Array, values: jax.Array, mask: jax.Array | None
   mask = jnp.where(any_valid, mask, True)
   best = jnp.max(jnp.where(mask, values, -jnp.inf))
   return env_lib.choose_index(bits, mask & (values == best))
+
+
+def check_exploration_constant(c, name: str = "c") -> None:
+  """`ValueError` unless `c` is a finite real number >= 0 (tracers pass: checked by the caller)."""
+  if isinstance(c, jax.core.Tracer):
+    return
+  message = f"{name} must be a finite real number >= 0, got {c!r}"
+  # Real numbers only: no strings, bools, complex numbers or other objects.
+  kind = np.asarray(c).dtype.kind if not isinstance(c, (str, bytes)) else "U"
+  if kind not in "iuf":
+    raise ValueError(message)
+  v = np.asarray(c, np.float64)
+  if not (v.ndim == 0 and np.isfinite(v) and v >= 0.0):
+    raise ValueError(message)

@@ -75,16 +75,7 @@ class OptimizedMCTSState:
 
 
 def _check_c(c):
-  if isinstance(c, jax.core.Tracer):
-    return
-  message = f"c must be a finite real number >= 0, got {c!r}"
-  # Real numbers only: no strings, bools, complex numbers or other objects.
-  kind = np.asarray(c).dtype.kind if not isinstance(c, (str, bytes)) else "U"
-  if kind not in "iuf":
-    raise ValueError(message)
-  v = np.asarray(c, np.float64)
-  if not (v.ndim == 0 and np.isfinite(v) and v >= 0.0):
-    raise ValueError(message)
+  base.check_exploration_constant(c)
 
 
 def uct_scores(q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:

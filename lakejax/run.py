@@ -1,11 +1,13 @@
 """The multi-seed runner: every seed for exactly `num_episodes` episodes inside one `jit`.
 
-Layout of a run (a batch of seeds, each step a `vmap` of `agent.update` over seeds):
+Layout of a run:
 
-  checkpoints  (lax.scan)        -> exact greedy success of every seed after each
-    steps      (lax.while_loop)  -> until every seed has `eval_every` more episodes; each ended
-                                    episode is added to its window's sums (`log_every` episodes
-                                    per window, by the seed's own episode count)
+  checkpoints   (lax.scan)        -> exact greedy success of every seed after each
+    swaps       (lax.while_loop)  -> a pool of slots; a slot whose seed has `eval_every` more
+                                     episodes hands it back and takes the next waiting seed
+      steps     (lax.while_loop)  -> a `vmap` of `agent.update` over the slots; each ended
+                                     episode is added to its window's sums (`log_every`
+                                     episodes per window, by the seed's own episode count)
 
 A window holds exactly `log_every` episodes of its seed and memory grows only with
 `num_episodes / log_every`, never with steps.

@@ -8,6 +8,8 @@ instead of splitting a key per step, and steps with `step_from_bits` / `reset_fr
 Usage:
   python benchmarks/env_throughput.py [--num-envs 4096] [--num-steps 1000] [--repeats 5]
                                       [--chunk 100]
+  XLA_FLAGS=--xla_force_host_platform_device_count=2 \
+      python benchmarks/env_throughput.py --devices 2   # both cores
 
 On CPU, JAX lowers Threefry as a rolled loop, which made random bits most of the cost of a
 step; `lakejax.rng` computes the same Threefry unrolled (bit-identical, tested).
@@ -128,6 +130,25 @@ def time_rollout(name: str, rollout, num_envs: int, num_steps: int, repeats: int
   return float(rates.max())
 
 
+def split_over_devices(rollout, devices):
+  """The same rollout on each device (its own key, its share of the envs), totals summed."""
+  mesh = jax.sharding.Mesh(np.array(devices), ("envs",))
+  spec = jax.sharding.PartitionSpec("envs")
+
+  def local(keys):
+    total_reward, episodes = rollout(keys[0])
+    return total_reward[None], episodes[None]
+
+  sharded = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=(spec, spec),
+                          check_vma=False)
+
+  def run(key):
+    total_reward, episodes = sharded(jax.random.split(key, len(devices)))
+    return total_reward.sum(), episodes.sum()
+
+  return run
+
+
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--num-envs", type=int, default=4096)
@@ -136,16 +157,22 @@ def main():
   parser.add_argument("--chunk", type=int, default=100,
                       help="steps whose random bits are drawn at once (divides --num-steps)")
   parser.add_argument("--env-id", default="FrozenLake-v1")
+  parser.add_argument("--devices", type=int, default=1,
+                      help="CPU devices to split the envs over (one per core: 2 here)")
   args = parser.parse_args()
   if min(args.num_envs, args.num_steps, args.repeats, args.chunk) < 1:
     parser.error("--num-envs, --num-steps, --repeats and --chunk must be >= 1")
   if args.num_steps % args.chunk:
     parser.error(f"--chunk ({args.chunk}) must divide --num-steps ({args.num_steps})")
 
+  if args.devices < 1 or args.num_envs % args.devices:
+    parser.error("--devices must be >= 1 and divide --num-envs")
   print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({len(jax.devices())} device(s))")
   env = lakejax.make(args.env_id)
-  rate = time_rollout(f"lakejax {args.env_id}",
-                      make_rollout(env, args.num_envs, args.num_steps, args.chunk),
+  rollout = make_rollout(env, args.num_envs // args.devices, args.num_steps, args.chunk)
+  if args.devices > 1:
+    rollout = split_over_devices(rollout, jax.devices()[:args.devices])
+  rate = time_rollout(f"lakejax {args.env_id} on {args.devices} device(s)", rollout,
                       args.num_envs, args.num_steps, args.repeats)
   try:
     import gymnax  # pylint: disable=g-import-not-at-top,unused-import

@@ -5,7 +5,7 @@ Maps are drawn with `lakejax.random_map` (gymnasium's distribution: each tile fr
 probability p, redrawn until a path joins start and goal), vmapped over keys; all must be
 valid. Each map is a vmapped datum of one compiled program per algorithm:
 
-    jax.vmap(lambda env, keys: lakejax.train(agent, env, keys, E))(batched_envs, keys)
+    lakejax.train_on_maps(agent, batched_envs, keys, E)   # one flat batch of map x seed runs
 
 run over groups of maps in a Python loop with a progress bar; each group's results are written
 atomically to `OUT/groups/<algo>/group_<g>.npz`, so an interrupted run resumes where it stopped
@@ -220,8 +220,7 @@ def train_groups(algo: str, config: RandomMapsConfig, envs, key, progress: bool 
       if k not in ("out", "progress", "resume", "quick", "profile_points")}))}
 
   def train_fn(batched_envs, keys):
-    return jax.vmap(lambda e, k: run.train(agent, e, k, num_episodes, log_every=log_every))(
-        batched_envs, keys)
+    return run.train_on_maps(agent, batched_envs, keys, num_episodes, log_every=log_every)
 
   compiled, compile_s = None, 0.0
   parts, wall = [], 0.0

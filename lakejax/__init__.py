@@ -23,6 +23,7 @@ from lakejax.run import TrainResult
 from lakejax.run import Timing
 from lakejax.run import run_experiment
 from lakejax.run import train
+from lakejax.run import train_on_maps
 from lakejax.run import train_timed
 from lakejax.solve import evaluate_policy
 from lakejax.solve import optimal_success
@@ -53,6 +54,7 @@ __all__ = (
     "step_auto_reset",
     "to_desc",
     "train",
+    "train_on_maps",
     "train_timed",
     "transitions",
     "value_iteration",

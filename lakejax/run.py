@@ -365,6 +365,57 @@ def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
   return _train(agent, env, as_raw_keys(keys), schedule)
 
 
+@functools.partial(jax.jit, static_argnames=("agent", "schedule"))
+def _train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys: jax.Array, schedule: Schedule):
+  num_maps, num_seeds = keys.shape[:2]
+  flat_keys = keys.reshape(num_maps * num_seeds, 2)
+  flat_envs = jax.tree.map(lambda x: jnp.repeat(x, num_seeds, axis=0), envs)
+  states = jax.vmap(init_seed, in_axes=(None, 0, 0))(agent, flat_envs, flat_keys)
+  # env=None: every run steps and is scored on the map its own state carries.
+  states, metrics = advance(agent, flat_keys, states, schedule, schedule.num_checkpoints)
+  result = TrainResult(success=metrics.success, episode_return=metrics.episode_return,
+                       episode_length=metrics.episode_length,
+                       greedy_success=metrics.greedy_success,
+                       env_steps=states.stats.steps, agent_state=states)
+  return jax.tree.map(lambda x: x.reshape((num_maps, num_seeds) + x.shape[1:]), result)
+
+
+def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: int, *,
+                  log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+  """`train` on many maps at once: every (map, seed) pair is one run of one flat batch.
+
+  Equivalent to `jax.vmap(lambda e, k: train(agent, e, k, ...))(envs, keys)` but faster: under
+  an outer `vmap` the runner's loop conditions become per-map and XLA selects every carried
+  table on every step, while one flat batch of runs keeps the slot pool of `train`.
+
+  Args:
+    agent: an `Agent`; static.
+    envs: a batched `FrozenLake` (`tiles: [maps, nrow, ncol]`, every other array leaf `[maps]`
+      or `[maps, 3]`), one shape and time limit for all.
+    keys: `[maps, seeds, 2] uint32`, a key per run.
+    num_episodes, log_every, eval_every: as in `train`.
+
+  Returns:
+    A `TrainResult` whose arrays have leading axes `[maps, seeds]`.
+  """
+  if not isinstance(agent, Agent):
+    raise ValueError(
+        f"agent must be an Agent (e.g. lakejax.agents.q_learning()), got {type(agent).__name__}")
+  if not isinstance(envs, env_lib.FrozenLake) or envs.tiles.ndim != 3:
+    raise ValueError("envs must be a batched FrozenLake with tiles of shape [maps, nrow, ncol], "
+                     f"got {getattr(getattr(envs, 'tiles', None), 'shape', type(envs).__name__)}")
+  if not isinstance(keys, jax.Array):
+    keys = np.asarray(keys)
+  if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
+    keys = jax.random.key_data(keys)
+  if keys.ndim != 3 or keys.shape[0] != envs.tiles.shape[0] or keys.shape[2] != 2 \
+      or keys.dtype != np.uint32 or keys.shape[1] < 1:
+    raise ValueError(f"keys must be [maps={envs.tiles.shape[0]}, seeds >= 1, 2] uint32, got "
+                     f"shape {keys.shape} dtype {keys.dtype}")
+  schedule = make_schedule(num_episodes, log_every, eval_every)
+  return _train_on_maps(agent, envs, jnp.asarray(keys), schedule)
+
+
 class Timing(NamedTuple):
   compile_s: float
   run_s: float

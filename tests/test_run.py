@@ -14,6 +14,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from absl.testing import absltest
 
 import _run_worker
@@ -204,6 +205,31 @@ class ProcessesAndDevicesTest(absltest.TestCase):
                                     err_msg=name)
     for i, leaf in enumerate(jax.tree.leaves(base.agent_state)):
       np.testing.assert_array_equal(a[f"agent_state/{i}"], np.asarray(leaf)[:5], strict=True)
+
+def test_train_on_maps_equals_vmap_of_train_bitwise():
+  """One flat batch of (map, seed) runs gives exactly what an outer vmap over maps gives."""
+  base_env = lakejax.make("FrozenLake8x8-v1")
+  map_keys = jax.random.split(jax.random.PRNGKey(0), 3)
+  tiles, valid = jax.vmap(lambda k: lakejax.random_map(k, 8, 0.8))(map_keys)
+  assert bool(valid.all())
+  envs = jax.vmap(lambda t: base_env.replace(tiles=t))(tiles)
+  keys = jax.vmap(lambda m: jax.random.split(jax.random.fold_in(jax.random.PRNGKey(1), m), 4))(
+      jnp.arange(3))
+  agent = lakejax.agents.q_learning(num_episodes=200)
+  expected = jax.vmap(lambda e, k: lakejax.train(agent, e, k, 200))(envs, keys)
+  got = lakejax.train_on_maps(agent, envs, keys, 200)
+  for field in ("success", "episode_return", "episode_length", "greedy_success", "env_steps"):
+    np.testing.assert_array_equal(np.asarray(getattr(got, field)),
+                                  np.asarray(getattr(expected, field)), err_msg=field)
+  assert got.success.shape == (3, 4, 2)
+  # Each map's runs are scored against that map: never above its own optimum.
+  optimum = jax.vmap(lambda e: lakejax.optimal_success(e).success)(envs)
+  assert bool((got.greedy_success <= optimum[:, None, None] + 1e-5).all())
+  with pytest.raises(ValueError, match="keys"):
+    lakejax.train_on_maps(agent, envs, keys[:2], 200)
+  with pytest.raises(ValueError, match="envs"):
+    lakejax.train_on_maps(agent, base_env, keys, 200)
+
 
 if __name__ == "__main__":
   absltest.main()

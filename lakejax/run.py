@@ -549,6 +549,16 @@ def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, schedule: Schedule,
                                check_vma=False))
 
 
+def _to_host(tree):
+  """NumPy copies of (possibly sharded) arrays. With several processes
+  (`jax.distributed.initialize`) each holds only its own devices' shards, so they are gathered
+  first; every process then holds the whole result (and writes the same checkpoint)."""
+  if jax.process_count() > 1:
+    from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
+    return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+  return jax.device_get(tree)
+
+
 def _pad_keys(keys: jax.Array, multiple: int) -> jax.Array:
   pad = (-keys.shape[0]) % multiple
   if pad:
@@ -686,7 +696,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     for chunk in range(start_chunk, num_chunks):
       t1 = time.perf_counter()
       states, metrics = compiled(padded, states)
-      metrics = jax.device_get(metrics)
+      metrics = _to_host(metrics)
       run_s += time.perf_counter() - t1
       w0, c0 = chunk * windows_per_chunk, chunk * chunk_checkpoints
       for name in ("success", "episode_return", "episode_length"):
@@ -694,7 +704,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       host["greedy_success"][:, c0:c0 + chunk_checkpoints] = metrics.greedy_success[:num_seeds]
       if checkpoint_path is not None:
         arrays = checkpoint.tree_to_arrays(
-            jax.tree.map(lambda x: x[:num_seeds], jax.device_get(states)), "state")
+            jax.tree.map(lambda x: x[:num_seeds], _to_host(states)), "state")
         arrays.update({f"metrics/{k}": v for k, v in host.items()})
         checkpoint.save_arrays(checkpoint_path, arrays, {
             "identity": identity, "chunks_done": chunk + 1, "num_chunks": num_chunks,
@@ -702,7 +712,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       bar.update(chunk_checkpoints * schedule.eval_every)
   finally:
     bar.close()
-  final = jax.device_get(jax.tree.map(lambda x: x[:num_seeds], states))
+  final = jax.tree.map(lambda x: x[:num_seeds], _to_host(states))
   result = TrainResult(success=host["success"], episode_return=host["episode_return"],
                        episode_length=host["episode_length"],
                        greedy_success=host["greedy_success"],

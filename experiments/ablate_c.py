@@ -188,12 +188,11 @@ def run_sweep(agent, env, keys, grid, num_episodes: int, log_every: int, **kwarg
 
 
 def checkpoint_run_seconds(path: str, default: float) -> float:
-  """The total run time a `run_experiment` checkpoint records (its metadata only is read)."""
+  """The total run time a `run_experiment` checkpoint records in its metadata."""
   try:
-    with np.load(path, allow_pickle=False) as data:
-      meta = json.loads(str(data[checkpoint._META_KEY]))
+    _, meta = checkpoint.load_arrays(path)
     return float(meta.get("run_s", default))
-  except (OSError, ValueError, KeyError):
+  except (OSError, ValueError):
     return default
 
 
@@ -532,9 +531,7 @@ def main(argv=None) -> dict:
   summary["best_c_table"] = best_c_rows(summary)
   save_curves(os.path.join(config.out, "curves.npz"), results, grid)
   make_figures(config, summary, results)
-  common.write_json(os.path.join(config.out, "summary.json"), summary)
-  checkpoint.atomic_write_text(os.path.join(config.out, "REPORT.md"), build_report(summary))
-  print(f"wrote {config.out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
+  common.write_summary_and_report(config.out, summary, build_report(summary))
   return summary
 
 

@@ -124,6 +124,13 @@ def write_json(path: str, obj) -> None:
   checkpoint.atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+def write_summary_and_report(out: str, summary: dict, report: str) -> None:
+  """`summary.json` and `REPORT.md` in `out`, each written atomically."""
+  write_json(os.path.join(out, "summary.json"), summary)
+  checkpoint.atomic_write_text(os.path.join(out, "REPORT.md"), report)
+  print(f"wrote {out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
+
+
 def reference_module(name: str = "reference_loops"):
   """A plain NumPy + gymnasium loop module that lives beside the tests (`tests/reference_*.py`).
 

@@ -331,10 +331,7 @@ def main(argv=None) -> tuple[dict, dict]:
   }
   common.save_curves(os.path.join(config.out, "curves.npz"), results)
   figures = make_figures(config, env, results, summary)
-  common.write_json(os.path.join(config.out, "summary.json"), summary)
-  from lakejax import checkpoint
-  checkpoint.atomic_write_text(os.path.join(config.out, "REPORT.md"), build_report(summary))
-  print(f"wrote {config.out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
+  common.write_summary_and_report(config.out, summary, build_report(summary))
   return summary, figures
 
 

@@ -511,9 +511,7 @@ def main(argv=None) -> dict:
       arrays[f"{algo}/{field}"] = trained[field]  # [maps, seeds, ...]
   checkpoint.save_arrays(os.path.join(config.out, "curves.npz"), arrays)
   make_figures(config, summary, normalised)
-  common.write_json(os.path.join(config.out, "summary.json"), summary)
-  checkpoint.atomic_write_text(os.path.join(config.out, "REPORT.md"), build_report(summary))
-  print(f"wrote {config.out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
+  common.write_summary_and_report(config.out, summary, build_report(summary))
   return summary
 
 

@@ -181,9 +181,9 @@ def init_seed(agent: Agent, env: env_lib.FrozenLake, seed_key: jax.Array):
   return agent.init(rng.fold_in(seed_key, 0), env)
 
 
-def greedy_success(agent: Agent, state) -> jax.Array:
-  """Exact success probability of one seed's greedy policy (`[]`)."""
-  env = state.env if state.env is not None else agent.evaluate_env
+def greedy_success(agent: Agent, state, env: env_lib.FrozenLake | None = None) -> jax.Array:
+  """Exact success probability of one seed's greedy policy (`[]`), on `env` or the state's."""
+  env = state.env if env is None else env
   return solve.evaluate_policy(env, agent.greedy_policy(state)).success
 
 
@@ -193,8 +193,7 @@ def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
       init=agent.init,
       update=lambda state, key: agent.update(state.replace(env=env), key).replace(env=None),
       greedy_policy=lambda state: agent.greedy_policy(state.replace(env=env)),
-      name=agent.name,
-      evaluate_env=env)
+      name=agent.name)
 
 
 def _select(mask: jax.Array, new, old):
@@ -321,7 +320,7 @@ def advance(agent: Agent, keys: jax.Array, states, schedule: Schedule, num_check
 
   def checkpoint(states, _):
     states, sums = _run_checkpoint(agent, step_keys, states, schedule, num_slots)
-    greedy = jax.vmap(functools.partial(greedy_success, agent))(states)
+    greedy = jax.vmap(greedy_success, in_axes=(None, 0, None))(agent, states, env)
     return states, (sums / schedule.log_every, greedy)
 
   states, (means, greedy) = jax.lax.scan(checkpoint, states, None, length=num_checkpoints)

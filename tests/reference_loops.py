@@ -131,3 +131,18 @@ def optimized_mcts_numpy(num_episodes: int, seed: int, c: float = 1.4, first_vis
     state, _ = env.reset()
   env.close()
   return Run(success=success, length=length, q=np.array(q), n=np.array(n))
+
+
+def _se(x):
+  x = np.asarray(x, np.float64)
+  return x.std(ddof=1) / math.sqrt(len(x))
+
+
+def assert_agree(jax_values, ref_values, what):
+  """Seed means agree within 3 combined standard errors."""
+  diff = abs(np.mean(jax_values) - np.mean(ref_values))
+  bound = 3.0 * math.hypot(_se(jax_values), _se(ref_values))
+  print(f"{what}: jax {np.mean(jax_values):.4f} +- {_se(jax_values):.4f}, reference "
+        f"{np.mean(ref_values):.4f} +- {_se(ref_values):.4f}")
+  assert diff <= bound, (f"{what}: jax {np.mean(jax_values):.4f} vs reference "
+                         f"{np.mean(ref_values):.4f}, |diff| {diff:.4f} > 3 s.e. {bound:.4f}")

@@ -15,6 +15,7 @@ import lakejax
 from lakejax.agents.optimized_mcts import optimized_mcts
 from lakejax.agents.optimized_mcts import select_action
 from lakejax.agents.optimized_mcts import uct_scores
+from reference_loops import assert_agree
 import reference_loops
 
 NUM_DRAWS = 4000  # selections per frequency check
@@ -271,21 +272,6 @@ NUM_EPISODES = 2000
 FINAL = NUM_EPISODES // 5  # the final-success window: last 20% of episodes
 LOG_EVERY = 100
 NUM_JAX_SEEDS = 200
-
-
-def _se(x):
-  x = np.asarray(x, np.float64)
-  return x.std(ddof=1) / math.sqrt(len(x))
-
-
-def assert_agree(jax_values, ref_values, what):
-  """Seed means agree within 3 combined standard errors."""
-  diff = abs(np.mean(jax_values) - np.mean(ref_values))
-  bound = 3.0 * math.hypot(_se(jax_values), _se(ref_values))
-  print(f"{what}: jax {np.mean(jax_values):.4f} +- {_se(jax_values):.4f}, reference "
-        f"{np.mean(ref_values):.4f} +- {_se(ref_values):.4f}")
-  assert diff <= bound, (f"{what}: jax {np.mean(jax_values):.4f} vs reference "
-                         f"{np.mean(ref_values):.4f}, |diff| {diff:.4f} > 3 s.e. {bound:.4f}")
 
 
 NUM_REF_SEEDS = {False: 30, True: 20}

@@ -3,7 +3,6 @@ termination only), vmap over alpha, agreement with an independent gymnasium loop
 
 from __future__ import annotations
 
-import math
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +12,7 @@ import pytest
 import lakejax
 from lakejax.agents import default_epsilon_schedule
 from lakejax.agents import q_learning
+from reference_loops import assert_agree
 import reference_loops
 
 BEST_STATIONARY_4X4 = 0.740165  # best stationary policy, 4x4 slippery, 100 steps (exact DP)
@@ -174,21 +174,6 @@ def test_vmap_over_alpha_is_one_compile_and_matches_single_runs():
 NUM_EPISODES = 2000
 FINAL = NUM_EPISODES // 5  # last 20% of episodes (epsilon is 0.01 there)
 LOG_EVERY = 100
-
-
-def _se(x):
-  x = np.asarray(x, np.float64)
-  return x.std(ddof=1) / math.sqrt(len(x))
-
-
-def assert_agree(jax_values, ref_values, what):
-  """Seed means agree within 3 combined standard errors."""
-  diff = abs(np.mean(jax_values) - np.mean(ref_values))
-  bound = 3.0 * math.hypot(_se(jax_values), _se(ref_values))
-  print(f"{what}: jax {np.mean(jax_values):.4f} +- {_se(jax_values):.4f}, reference "
-        f"{np.mean(ref_values):.4f} +- {_se(ref_values):.4f}")
-  assert diff <= bound, (f"{what}: jax {np.mean(jax_values):.4f} vs reference "
-                         f"{np.mean(ref_values):.4f}, |diff| {diff:.4f} > 3 s.e. {bound:.4f}")
 
 
 def test_agrees_with_gymnasium_loop():

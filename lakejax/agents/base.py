@@ -35,8 +35,6 @@ class Agent(NamedTuple):
   update: UpdateFn
   greedy_policy: GreedyPolicyFn
   name: str = "agent"
-  # Set only by the runner on agents whose states travel without their env (see `run.advance`).
-  evaluate_env: env_lib.FrozenLake | None = None
 
 
 @chex.dataclass(frozen=True)

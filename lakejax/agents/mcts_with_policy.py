@@ -340,10 +340,6 @@ def plan(q_mean: jax.Array, n: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
 # The agent.
 
 
-def _check_c(c):
-  base.check_exploration_constant(c)
-
-
 def _check_persistent(persistent):
   if isinstance(persistent, (bool, np.bool_, jax.core.Tracer)):
     return
@@ -366,7 +362,7 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
     An `Agent`; its state is a `MCTSWithPolicyState`. Its greedy policy is the most visited
     action per state, ties to the lowest index.
   """
-  _check_c(c)
+  base.check_exploration_constant(c)
   if (not isinstance(num_simulations, (int, np.integer)) or isinstance(num_simulations, bool)
       or num_simulations < 1):
     raise ValueError(f"num_simulations must be an int >= 1, got {num_simulations!r}")

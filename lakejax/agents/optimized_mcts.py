@@ -74,10 +74,6 @@ class OptimizedMCTSState:
   env: env_lib.FrozenLake
 
 
-def _check_c(c):
-  base.check_exploration_constant(c)
-
-
 def uct_scores(q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
   """UCT values of one state's actions, finite everywhere.
 
@@ -129,7 +125,7 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
   Returns:
     An `Agent`; its state is an `OptimizedMCTSState`.
   """
-  _check_c(c)
+  base.check_exploration_constant(c)
   if not isinstance(first_visit, (bool, np.bool_)):
     raise ValueError(f"first_visit must be a bool, got {first_visit!r}")
 

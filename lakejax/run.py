@@ -224,44 +224,59 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
   num_windows = schedule.windows_per_checkpoint
   num_seeds = step_keys.shape[0]
   first_episode = states.stats.episodes  # [N]
-  target = first_episode + schedule.eval_every
   update = jax.vmap(agent.update)
   slots = jnp.arange(num_slots)
 
   def gather(tree, index):
     return jax.tree.map(lambda x: x[jnp.minimum(index, num_seeds - 1)], tree)
 
-  def finished_slots(slot, slot_states):
-    valid = slot < num_seeds
-    return valid & (slot_states.stats.episodes >= target[jnp.minimum(slot, num_seeds - 1)])
+  # What a slot needs from its seed is gathered once per swap, not on every step.
+  class Slots(NamedTuple):
+    valid: jax.Array  # [num_slots] bool, holds a seed
+    key: jax.Array  # [num_slots, 2] the seed's step key
+    first: jax.Array  # [num_slots] the seed's episodes at the start of the checkpoint
+
+  def slots_for(index):
+    return Slots(valid=index < num_seeds, key=gather(step_keys, index),
+                 first=gather(first_episode, index))
+
+  def finished_slots(info, slot_states):
+    return info.valid & (slot_states.stats.episodes >= info.first + schedule.eval_every)
+
+  # A one-hot add fuses with the rest of the step; a scatter is a separate, slower kernel. For
+  # many windows per checkpoint the one-hot would cost more than it saves.
+  one_hot_windows = num_windows <= 32
+  window_ids = jnp.arange(num_windows)
 
   # The hot loop carries only the slots: steps until some slot's seed is done.
   def step(carry):
-    slot, slot_states, slot_sums = carry
-    keys = jax.vmap(rng.fold_in)(step_keys[jnp.minimum(slot, num_seeds - 1)],
-                                 slot_states.stats.steps)
+    info, slot_states, slot_sums = carry
+    keys = jax.vmap(rng.fold_in)(info.key, slot_states.stats.steps)
     slot_states = update(slot_states, keys)
     stats = slot_states.stats
-    first = first_episode[jnp.minimum(slot, num_seeds - 1)]
-    window = jnp.clip((stats.episodes - 1 - first) // schedule.log_every, 0, num_windows - 1)
+    window = jnp.clip((stats.episodes - 1 - info.first) // schedule.log_every, 0, num_windows - 1)
     values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
                         stats.last_length.astype(jnp.float32)], axis=-1)
-    ended = stats.done & (slot < num_seeds)
-    slot_sums = slot_sums.at[slots, window].add(jnp.where(ended[:, None], values, 0.0))
-    return slot, slot_states, slot_sums
+    values = jnp.where((stats.done & info.valid)[:, None], values, 0.0)
+    if one_hot_windows:
+      hit = window[:, None] == window_ids[None, :]
+      slot_sums = slot_sums + jnp.where(hit[:, :, None], values[:, None, :], 0.0)
+    else:
+      slot_sums = slot_sums.at[slots, window].add(values)
+    return info, slot_states, slot_sums
 
   def stepping(carry):
-    slot, slot_states, _ = carry
+    info, slot_states, _ = carry
     # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
     # also runs for batch members whose slots are all idle already.
-    return ~finished_slots(slot, slot_states).any() & (slot < num_seeds).any()
+    return ~finished_slots(info, slot_states).any() & info.valid.any()
 
   # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
   def swap(carry):
     all_states, all_sums, slot, slot_states, slot_sums, next_seed = carry
-    slot, slot_states, slot_sums = jax.lax.while_loop(stepping, step,
-                                                      (slot, slot_states, slot_sums))
-    finished = finished_slots(slot, slot_states)
+    info, slot_states, slot_sums = jax.lax.while_loop(
+        stepping, step, (slots_for(slot), slot_states, slot_sums))
+    finished = finished_slots(info, slot_states)
     back = jnp.where(finished, slot, num_seeds)  # out of range: dropped
     all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), all_states,
                               slot_states)

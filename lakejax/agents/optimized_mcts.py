@@ -21,9 +21,10 @@ the real trajectory, then backpropagate the reward along the path"):
   say whether its path can repeat.
 * Implementation: instead of a path list (O(T) work per step under `vmap`), an episode count
   table `C[s, a]` gets `+1` per step; at the episode end `N += C`, `Q += G * C`, `C = 0`, which is
-  exactly the loop over the path, repeats included. Per step that is one scatter and one fused
-  elementwise pass over the `[S, A]` tables. `N` and `C` are int32; `Q` is float32, exact for
-  integer returns up to 2**24 per pair (100,000 episodes of at most 100 steps give at most 1e7).
+  exactly the loop over the path, repeats included. Per step that is elementwise work over the
+  `[S, A]` tables (a one-hot add and the episode-end select), which XLA fuses. `N` and `C` are
+  int32; `Q` is float32, exact for integer returns up to 2**24 per pair (100,000 episodes of at
+  most 100 steps give at most 1e7).
 * Greedy policy: `argmax_a Q(s, a) / N(s, a)` over tried actions (untried ones count as -inf),
   ties to the lowest index, action 0 where no action was tried (e.g. holes and the goal).
 
@@ -97,6 +98,9 @@ def uct_scores(q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
 def select_action(bits: jax.Array, q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
   """UCT selection in one state: uniform among untried actions if any, else UCT argmax.
 
+  Untried actions score +inf, so "the maximal scores" are the untried actions when there are
+  any and the UCT maxima otherwise; one uniform draw among them covers both cases.
+
   Args:
     bits: `[] uint32`, one random word (picks among untried actions or among tied maxima).
     q_s: `[A] float32`, `Q(s, .)` (unbatched).
@@ -106,11 +110,8 @@ def select_action(bits: jax.Array, q_s: jax.Array, n_s: jax.Array, c: jax.Array)
   Returns:
     `[] int32` action.
   """
-  untried = n_s == 0
-  any_untried = untried.any()
-  # Untried actions all score 0 and only they are eligible: a uniform draw among them.
-  mask = jnp.where(any_untried, untried, True)
-  return base.argmax_random_tie(bits, uct_scores(q_s, n_s, c), mask)
+  scores = jnp.where(n_s > 0, uct_scores(q_s, n_s, c), jnp.inf)
+  return env_lib.choose_index(bits, scores == scores.max())
 
 
 def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
@@ -148,15 +149,19 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
     action = select_action(bits[0], state.q[s], state.n[s], state.params.c)
     step = base.real_step(state.env, state.env_state, state.stats, action, bits[1:])
 
+    # The path count as a one-hot add, not a scatter: it fuses with the episode-end pass below.
+    num_states, num_actions = state.q.shape
+    visit = ((jnp.arange(num_states)[:, None] == s)
+             & (jnp.arange(num_actions)[None, :] == action)).astype(jnp.int32)
     if first_visit:
-      counts = state.episode_counts.at[s, action].set(1)
+      counts = jnp.maximum(state.episode_counts, visit)
     else:
-      counts = state.episode_counts.at[s, action].add(1)
+      counts = state.episode_counts + visit
     done = step.stats.done
     episode_return = state.stats.episode_return + step.reward
-    # Episode end: N += C, Q += G * C, C = 0 (one fused elementwise pass; nothing otherwise).
-    n = state.n + jnp.where(done, counts, 0)
-    q = state.q + jnp.where(done, episode_return, 0.0) * counts.astype(jnp.float32)
+    # Episode end: N += C, Q += G * C, C = 0 (elementwise; the tables are unchanged otherwise).
+    n = jnp.where(done, state.n + counts, state.n)
+    q = jnp.where(done, state.q + episode_return * counts.astype(jnp.float32), state.q)
     counts = jnp.where(done, 0, counts)
     return state.replace(q=q, n=n, episode_counts=counts, env_state=step.next_env_state,
                          stats=step.stats)

@@ -243,14 +243,15 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
   def finished_slots(info, slot_states):
     return info.valid & (slot_states.stats.episodes >= info.first + schedule.eval_every)
 
-  # A one-hot add fuses with the rest of the step; a scatter is a separate, slower kernel. For
-  # many windows per checkpoint the one-hot would cost more than it saves.
-  one_hot_windows = num_windows <= 32
+  # With one window per checkpoint the sums are a plain add that fuses with the rest of the step;
+  # otherwise a scatter (measured: a one-hot add over 10 windows costs more than the scatter).
+  one_hot_windows = num_windows == 1
   window_ids = jnp.arange(num_windows)
 
-  # The hot loop carries only the slots: steps until some slot's seed is done.
+  # The hot loop carries only the slots: steps until some slot's seed is done. Whether to stop
+  # is computed in the body, where it fuses with the step, and carried to the condition.
   def step(carry):
-    info, slot_states, slot_sums = carry
+    info, slot_states, slot_sums, _ = carry
     keys = jax.vmap(rng.fold_in)(info.key, slot_states.stats.steps)
     slot_states = update(slot_states, keys)
     stats = slot_states.stats
@@ -263,26 +264,28 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
       slot_sums = slot_sums + jnp.where(hit[:, :, None], values[:, None, :], 0.0)
     else:
       slot_sums = slot_sums.at[slots, window].add(values)
-    return info, slot_states, slot_sums
+    return info, slot_states, slot_sums, stop_stepping(info, slot_states)
 
-  def stepping(carry):
-    info, slot_states, _ = carry
-    # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
+  def stop_stepping(info, slot_states):
+    # "No slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
     # also runs for batch members whose slots are all idle already.
-    return ~finished_slots(info, slot_states).any() & info.valid.any()
+    return finished_slots(info, slot_states).any() | ~info.valid.any()
 
   # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
   def swap(carry):
     all_states, all_sums, slot, slot_states, slot_sums, next_seed = carry
-    info, slot_states, slot_sums = jax.lax.while_loop(
-        stepping, step, (slots_for(slot), slot_states, slot_sums))
+    info = slots_for(slot)
+    info, slot_states, slot_sums, _ = jax.lax.while_loop(
+        lambda carry: ~carry[3], step,
+        (info, slot_states, slot_sums, stop_stepping(info, slot_states)))
     finished = finished_slots(info, slot_states)
     back = jnp.where(finished, slot, num_seeds)  # out of range: dropped
     all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), all_states,
                               slot_states)
     all_sums = all_sums.at[back].set(slot_sums, mode="drop")
-    new_slot = jnp.where(finished, next_seed + jnp.cumsum(finished) - 1, slot)
-    new_slot = jnp.where(finished & (new_slot >= num_seeds), num_seeds, new_slot)
+    rank = next_seed + jnp.cumsum(finished) - 1
+    waiting = order[jnp.minimum(rank, num_seeds - 1)]
+    new_slot = jnp.where(finished, jnp.where(rank < num_seeds, waiting, num_seeds), slot)
     slot_states = _select(finished, gather(all_states, new_slot), slot_states)
     slot_sums = jnp.where(finished[:, None, None], 0.0, slot_sums)
     return (all_states, all_sums, new_slot, slot_states, slot_sums,
@@ -292,7 +295,11 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
     return jnp.any(carry[2] < num_seeds)
 
   sums = jnp.zeros((num_seeds, num_windows, 3), jnp.float32)
-  slot = slots  # num_slots <= num_seeds: every slot starts with a seed
+  # Longest expected work first (steps per episode so far), so that the pass does not end
+  # waiting on a slow seed that started last; the order changes no seed's results.
+  work = states.stats.steps / jnp.maximum(states.stats.episodes, 1)
+  order = jnp.argsort(-work, stable=True).astype(slots.dtype)
+  slot = order[:num_slots]  # num_slots <= num_seeds: every slot starts with a seed
   slot_states = gather(states, slot)
   slot_sums = jnp.zeros((num_slots, num_windows, 3), jnp.float32)
   carry = (states, sums, slot, slot_states, slot_sums, jnp.int32(num_slots))

@@ -159,15 +159,19 @@ def make_agent(algo: str, config: AblateCConfig):
 
 
 def counting(agent):
-  """`agent` whose `update` counts its Python traces in the returned dict: a compiled program
-  traces `update` a fixed number of times however many seeds or values of c it batches."""
+  """`agent` whose `update` (and `partial_update`, which the runner steps a planner with) counts
+  its Python traces in the returned dict: a compiled program traces them a fixed number of times
+  however many seeds or values of c it batches."""
   counter = {"update_traces": 0}
 
-  def update(state, key):
-    counter["update_traces"] += 1
-    return agent.update(state, key)
+  def counted(fn):
+    def traced(state, key):
+      counter["update_traces"] += 1
+      return fn(state, key)
+    return traced
 
-  return agent._replace(update=update), counter
+  partial = None if agent.partial_update is None else counted(agent.partial_update)
+  return agent._replace(update=counted(agent.update), partial_update=partial), counter
 
 
 def run_sweep(agent, env, keys, grid, num_episodes: int, log_every: int, **kwargs):

@@ -189,11 +189,17 @@ def greedy_success(agent: Agent, state, env: env_lib.FrozenLake | None = None) -
 
 def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
   """`agent` acting on states whose `env` field is stripped, with `env` supplied from outside."""
+  def with_env(update):
+    if update is None:
+      return None
+    return lambda state, key: update(state.replace(env=env), key).replace(env=None)
+
   return Agent(
       init=agent.init,
-      update=lambda state, key: agent.update(state.replace(env=env), key).replace(env=None),
+      update=with_env(agent.update),
       greedy_policy=lambda state: agent.greedy_policy(state.replace(env=env)),
-      name=agent.name)
+      name=agent.name,
+      partial_update=with_env(agent.partial_update))
 
 
 def _select(mask: jax.Array, new, old):
@@ -224,7 +230,9 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
   num_windows = schedule.windows_per_checkpoint
   num_seeds = step_keys.shape[0]
   first_episode = states.stats.episodes  # [N]
-  update = jax.vmap(agent.update)
+  # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
+  # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
+  update = jax.vmap(agent.update if agent.partial_update is None else agent.partial_update)
   slots = jnp.arange(num_slots)
 
   def gather(tree, index):
@@ -252,13 +260,15 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
   # is computed in the body, where it fuses with the step, and carried to the condition.
   def step(carry):
     info, slot_states, slot_sums, _ = carry
-    keys = jax.vmap(rng.fold_in)(info.key, slot_states.stats.steps)
+    steps_before = slot_states.stats.steps
+    keys = jax.vmap(rng.fold_in)(info.key, steps_before)
     slot_states = update(slot_states, keys)
     stats = slot_states.stats
     window = jnp.clip((stats.episodes - 1 - info.first) // schedule.log_every, 0, num_windows - 1)
     values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
                         stats.last_length.astype(jnp.float32)], axis=-1)
-    values = jnp.where((stats.done & info.valid)[:, None], values, 0.0)
+    ended = stats.done & (stats.steps != steps_before) & info.valid
+    values = jnp.where(ended[:, None], values, 0.0)
     if one_hot_windows:
       hit = window[:, None] == window_ids[None, :]
       slot_sums = slot_sums + jnp.where(hit[:, :, None], values[:, None, :], 0.0)

@@ -16,6 +16,7 @@ import pytest
 
 import lakejax
 from lakejax import env as env_lib
+from lakejax import rng
 from lakejax.agents import base
 
 # The module itself: `lakejax.agents.mcts_with_policy` is the re-exported factory.
@@ -434,6 +435,69 @@ def test_update_plans_and_steps_with_disjoint_halves_of_its_key():
   after = update(states, step_keys)
   chex.assert_trees_all_equal(
       (after.q_mean, after.n, after.model_steps, after.env_state, after.stats), expected)
+
+
+@pytest.mark.parametrize("persistent", [True, False])
+def test_partial_update_repeated_until_the_real_step_is_update(persistent):
+  # The runner steps this agent with `partial_update`: one chunk of planning per call, the real
+  # move when the planning is done. Repeated with the same key until `stats.steps` advances, it
+  # must be `update` bit for bit (every field, the carried plan included), over several moves.
+  env = lakejax.make()
+  num_simulations = 40  # several chunks per move
+  agent = mwp.mcts_with_policy(num_simulations=num_simulations, persistent=persistent)
+
+  def by_pieces(state, key):
+    start = state.stats.steps
+    state = agent.partial_update(state, key)  # at least one piece
+    state, calls = jax.lax.while_loop(lambda c: c[0].stats.steps == start,
+                                      lambda c: (agent.partial_update(c[0], key), c[1] + 1),
+                                      (state, jnp.int32(1)))
+    return state, calls
+
+  @jax.jit
+  @jax.vmap
+  def moves(key):
+    init_key, step_key = jax.random.split(key)
+    state = agent.init(init_key, env)
+    whole, pieces, calls = state, state, []
+    for t in range(6):
+      k = jax.random.fold_in(step_key, t)
+      whole = agent.update(whole, k)
+      pieces, n_calls = by_pieces(pieces, k)
+      calls.append(n_calls)
+    return whole, pieces, jnp.stack(calls)
+
+  whole, pieces, calls = moves(_keys(21, 16))
+  chex.assert_trees_all_equal(whole, pieces)
+  assert not bool(pieces.planning.any())
+  # Planning took more than one piece (otherwise this would not test the resumption).
+  assert int(calls.max()) > 1
+  assert (whole.stats.steps == 6).all()
+
+
+def test_runner_results_equal_a_plain_update_loop():
+  # `lakejax.train` steps with `partial_update`; its results equal stepping `update` per seed with
+  # the runner's keys (`fold_in(fold_in(seed_key, 1), t)`) until the episodes are done.
+  env = lakejax.make()
+  agent = mwp.mcts_with_policy(num_simulations=12)
+  keys = jax.random.split(jax.random.PRNGKey(5), 6)
+  num_episodes = 4
+  result = lakejax.train(agent, env, keys, num_episodes, log_every=num_episodes)
+
+  @jax.jit
+  @jax.vmap
+  def plain(seed_key):
+    state = agent.init(rng.fold_in(seed_key, 0), env)
+    step_key = rng.fold_in(seed_key, 1)
+    _, _, state = _episode_loop(lambda s, t: agent.update(s, rng.fold_in(step_key, t)),
+                                state, num_episodes)
+    return state
+
+  state = plain(keys)
+  chex.assert_trees_all_equal((result.agent_state.q_mean, result.agent_state.n,
+                               result.agent_state.model_steps, result.agent_state.stats),
+                              (state.q_mean, state.n, state.model_steps, state.stats))
+  np.testing.assert_array_equal(result.env_steps, state.stats.steps)
 
 
 # ----------------------------------------------------------------------------------------------

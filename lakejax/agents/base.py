@@ -9,6 +9,13 @@ An agent is a pair of pure functions, like an optax transformation:
 plus `greedy_policy(state) -> [S] int32`, the policy that `lakejax.train` scores exactly with
 `lakejax.solve.evaluate_policy`. Every agent state carries an `EpisodeStats` in its `stats`
 field and the env in `env`, which is all the runner needs to read.
+
+An agent whose `update` does a variable amount of work (a planner) may also give
+`partial_update(state, key) -> state`: a bounded piece of that work, such that calling it with
+the same `key` until `state.stats.steps` advances is exactly one `update`. Under `vmap` a
+`while_loop` runs until its slowest member is done, so seeds stepped together with `update`
+wait for each other's planning; the runner steps them with `partial_update` instead, and a seed
+whose planning is done takes its real step while the others go on planning.
 """
 
 from __future__ import annotations
@@ -29,12 +36,17 @@ GreedyPolicyFn = Callable[[chex.ArrayTree], jax.Array]  # state -> [S] int32
 
 
 class Agent(NamedTuple):
-  """An algorithm as pure functions. Hyperparameters live in the state, so they vmap."""
+  """An algorithm as pure functions. Hyperparameters live in the state, so they vmap.
+
+  `partial_update` is optional (see the module docstring); None means `update` is already a
+  bounded amount of work.
+  """
 
   init: InitFn
   update: UpdateFn
   greedy_policy: GreedyPolicyFn
   name: str = "agent"
+  partial_update: UpdateFn | None = None
 
 
 @chex.dataclass(frozen=True)

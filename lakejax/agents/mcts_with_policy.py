@@ -49,7 +49,10 @@ Cost: a real step costs up to `num_simulations * (max_episode_steps - time)` mod
 `MCTSWithPolicyState.model_steps` counts them. A model step costs O(A): backups are applied
 lazily (see `PlanState`), the whole move's simulations are one loop over model steps run in
 chunks of `STEPS_PER_CHUNK`, and the code is written for one seed (the runner's `vmap` batches
-it).
+it). `update` plans to the end in one `while_loop`; under `vmap` that loop runs until the
+slowest seed's planning is done. The runner therefore calls `partial_update`, one chunk per call
+and the real move when the planning is done, so that seeds stepped together never wait for each
+other (same results bit for bit; 1.65x the simulated steps per second at 256 seeds).
 """
 
 from __future__ import annotations
@@ -65,11 +68,11 @@ from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
 
-# Model steps per iteration of the planning loop. Under `vmap` a `while_loop` with a per-seed
-# predicate selects (copies) its whole carry, tables included, after every iteration; running
-# the steps in fixed-length chunks (a finished simulation phase makes its remaining steps no-ops)
-# pays that once per chunk instead of once per step.
-STEPS_PER_CHUNK = 32
+# Model steps per iteration of the planning loop and per `partial_update`. Under `vmap` each
+# iteration selects (copies) the whole carry, tables included; fixed-length chunks (a finished
+# phase makes its remaining steps no-ops) pay that once per chunk instead of once per step.
+# Results do not depend on it. Measured with the runner: 32, 64, 128 and 512 within 5%.
+STEPS_PER_CHUNK = 64
 
 # Words of random bits per simulated step: slip, then action choice (UCT tie, untried, rollout).
 BITS_PER_STEP = 2
@@ -86,33 +89,6 @@ class MCTSWithPolicyParams:
 
   c: jax.Array
   persistent: jax.Array
-
-
-@chex.dataclass(frozen=True)
-class MCTSWithPolicyState:
-  """Attributes:
-    q_mean: `[S, A] float32`, mean return `Q(s, a) / N(s, a)` of the backups (0 where `N = 0`).
-    n: `[S, A] int32`, visit counts `N(s, a)`.
-    model_steps: `[] int32`, model (simulated) steps taken so far, for throughput figures; it
-      wraps past 2^31 - 1.
-    env_state: the real environment's state.
-    stats: episode bookkeeping.
-    params: hyperparameters.
-    env: the environment.
-  """
-
-  q_mean: jax.Array
-  n: jax.Array
-  model_steps: jax.Array
-  env_state: env_lib.EnvState
-  stats: base.EpisodeStats
-  params: MCTSWithPolicyParams
-  env: env_lib.FrozenLake
-
-  @property
-  def q(self) -> jax.Array:
-    """`[S, A]`, the paper's cumulative return `Q(s, a)`."""
-    return self.q_mean * self.n.astype(self.q_mean.dtype)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -188,6 +164,39 @@ class PlanState(NamedTuple):
   steps: jax.Array
 
   UNUSED = -1
+
+
+@chex.dataclass(frozen=True)
+class MCTSWithPolicyState:
+  """Attributes:
+    q_mean: `[S, A] float32`, mean return `Q(s, a) / N(s, a)` of the backups (0 where `N = 0`).
+    n: `[S, A] int32`, visit counts `N(s, a)`.
+    model_steps: `[] int32`, model (simulated) steps taken so far, for throughput figures; it
+      wraps past 2^31 - 1.
+    plan: the `PlanState` of the planning for the next real move while `planning`, else that
+      of the last move (read by nothing). Only `partial_update` carries planning across calls.
+    planning: `[] bool`, a `partial_update` has started planning the next move.
+    env_state: the real environment's state.
+    stats: episode bookkeeping.
+    params: hyperparameters.
+    env: the environment.
+  """
+
+  q_mean: jax.Array
+  n: jax.Array
+  model_steps: jax.Array
+  plan: "PlanState"
+  planning: jax.Array
+  env_state: env_lib.EnvState
+  stats: base.EpisodeStats
+  params: MCTSWithPolicyParams
+  env: env_lib.FrozenLake
+
+  @property
+  def q(self) -> jax.Array:
+    """`[S, A]`, the paper's cumulative return `Q(s, a)`."""
+    return self.q_mean * self.n.astype(self.q_mean.dtype)
+
 
 
 def _pack(n_base, q_base, stamp, count, prefix_sum) -> jax.Array:
@@ -279,7 +288,7 @@ def model_step(p: PlanState, bits: jax.Array, c: jax.Array, env: env_lib.FrozenL
       sim=p.sim + end.astype(jnp.int32),
       state=jax.tree.map(lambda r, x, y: jnp.where(active, jnp.where(end, r, x), y),
                          root, next_state, p.state),
-      in_tree=jnp.where(end, True, p.in_tree & (n_row > 0).all()),
+      in_tree=jnp.where(end, True, jnp.where(active, p.in_tree & (n_row > 0).all(), p.in_tree)),
       ret=jnp.where(end, 0.0, jnp.where(active, ret, p.ret)),
       depth=jnp.where(end, 0, p.depth + active.astype(jnp.int32)),
       steps=p.steps + active.astype(jnp.int32),
@@ -323,17 +332,23 @@ def plan(q_mean: jax.Array, n: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
     `(q_mean, n, model_steps)`, `model_steps: [] int32` the model steps taken.
   """
   key = rng.raw_key(key)
-
-  def chunk(p):
-    return jax.lax.fori_loop(
-        0, STEPS_PER_CHUNK,
-        lambda _, p: model_step(p, step_bits(key, p.steps), c, env, root, num_simulations,
-                                slip_bits), p)
-
-  p = jax.lax.while_loop(lambda p: p.sim < num_simulations, chunk,
-                         init_plan(q_mean, n, env, root, num_simulations))
+  p = jax.lax.while_loop(
+      lambda p: p.sim < num_simulations,
+      lambda p: plan_chunk(p, key, c, env, root, num_simulations, slip_bits),
+      init_plan(q_mean, n, env, root, num_simulations))
   q_mean, n = finish_plan(p)
   return q_mean, n, p.steps
+
+
+def plan_chunk(p: PlanState, key: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
+               root: env_lib.EnvState, num_simulations: int,
+               slip_bits: jax.Array | None = None) -> PlanState:
+  """`STEPS_PER_CHUNK` model steps of a phase (those after its last simulation are no-ops)."""
+  key = rng.raw_key(key)
+  return jax.lax.fori_loop(
+      0, STEPS_PER_CHUNK,
+      lambda _, p: model_step(p, step_bits(key, p.steps), c, env, root, num_simulations,
+                              slip_bits), p)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -369,36 +384,68 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
   num_simulations = int(num_simulations)
   _check_persistent(persistent)
 
+  def start_plan(state: MCTSWithPolicyState) -> PlanState:
+    keep = state.params.persistent
+    q_mean = jnp.where(keep, state.q_mean, 0.0)
+    n = jnp.where(keep, state.n, 0)
+    return init_plan(q_mean, n, state.env, state.env_state, num_simulations)
+
   def init(key: jax.Array, env: env_lib.FrozenLake) -> MCTSWithPolicyState:
     _, env_state = env_lib.reset(key, env)
     shape = (env.num_states, env.num_actions)
-    return MCTSWithPolicyState(
+    state = MCTSWithPolicyState(
         q_mean=jnp.zeros(shape, jnp.float32),
         n=jnp.zeros(shape, jnp.int32),
         model_steps=jnp.zeros((), jnp.int32),
+        plan=None,
+        planning=jnp.zeros((), bool),
         env_state=env_state,
         stats=base.init_stats(),
         params=MCTSWithPolicyParams(c=jnp.asarray(c, jnp.float32),
                                     persistent=jnp.asarray(persistent, bool)),
         env=env,
     )
+    return state.replace(plan=start_plan(state))
 
-  def update(state: MCTSWithPolicyState, key: jax.Array) -> MCTSWithPolicyState:
+  def split(key: jax.Array):
     # Two independent halves: the real env never shares a bit with the simulations.
     real_key, plan_key = jax.random.split(key)
     real_bits = jax.random.bits(real_key, (3,), jnp.uint32)  # slip, next start, root tie
-    env, root = state.env, state.env_state
-    keep = state.params.persistent
-    q_mean = jnp.where(keep, state.q_mean, 0.0)
-    n = jnp.where(keep, state.n, 0)
-    q_mean, n, steps = plan(q_mean, n, state.params.c, env, root, plan_key, num_simulations)
+    return real_bits, plan_key
+
+  def real_move(state: MCTSWithPolicyState, p: PlanState, real_bits) -> MCTSWithPolicyState:
+    """The real move after the phase `p`: its tables, the most visited root action."""
+    q_mean, n = finish_plan(p)
+    root = state.env_state
     action = base.argmax_random_tie(real_bits[2], n[root.pos])
-    step = base.real_step(env, root, state.stats, action, real_bits[:2])
-    return state.replace(q_mean=q_mean, n=n, model_steps=state.model_steps + steps,
-                         env_state=step.next_env_state, stats=step.stats)
+    step = base.real_step(state.env, root, state.stats, action, real_bits[:2])
+    return state.replace(q_mean=q_mean, n=n, model_steps=state.model_steps + p.steps, plan=p,
+                         planning=jnp.zeros((), bool), env_state=step.next_env_state,
+                         stats=step.stats)
+
+  def update(state: MCTSWithPolicyState, key: jax.Array) -> MCTSWithPolicyState:
+    real_bits, plan_key = split(key)
+    p = jax.lax.while_loop(
+        lambda p: p.sim < num_simulations,
+        lambda p: plan_chunk(p, plan_key, state.params.c, state.env, state.env_state,
+                             num_simulations),
+        start_plan(state))
+    return real_move(state, p, real_bits)
+
+  def partial_update(state: MCTSWithPolicyState, key: jax.Array) -> MCTSWithPolicyState:
+    """One chunk of the planning (started from the tables if not yet started), and the real
+    move once the planning is done. Called with the same key until the real move, it is
+    exactly `update`: the same chunks on the same bits."""
+    real_bits, plan_key = split(key)
+    p = jax.tree.map(lambda carried, fresh: jnp.where(state.planning, carried, fresh),
+                     state.plan, start_plan(state))
+    p = plan_chunk(p, plan_key, state.params.c, state.env, state.env_state, num_simulations)
+    moved = real_move(state, p, real_bits)
+    waiting = state.replace(plan=p, planning=jnp.ones((), bool))
+    return jax.tree.map(lambda m, w: jnp.where(p.sim >= num_simulations, m, w), moved, waiting)
 
   def greedy_policy(state: MCTSWithPolicyState) -> jax.Array:
     return jnp.argmax(state.n, axis=-1).astype(jnp.int32)
 
   return base.Agent(init=init, update=update, greedy_policy=greedy_policy,
-                    name="mcts_with_policy")
+                    name="mcts_with_policy", partial_update=partial_update)

@@ -1,6 +1,6 @@
 """Training throughput of each agent against a plain Python + gymnasium loop of the same algorithm.
 
-    python benchmarks/train_throughput.py                  # 1000 seeds, one device
+    python benchmarks/train_throughput.py                  # 1000 seeds, one device (one core)
     python benchmarks/train_throughput.py --devices 2      # the seed axis split over 2 CPU devices
 
 For each agent: env-steps/s and episodes/s of `lakejax.run_experiment` at `--seeds` seeds on 4x4
@@ -26,6 +26,8 @@ def parse_args(argv=None):
   parser.add_argument("--simulations", type=int, default=100)
   parser.add_argument("--devices", type=int, default=1, help="CPU devices to shard seeds over")
   parser.add_argument("--baseline-seconds", type=float, default=3.0)
+  parser.add_argument("--no-pin", action="store_true",
+                      help="do not pin the process to --devices cores (see benchmarks/_pin.py)")
   parser.add_argument("--agents", nargs="+",
                       default=["q_learning", "optimized_mcts", "mcts_with_policy"])
   args = parser.parse_args(argv)
@@ -37,6 +39,11 @@ def parse_args(argv=None):
 
 def main(argv=None):
   args = parse_args(argv)
+  cores = None
+  if not args.no_pin:
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _pin import pin_to_cores
+    cores = pin_to_cores(args.devices)
   if args.devices > 1:
     # Must be set before JAX initialises its CPU backend.
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
@@ -53,7 +60,8 @@ def main(argv=None):
   import reference_mcts_with_policy
 
   env = lakejax.make("FrozenLake-v1")
-  print(f"devices: {jax.devices()}")
+  print(f"devices: {jax.devices()}; pinned to cores {cores}" if cores else
+        f"devices: {jax.devices()}; not pinned")
   rows = []
   for name in args.agents:
     if name == "mcts_with_policy":

@@ -2,8 +2,9 @@
 
 Every value of c in `--grid` runs with the same seed keys (common random numbers) in ONE compiled
 program per (map, algorithm): `run_experiment(..., sweep={"c": grid})` flattens the grid and the
-seeds into one `vmap`. `summary.json` records how many times the agent's `update` was traced
-for each run, which does not grow with the grid.
+seeds into one `vmap`. `summary.json` records how many times the agent's stepping function
+(`partial_update` where it has one, else `update`) was traced for each run, which does not grow
+with the grid.
 
 Writes to `--out` (default `results/ablate_c/`): `success_vs_c_<map>.png/.pdf` (final success
 and exact greedy success vs c, 95% bands, the DP optimum), `learning_curves_<map>_<algo>` and
@@ -159,9 +160,9 @@ def make_agent(algo: str, config: AblateCConfig):
 
 
 def counting(agent):
-  """`agent` whose `update` (and `partial_update`, which the runner steps a planner with) counts
-  its Python traces in the returned dict: a compiled program traces them a fixed number of times
-  however many seeds or values of c it batches."""
+  """`agent` whose stepping function (`partial_update` where the agent has one, as the runner
+  steps with it, else `update`) counts its Python traces in the returned dict: a compiled
+  program traces it a fixed number of times however many seeds or values of c it batches."""
   counter = {"update_traces": 0}
 
   def counted(fn):
@@ -170,8 +171,9 @@ def counting(agent):
       return fn(state, key)
     return traced
 
-  partial = None if agent.partial_update is None else counted(agent.partial_update)
-  return agent._replace(update=counted(agent.update), partial_update=partial), counter
+  if agent.partial_update is not None:
+    return agent._replace(partial_update=counted(agent.partial_update)), counter
+  return agent._replace(update=counted(agent.update)), counter
 
 
 def run_sweep(agent, env, keys, grid, num_episodes: int, log_every: int, **kwargs):
@@ -357,8 +359,8 @@ def build_report(summary: dict) -> str:
                      f"{_ci(block['greedy_success'][i])} | "
                      f"{_ci(block['steps_per_episode'][i], digits=1)} |")
       if block["compiles"]:
-        how = (f"`update` traced {block['update_traces']} time(s) in all (the run's program "
-               "fingerprint and the one compile), whatever the number of values of c")
+        how = (f"the stepping function traced {block['update_traces']} time(s) in all (the "
+               "run's program fingerprint and the one compile), whatever the number of values of c")
       else:
         how = "loaded from a finished checkpoint this time, nothing recompiled"
       lines += ["", f"All {len(block['c'])} values in one compile: {block['wall_time_s']:.1f} s "

@@ -555,6 +555,8 @@ def _program_fingerprint(agent: Agent, env: env_lib.FrozenLake) -> str:
   key = jax.ShapeDtypeStruct((2,), jnp.uint32)
   state = jax.eval_shape(lambda k: init_seed(agent, env, k), key)
   text = str(jax.make_jaxpr(agent.update)(state, key))
+  if agent.partial_update is not None:
+    text += str(jax.make_jaxpr(agent.partial_update)(state, key))
   text += str(jax.make_jaxpr(agent.greedy_policy)(state))
   return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -120,10 +120,10 @@ def select_action(q_mean_s: jax.Array, n_s: jax.Array, c: jax.Array, bits: jax.A
   Returns:
     `[] int32` action.
   """
-  untried = n_s == 0
-  scores = uct_scores(q_mean_s, n_s, c)
-  best = scores == jnp.max(scores)
-  return env_lib.choose_index(bits, jnp.where(untried.any(), untried, best))
+  # Untried actions score +inf: the maximal scores are the untried actions if there are any,
+  # else the UCT maxima, and one uniform draw among them covers both cases.
+  scores = jnp.where(n_s == 0, jnp.inf, uct_scores(q_mean_s, n_s, c))
+  return env_lib.choose_index(bits, scores == jnp.max(scores))
 
 
 class PlanState(NamedTuple):

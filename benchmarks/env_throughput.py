@@ -167,6 +167,9 @@ def main():
 
   if args.devices < 1 or args.num_envs % args.devices:
     parser.error("--devices must be >= 1 and divide --num-envs")
+  if args.devices > len(jax.devices()):
+    parser.error(f"--devices {args.devices}, but JAX sees {len(jax.devices())} device(s): set "
+                 f"XLA_FLAGS=--xla_force_host_platform_device_count={args.devices} (see usage)")
   print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({len(jax.devices())} device(s))")
   env = lakejax.make(args.env_id)
   rollout = make_rollout(env, args.num_envs // args.devices, args.num_steps, args.chunk)

@@ -193,16 +193,14 @@ def uniform_from_bits(bits: jax.Array) -> jax.Array:
 def choose_index(bits: jax.Array, mask: jax.Array) -> jax.Array:
   """Uniform index among the True entries of `mask` (last axis), from one uint32 word.
 
-  The `rank`-th True entry, `rank = floor(u * count)`, is the number of positions whose inclusive
-  running count is at most `rank` (a compare and a sum, no argmax). Returns -1 when `mask` has
-  no True entry.
+  Returns -1 when `mask` has no True entry.
   """
-  running = jnp.cumsum(mask.astype(jnp.int32), axis=-1)
-  count = running[..., -1]
+  count = mask.sum(axis=-1)
   u = uniform_from_bits(bits)
   rank = jnp.minimum((u * count).astype(jnp.int32), count - 1)  # in 0..count-1
-  index = (running <= rank[..., None]).sum(axis=-1)
-  return jnp.where(count > 0, index, -1).astype(jnp.int32)
+  cum = jnp.cumsum(mask, axis=-1) - 1
+  hit = mask & (cum == rank[..., None])
+  return jnp.where(count > 0, jnp.argmax(hit, axis=-1), -1).astype(jnp.int32)
 
 
 # ----------------------------------------------------------------------------------------------

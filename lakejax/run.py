@@ -251,51 +251,45 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
   def finished_slots(info, slot_states):
     return info.valid & (slot_states.stats.episodes >= info.first + schedule.eval_every)
 
-  # With one window per checkpoint the sums are a plain add that fuses with the rest of the step;
-  # otherwise a scatter (measured: a one-hot add over 10 windows costs more than the scatter).
-  one_hot_windows = num_windows == 1
-  window_ids = jnp.arange(num_windows)
-
-  # The hot loop carries only the slots: steps until some slot's seed is done. Whether to stop
-  # is computed in the body, where it fuses with the step, and carried to the condition.
+  # The hot loop carries only the slots: steps until some slot's seed is done. With one window
+  # per checkpoint its sums are a plain add that fuses with the step; otherwise a scatter
+  # (measured: a one-hot add over 10 windows costs more than the scatter).
   def step(carry):
-    info, slot_states, slot_sums, _ = carry
+    info, slot_states, slot_sums = carry
     steps_before = slot_states.stats.steps
     keys = jax.vmap(rng.fold_in)(info.key, steps_before)
     slot_states = update(slot_states, keys)
     stats = slot_states.stats
-    window = jnp.clip((stats.episodes - 1 - info.first) // schedule.log_every, 0, num_windows - 1)
     values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
                         stats.last_length.astype(jnp.float32)], axis=-1)
     ended = stats.done & (stats.steps != steps_before) & info.valid
     values = jnp.where(ended[:, None], values, 0.0)
-    if one_hot_windows:
-      hit = window[:, None] == window_ids[None, :]
-      slot_sums = slot_sums + jnp.where(hit[:, :, None], values[:, None, :], 0.0)
+    if num_windows == 1:
+      slot_sums = slot_sums + values[:, None, :]
     else:
+      window = jnp.clip((stats.episodes - 1 - info.first) // schedule.log_every, 0,
+                        num_windows - 1)
       slot_sums = slot_sums.at[slots, window].add(values)
-    return info, slot_states, slot_sums, stop_stepping(info, slot_states)
+    return info, slot_states, slot_sums
 
-  def stop_stepping(info, slot_states):
-    # "No slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
+  def stepping(carry):
+    info, slot_states, _ = carry
+    # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
     # also runs for batch members whose slots are all idle already.
-    return finished_slots(info, slot_states).any() | ~info.valid.any()
+    return ~finished_slots(info, slot_states).any() & info.valid.any()
 
   # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
   def swap(carry):
     all_states, all_sums, slot, slot_states, slot_sums, next_seed = carry
-    info = slots_for(slot)
-    info, slot_states, slot_sums, _ = jax.lax.while_loop(
-        lambda carry: ~carry[3], step,
-        (info, slot_states, slot_sums, stop_stepping(info, slot_states)))
+    info, slot_states, slot_sums = jax.lax.while_loop(
+        stepping, step, (slots_for(slot), slot_states, slot_sums))
     finished = finished_slots(info, slot_states)
     back = jnp.where(finished, slot, num_seeds)  # out of range: dropped
     all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), all_states,
                               slot_states)
     all_sums = all_sums.at[back].set(slot_sums, mode="drop")
-    rank = next_seed + jnp.cumsum(finished) - 1
-    waiting = order[jnp.minimum(rank, num_seeds - 1)]
-    new_slot = jnp.where(finished, jnp.where(rank < num_seeds, waiting, num_seeds), slot)
+    new_slot = jnp.where(finished, next_seed + jnp.cumsum(finished) - 1, slot)
+    new_slot = jnp.where(finished & (new_slot >= num_seeds), num_seeds, new_slot)
     slot_states = _select(finished, gather(all_states, new_slot), slot_states)
     slot_sums = jnp.where(finished[:, None, None], 0.0, slot_sums)
     return (all_states, all_sums, new_slot, slot_states, slot_sums,
@@ -305,11 +299,7 @@ def _run_checkpoint(agent: Agent, step_keys: jax.Array, states, schedule: Schedu
     return jnp.any(carry[2] < num_seeds)
 
   sums = jnp.zeros((num_seeds, num_windows, 3), jnp.float32)
-  # Longest expected work first (steps per episode so far), so that the pass does not end
-  # waiting on a slow seed that started last; the order changes no seed's results.
-  work = states.stats.steps / jnp.maximum(states.stats.episodes, 1)
-  order = jnp.argsort(-work, stable=True).astype(slots.dtype)
-  slot = order[:num_slots]  # num_slots <= num_seeds: every slot starts with a seed
+  slot = slots  # num_slots <= num_seeds: every slot starts with a seed
   slot_states = gather(states, slot)
   slot_sums = jnp.zeros((num_slots, num_windows, 3), jnp.float32)
   carry = (states, sums, slot, slot_states, slot_sums, jnp.int32(num_slots))

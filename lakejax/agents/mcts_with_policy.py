@@ -52,7 +52,7 @@ chunks of `STEPS_PER_CHUNK`, and the code is written for one seed (the runner's 
 it). `update` plans to the end in one `while_loop`; under `vmap` that loop runs until the
 slowest seed's planning is done. The runner therefore calls `partial_update`, one chunk per call
 and the real move when the planning is done, so that seeds stepped together never wait for each
-other (same results bit for bit; 1.65x the simulated steps per second at 256 seeds).
+other (same results bit for bit; 1.6x the simulated steps per second at 1000 seeds).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ from lakejax.agents import base
 # Model steps per iteration of the planning loop and per `partial_update`. Under `vmap` each
 # iteration selects (copies) the whole carry, tables included; fixed-length chunks (a finished
 # phase makes its remaining steps no-ops) pay that once per chunk instead of once per step.
-# Results do not depend on it. Measured with the runner: 32, 64, 128 and 512 within 5%.
+# Results do not depend on it. Measured with the runner at 256 seeds: 32, 128 and 512 within 5%.
 STEPS_PER_CHUNK = 64
 
 # Words of random bits per simulated step: slip, then action choice (UCT tie, untried, rollout).
@@ -185,7 +185,7 @@ class MCTSWithPolicyState:
   q_mean: jax.Array
   n: jax.Array
   model_steps: jax.Array
-  plan: "PlanState"
+  plan: PlanState
   planning: jax.Array
   env_state: env_lib.EnvState
   stats: base.EpisodeStats
@@ -196,7 +196,6 @@ class MCTSWithPolicyState:
   def q(self) -> jax.Array:
     """`[S, A]`, the paper's cumulative return `Q(s, a)`."""
     return self.q_mean * self.n.astype(self.q_mean.dtype)
-
 
 
 def _pack(n_base, q_base, stamp, count, prefix_sum) -> jax.Array:
@@ -331,7 +330,6 @@ def plan(q_mean: jax.Array, n: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
   Returns:
     `(q_mean, n, model_steps)`, `model_steps: [] int32` the model steps taken.
   """
-  key = rng.raw_key(key)
   p = jax.lax.while_loop(
       lambda p: p.sim < num_simulations,
       lambda p: plan_chunk(p, key, c, env, root, num_simulations, slip_bits),
@@ -393,11 +391,12 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
   def init(key: jax.Array, env: env_lib.FrozenLake) -> MCTSWithPolicyState:
     _, env_state = env_lib.reset(key, env)
     shape = (env.num_states, env.num_actions)
-    state = MCTSWithPolicyState(
-        q_mean=jnp.zeros(shape, jnp.float32),
-        n=jnp.zeros(shape, jnp.int32),
+    q_mean, n = jnp.zeros(shape, jnp.float32), jnp.zeros(shape, jnp.int32)
+    return MCTSWithPolicyState(
+        q_mean=q_mean,
+        n=n,
         model_steps=jnp.zeros((), jnp.int32),
-        plan=None,
+        plan=init_plan(q_mean, n, env, env_state, num_simulations),
         planning=jnp.zeros((), bool),
         env_state=env_state,
         stats=base.init_stats(),
@@ -405,7 +404,6 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
                                     persistent=jnp.asarray(persistent, bool)),
         env=env,
     )
-    return state.replace(plan=start_plan(state))
 
   def split(key: jax.Array):
     # Two independent halves: the real env never shares a bit with the simulations.

@@ -19,12 +19,14 @@ from lakejax.env import transitions
 from lakejax.maps import MAPS
 from lakejax.maps import generate_random_map
 from lakejax.maps import random_map
-from lakejax.run import TrainResult
-from lakejax.run import Timing
-from lakejax.run import run_experiment
-from lakejax.run import train
-from lakejax.run import train_on_maps
-from lakejax.run import train_timed
+from lakejax.experiment import run_experiment
+from lakejax.layout import RunLayout
+from lakejax.layout import make_layout
+from lakejax.runner import Timing
+from lakejax.runner import TrainResult
+from lakejax.runner import train
+from lakejax.runner import train_on_maps
+from lakejax.runner import train_timed
 from lakejax.solve import evaluate_policy
 from lakejax.solve import optimal_success
 from lakejax.solve import value_iteration
@@ -37,6 +39,7 @@ __all__ = (
     "EnvState",
     "FrozenLake",
     "MAPS",
+    "RunLayout",
     "Timing",
     "TrainResult",
     "Transitions",
@@ -44,6 +47,7 @@ __all__ = (
     "evaluate_policy",
     "generate_random_map",
     "make",
+    "make_layout",
     "optimal_success",
     "random_map",
     "reset",

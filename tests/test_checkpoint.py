@@ -18,6 +18,7 @@ import time
 
 import jax
 import numpy as np
+import optax
 from absl.testing import absltest
 from absl.testing import parameterized
 
@@ -162,7 +163,7 @@ class ConfigMismatchTest(parameterized.TestCase):
     super().setUpClass()
     cls._tmp = tempfile.TemporaryDirectory()
     cls.path = os.path.join(cls._tmp.name, "small.npz")
-    cls.result, _ = _small_run(cls.path)
+    cls.result, cls.timing = _small_run(cls.path)
 
   @classmethod
   def tearDownClass(cls):
@@ -172,7 +173,9 @@ class ConfigMismatchTest(parameterized.TestCase):
   def test_same_config_resumes_without_running(self):
     result, timing = _small_run(self.path, resume=True)
     self.assertEqual(timing.compile_s, 0.0)  # every chunk was done: nothing compiled or run
-    self.assertEqual(timing.run_s, 0.0)
+    # The run time reported is the run's whole cost, spent by the process that ran it.
+    self.assertGreater(self.timing.run_s, 0.0)
+    self.assertEqual(timing.run_s, self.timing.run_s)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b, strict=True), result,
                  self.result)
     _, meta = checkpoint.load_arrays(self.path)
@@ -181,12 +184,13 @@ class ConfigMismatchTest(parameterized.TestCase):
   @parameterized.named_parameters(
       ("alpha", dict(agent=q_learning(alpha=0.2, num_episodes=400)), "initial_state"),
       ("gamma", dict(agent=q_learning(gamma=0.9, num_episodes=400)), "initial_state"),
-      # Only the closed-over default epsilon schedule differs (it spans num_episodes=1000).
-      ("epsilon_schedule", dict(agent=q_learning(alpha=0.1, num_episodes=1000)), "program"),
+      # Only the closed-over epsilon schedule differs.
+      ("epsilon_schedule", dict(agent=q_learning(
+          alpha=0.1, epsilon=optax.linear_schedule(1.0, 0.01, 300))), "program"),
       ("other_keys", dict(keys=POOL[2:4]), "keys"),
       ("more_seeds", dict(keys=POOL[:3]), "num_seeds"),
-      ("more_episodes", dict(num_episodes=600), "schedule"),
-      ("log_every", dict(log_every=200, chunk_episodes=400), "schedule"),
+      ("more_episodes", dict(num_episodes=600), "layout"),
+      ("log_every", dict(log_every=200, chunk_episodes=400), "layout"),
       ("map", dict(env=lakejax.make(desc=["SFFF", "FHFH", "FFFF", "HFFG"])), "env"),
       ("not_slippery", dict(env=lakejax.make(is_slippery=False)), "env"),
       ("time_limit", dict(env=lakejax.make(max_episode_steps=50)), "env"),

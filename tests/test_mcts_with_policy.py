@@ -18,6 +18,7 @@ import lakejax
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
+from lakejax.agents import uct
 
 # The module itself: `lakejax.agents.mcts_with_policy` is the re-exported factory.
 mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
@@ -193,15 +194,16 @@ def test_uct_scores_formula():
   c = jnp.float32(1.4)
   expected = [0.5 + 1.4 * math.sqrt(math.log(10) / 2), 1.4 * math.sqrt(math.log(10) / 1),
               0.25 + 1.4 * math.sqrt(math.log(10) / 4), 1.0 + 1.4 * math.sqrt(math.log(10) / 3)]
-  np.testing.assert_allclose(mwp.uct_scores(q_mean, n, c), expected, rtol=1e-6)
+  np.testing.assert_allclose(uct.uct_scores(q_mean, n, c), expected, rtol=1e-6)
   # c = 0 is pure greedy; N = 0 stays finite (UCT never chooses among untried actions anyway).
-  np.testing.assert_allclose(mwp.uct_scores(q_mean, n, jnp.float32(0.0)), q_mean)
-  assert np.isfinite(mwp.uct_scores(q_mean, jnp.zeros(4, jnp.int32), c)).all()
+  np.testing.assert_allclose(uct.uct_scores(q_mean, n, jnp.float32(0.0)), q_mean)
+  assert np.isfinite(uct.uct_scores(q_mean, jnp.zeros(4, jnp.int32), c)).all()
 
 
 def test_select_action_untried_first_then_uct_with_random_ties():
   bits = jax.random.bits(jax.random.key(0), (4000,), jnp.uint32)
-  select = jax.jit(jax.vmap(mwp.select_action, in_axes=(None, None, None, 0)))
+  select = jax.jit(jax.vmap(lambda q, n, c, b: uct.select_action(b, q, n, c),
+                            in_axes=(None, None, None, 0)))
   c = jnp.float32(1.4)
   # Untried actions (1 and 3) first, uniformly, whatever the values of the tried ones.
   actions = np.asarray(select(jnp.array([9.0, 0.0, 9.0, 0.0]), jnp.array([5, 0, 1, 0]), c, bits))
@@ -279,7 +281,7 @@ def _sequential_plan(q_mean, n, c, env, root, key, num_simulations):
       state, in_tree, _, depth, total, states, actions, prefix, num_tree = c_
       s = state.pos
       bits = stream[offset + depth]
-      tree_action = mwp.select_action(q_mean[s], n[s], c, bits[1])
+      tree_action = uct.select_action(bits[1], q_mean[s], n[s], c)
       action = jnp.where(in_tree, tree_action, (bits[1] >> 30).astype(jnp.int32))
       _, state_next, reward, term, trunc = env_lib.step_from_bits(bits[0], state, action, env)
       return (state_next, in_tree & (n[s] > 0).all(), term | trunc, depth + 1, total + reward,

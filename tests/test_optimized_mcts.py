@@ -12,15 +12,25 @@ import numpy as np
 import pytest
 
 import lakejax
+from lakejax.agents import uct
 from lakejax.agents.optimized_mcts import optimized_mcts
-from lakejax.agents.optimized_mcts import select_action
-from lakejax.agents.optimized_mcts import uct_scores
 from reference_loops import assert_agree
 import reference_loops
 
 NUM_DRAWS = 4000  # selections per frequency check
 # A uniform choice among k actions is checked per action at 4 binomial standard errors.
 Z = 4.0
+
+
+
+# Optimized MCTS keeps cumulative returns `Q`; the shared UCT module reads means `Q / N`.
+def uct_scores(q_s, n_s, c):
+  return uct.uct_scores(q_s / jnp.maximum(n_s, 1).astype(jnp.float32), n_s, c)
+
+
+def select_action(bits, q_s, n_s, c):
+  return uct.select_action(bits, q_s / jnp.maximum(n_s, 1).astype(jnp.float32), n_s, c)
+
 
 _select = jax.jit(jax.vmap(select_action, in_axes=(0, None, None, None)))
 

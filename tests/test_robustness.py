@@ -23,7 +23,8 @@ import numpy as np
 from absl.testing import absltest
 
 import lakejax
-from lakejax import run
+from lakejax import layout as layout_lib
+from lakejax import memory
 from lakejax.agents import q_learning
 
 try:
@@ -215,7 +216,7 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(st.integers(-5, 5), st.floats(), NOT_A_NUMBER))
   def test_q_learning_num_episodes(self, value):
-    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+    if value is None or isinstance(value, int) and not isinstance(value, bool) and value >= 1:
       q_learning(num_episodes=value)
     else:
       _assert_rejected(self, "num_episodes", q_learning, num_episodes=value)
@@ -432,38 +433,38 @@ class MemoryTest(absltest.TestCase):
     return agents
 
   def test_estimate_for_1000_seeds_100k_episodes_is_under_2gb(self):
-    schedule = run.make_schedule(100_000, 100)
+    schedule = layout_lib.make_layout(100_000, 100)
     for agent in self._agents():
-      need = run.estimate_memory(agent, ENV, 1000, schedule)
+      need = memory.estimate_memory(agent, ENV, 1000, schedule)
       self.assertLess(need["total"], TWO_GB, agent.name)
       # The metrics alone: 1000 seeds x (3 x 1000 windows + 100 checkpoints) float32.
       self.assertEqual(need["metrics"], 1000 * (3 * 1000 + 100) * 4)
 
   def test_compiled_memory_is_bounded_and_grows_with_windows_only(self):
-    agent = q_learning(num_episodes=100_000)
+    agent = q_learning()  # its epsilon decay follows each run
     small = _compiled_bytes(agent, ENV, 1000, 1_000)
     large = _compiled_bytes(agent, ENV, 1000, 100_000)
     self.assertLess(large, TWO_GB)
     # 100x the episodes (and env steps) adds only the longer learning curves.
-    metrics = lambda n: run.estimate_memory(agent, ENV, 1000, run.make_schedule(n, 100))["metrics"]
+    metrics = lambda n: memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(n, 100))["metrics"]
     self.assertLess(large - small, 2 * (metrics(100_000) - metrics(1_000)))
     # The estimate covers what XLA allocates (within 10%).
-    need = run.estimate_memory(agent, ENV, 1000, run.make_schedule(100_000, 100))["total"]
+    need = memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(100_000, 100))["total"]
     self.assertLessEqual(large, 1.1 * need)
 
   def test_estimate_covers_compiled_memory_on_8x8(self):
     env = lakejax.make("FrozenLake8x8-v1")
     agent = q_learning(num_episodes=1000)
     compiled = _compiled_bytes(agent, env, 64, 1000)
-    need = run.estimate_memory(agent, env, 64, run.make_schedule(1000, 100))["total"]
+    need = memory.estimate_memory(agent, env, 64, layout_lib.make_layout(1000, 100))["total"]
     self.assertLessEqual(compiled, 1.1 * need)
 
   def test_run_that_does_not_fit_is_refused_before_compiling(self):
     agent = q_learning(num_episodes=100_000)
-    schedule = run.make_schedule(100_000, 100)
-    need = run.estimate_memory(agent, ENV, 1000, schedule)
-    estimate = lambda seeds, episodes, eval_every=None: run.estimate_memory(
-        agent, ENV, seeds, run.make_schedule(episodes, 100, eval_every))["total"]
+    schedule = layout_lib.make_layout(100_000, 100)
+    need = memory.estimate_memory(agent, ENV, 1000, schedule)
+    estimate = lambda seeds, episodes, eval_every=None: memory.estimate_memory(
+        agent, ENV, seeds, layout_lib.make_layout(episodes, 100, eval_every))["total"]
     # A tiny limit: nothing fits.
     _assert_rejected(self, "needs about", _run, agent=agent, keys=KEYS, num_episodes=100_000,
                      log_every=100, max_memory_bytes=1000)

@@ -2,6 +2,7 @@
 
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
+from lakejax.agents.base import for_run
 from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import OptimizedMCTSState
@@ -17,6 +18,7 @@ __all__ = (
     "OptimizedMCTSState",
     "QLearningState",
     "default_epsilon_schedule",
+    "for_run",
     "mcts_with_policy",
     "optimized_mcts",
     "q_learning",

@@ -16,6 +16,11 @@ the same `key` until `state.stats.steps` advances is exactly one `update`. Under
 `while_loop` runs until its slowest member is done, so seeds stepped together with `update`
 wait for each other's planning; the runner steps them with `partial_update` instead, and a seed
 whose planning is done takes its real step while the others go on planning.
+
+An agent with a default that depends on the length of the run it is trained in (Q-learning's
+default epsilon decay) gives `bind_run(num_episodes) -> Agent`: the same agent with that default
+laid over the run. The runner calls it (through `for_run`) with the run's own `num_episodes`, so
+such defaults follow the run they are used in; an agent built for one length refuses another.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ class Agent(NamedTuple):
   """An algorithm as pure functions. Hyperparameters live in the state, so they vmap.
 
   `partial_update` is optional (see the module docstring); None means `update` is already a
-  bounded amount of work.
+  bounded amount of work. `bind_run` is optional too; None means nothing in the agent depends on
+  the run's length.
   """
 
   init: InitFn
@@ -47,6 +53,15 @@ class Agent(NamedTuple):
   greedy_policy: GreedyPolicyFn
   name: str = "agent"
   partial_update: UpdateFn | None = None
+  bind_run: Callable[[int], "Agent"] | None = None
+
+
+def for_run(agent: Agent, num_episodes: int) -> Agent:
+  """`agent` with its run-length defaults laid over a run of `num_episodes` episodes.
+
+  Raises `ValueError` (before anything compiles) for an agent built for another run length.
+  """
+  return agent if agent.bind_run is None else agent.bind_run(num_episodes)
 
 
 @chex.dataclass(frozen=True)

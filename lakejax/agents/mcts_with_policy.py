@@ -67,6 +67,7 @@ import numpy as np
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
+from lakejax.agents import uct
 
 # Model steps per iteration of the planning loop and per `partial_update`. Under `vmap` each
 # iteration selects (copies) the whole carry, tables included; fixed-length chunks (a finished
@@ -93,37 +94,6 @@ class MCTSWithPolicyParams:
 
 # ----------------------------------------------------------------------------------------------
 # Pure pieces, unbatched (one state, one search). Private, but tests build on them.
-
-
-def uct_scores(q_mean_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
-  """`[A]` UCT scores `Q/N + c sqrt(ln N(s) / N(s, a))` of one state, with `N(s) = sum_a N(s, a)`.
-
-  Finite everywhere: an untried action (`N(s, a) = 0`) scores as if `N(s, a) = 1`, which never
-  matters because UCT only chooses when every action is tried.
-
-  Args:
-    q_mean_s: `[A]` mean returns.
-    n_s: `[A] int32` visit counts.
-    c: `[]` exploration weight.
-  """
-  n_f = n_s.astype(jnp.float32)
-  log_total = jnp.log(jnp.maximum(n_f.sum(), 1.0))
-  return q_mean_s + c * jnp.sqrt(log_total / jnp.maximum(n_f, 1.0))
-
-
-def select_action(q_mean_s: jax.Array, n_s: jax.Array, c: jax.Array, bits: jax.Array) -> jax.Array:
-  """The tree policy at one state: uniform among untried actions if any, else UCT argmax.
-
-  Args:
-    q_mean_s: `[A]`; n_s: `[A] int32`; c: `[]`; bits: `[] uint32`, one word (ties / untried).
-
-  Returns:
-    `[] int32` action.
-  """
-  # Untried actions score +inf: the maximal scores are the untried actions if there are any,
-  # else the UCT maxima, and one uniform draw among them covers both cases.
-  scores = jnp.where(n_s == 0, jnp.inf, uct_scores(q_mean_s, n_s, c))
-  return env_lib.choose_index(bits, scores == jnp.max(scores))
 
 
 class PlanState(NamedTuple):
@@ -264,7 +234,7 @@ def model_step(p: PlanState, bits: jax.Array, c: jax.Array, env: env_lib.FrozenL
   s = p.state.pos
   # The one read of the table, before its one write (keeps the update in place).
   n_row, q_row, stamp_row, count_row, prefix_row = _row(p, s)
-  tree_action = select_action(q_row, n_row, c, bits[1])
+  tree_action = uct.select_action(bits[1], q_row, n_row, c)
   rollout_action = (bits[1] >> jnp.uint32(30)).astype(jnp.int32)  # top 2 bits: uniform 0..3
   action = jnp.where(p.in_tree, tree_action, rollout_action)
   slip = bits[0] if slip_bits is None else slip_bits[jnp.minimum(p.depth, slip_bits.shape[0] - 1)]

@@ -41,6 +41,7 @@ import numpy as np
 
 from lakejax import env as env_lib
 from lakejax.agents import base
+from lakejax.agents import uct
 
 
 @chex.dataclass(frozen=True)
@@ -75,45 +76,6 @@ class OptimizedMCTSState:
   env: env_lib.FrozenLake
 
 
-def uct_scores(q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
-  """UCT values of one state's actions, finite everywhere.
-
-  Args:
-    q_s: `[A] float32`, cumulative returns `Q(s, .)` (unbatched).
-    n_s: `[A] int`, visit counts `N(s, .)`.
-    c: `[]`, exploration constant.
-
-  Returns:
-    `[A] float32`: `Q / N + c * sqrt(ln N(s) / N)` with `N(s) = sum(n_s)`, and 0 where `N = 0`
-    (those entries are never compared with the others; see `select_action`).
-  """
-  n = n_s.astype(jnp.float32)
-  tried = n_s > 0
-  safe_n = jnp.where(tried, n, 1.0)
-  log_total = jnp.log(jnp.maximum(n.sum(), 1.0))
-  scores = q_s / safe_n + c * jnp.sqrt(log_total / safe_n)
-  return jnp.where(tried, scores, 0.0)
-
-
-def select_action(bits: jax.Array, q_s: jax.Array, n_s: jax.Array, c: jax.Array) -> jax.Array:
-  """UCT selection in one state: uniform among untried actions if any, else UCT argmax.
-
-  Untried actions score +inf, so "the maximal scores" are the untried actions when there are
-  any and the UCT maxima otherwise; one uniform draw among them covers both cases.
-
-  Args:
-    bits: `[] uint32`, one random word (picks among untried actions or among tied maxima).
-    q_s: `[A] float32`, `Q(s, .)` (unbatched).
-    n_s: `[A] int`, `N(s, .)`.
-    c: `[]`, exploration constant.
-
-  Returns:
-    `[] int32` action.
-  """
-  scores = jnp.where(n_s > 0, uct_scores(q_s, n_s, c), jnp.inf)
-  return env_lib.choose_index(bits, scores == scores.max())
-
-
 def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
   """The paper's Optimized MCTS (see the module docstring for exactly what runs).
 
@@ -146,7 +108,9 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
   def update(state: OptimizedMCTSState, key: jax.Array) -> OptimizedMCTSState:
     bits = env_lib.random_words(key, 3)  # tie-break, slip, reset
     s = state.env_state.pos
-    action = select_action(bits[0], state.q[s], state.n[s], state.params.c)
+    n_s = state.n[s]
+    q_mean_s = state.q[s] / jnp.maximum(n_s, 1).astype(jnp.float32)
+    action = uct.select_action(bits[0], q_mean_s, n_s, state.params.c)
     step = base.real_step(state.env, state.env_state, state.stats, action, bits[1:])
 
     # The path count as a one-hot add, not a scatter: it fuses with the episode-end pass below.

@@ -1,0 +1,319 @@
+"""The driver for long runs: chunks, progress with ETA, checkpoint files, resume, devices, hosts.
+
+`run_experiment` is `runner.train` cut into chunks of episodes. After every chunk the whole carry
+(agent states and metrics so far) goes to one checkpoint file, written atomically; a rerun with
+`resume=True` continues from it, bit for bit, and refuses a file written for another run (its
+identity: agent program, hyperparameters, env, seeds, keys, layout and the caller's `config`).
+
+The seed axis is split over devices with `shard_map`; with several processes
+(`jax.distributed.initialize`) the shards are gathered before saving, and process 0 alone writes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tqdm
+
+from lakejax import checkpoint
+from lakejax import env as env_lib
+from lakejax import layout as layout_lib
+from lakejax import memory
+from lakejax import runner
+from lakejax import sweep as sweep_lib
+from lakejax.agents.base import Agent
+from lakejax.agents.base import for_run
+from lakejax.layout import RunLayout
+from lakejax.runner import Timing
+from lakejax.runner import TrainResult
+
+METRIC_NAMES = ("success", "episode_return", "episode_length", "greedy_success")
+
+
+def env_config(env: env_lib.FrozenLake) -> dict:
+  """A JSON-able description of an (unbatched) env."""
+  return {"desc": env_lib.to_desc(env), "is_slippery": bool(env.is_slippery),
+          "success_rate": float(env.success_rate),
+          "reward_schedule": [float(x) for x in np.asarray(env.reward_schedule)],
+          "max_episode_steps": env.max_episode_steps}
+
+
+def fingerprint(arrays) -> str:
+  """A short hash of a pytree's shapes, dtypes and bytes."""
+  import hashlib  # pylint: disable=g-import-not-at-top
+
+  digest = hashlib.sha256()
+  for a in jax.tree.leaves(arrays):
+    a = np.asarray(a)
+    digest.update(str((a.shape, a.dtype.str)).encode())
+    digest.update(np.ascontiguousarray(a).tobytes())
+  return digest.hexdigest()[:16]
+
+
+def program_fingerprint(agent: Agent, env: env_lib.FrozenLake) -> str:
+  """Hash of the jaxprs of one `update` (and `partial_update`) and of `greedy_policy`. It tells
+  apart agents whose states look alike but whose programs differ: static flags, closed-over
+  schedules, or another lakejax version."""
+  import hashlib  # pylint: disable=g-import-not-at-top
+
+  key = jax.ShapeDtypeStruct((2,), jnp.uint32)
+  state = jax.eval_shape(lambda k: runner.init_seed(agent, env, k), key)
+  text = str(jax.make_jaxpr(agent.update)(state, key))
+  if agent.partial_update is not None:
+    text += str(jax.make_jaxpr(agent.partial_update)(state, key))
+  text += str(jax.make_jaxpr(agent.greedy_policy)(state))
+  return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------------------------------------
+# Options, checked before anything compiles.
+
+
+def _chunk_evals(layout: RunLayout, chunk_episodes) -> int:
+  """Evaluation periods per chunk: `chunk_episodes // eval_every`, default about 10 chunks."""
+  if chunk_episodes is None:
+    per = layout.num_evals
+    return next(d for d in range(1, per + 1) if per % d == 0 and per // d <= 10)
+  if (not layout_lib.is_int(chunk_episodes) or chunk_episodes < layout.eval_every
+      or chunk_episodes % layout.eval_every or layout.num_episodes % chunk_episodes):
+    raise ValueError(
+        f"chunk_episodes must be a multiple of eval_every ({layout.eval_every}) dividing "
+        f"num_episodes ({layout.num_episodes}), got {chunk_episodes!r}")
+  return chunk_episodes // layout.eval_every
+
+
+def _check_options(checkpoint_path, resume, config, devices) -> None:
+  if resume and checkpoint_path is None:
+    raise ValueError("resume=True needs a checkpoint_path")
+  if checkpoint_path is not None and (not isinstance(checkpoint_path, (str, os.PathLike))
+                                      or not os.fspath(checkpoint_path)):
+    raise ValueError(f"checkpoint_path must be a file path or None, got {checkpoint_path!r}")
+  if checkpoint_path is not None and os.path.isdir(checkpoint_path):
+    raise ValueError(f"checkpoint_path {os.fspath(checkpoint_path)!r} is a folder; give a file "
+                     "path such as results/run.npz")
+  if config is not None:
+    try:
+      ok = isinstance(config, dict) and json.loads(json.dumps(config)) == config
+    except (TypeError, ValueError):
+      ok = False
+    if not ok:
+      raise ValueError(f"config must be a dict of JSON values (str keys), got {config!r:.200}")
+  if devices is not None and (not isinstance(devices, (list, tuple)) or not devices
+                              or not all(isinstance(d, jax.Device) for d in devices)):
+    raise ValueError(f"devices must be a non-empty list of jax devices or None, got {devices!r}")
+
+
+# ------------------------------------------------------------------------------------------------
+# Devices and hosts.
+
+
+def seed_mesh(devices=None) -> jax.sharding.Mesh:
+  devices = list(jax.devices() if devices is None else devices)
+  return jax.sharding.Mesh(np.array(devices), ("seeds",))
+
+
+def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, layout: RunLayout, chunk_evals: int,
+                    mesh):
+  """A jitted `(keys, states) -> (states, Metrics)` over `chunk_evals` evaluation periods, with
+  the seed axis split over the devices of `mesh` (each device runs its own seeds)."""
+  spec = jax.sharding.PartitionSpec("seeds")
+
+  def local(keys, states):
+    return runner.advance(agent, keys, states, layout, chunk_evals, env)
+
+  if mesh.size == 1:
+    return jax.jit(local)
+  # Seeds never talk to each other, so no varying-axis bookkeeping is needed.
+  return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec),
+                               check_vma=False))
+
+
+def to_host(tree):
+  """NumPy copies of (possibly sharded) arrays. With several processes each holds only its own
+  devices' shards, so they are gathered first; every process then holds the whole result."""
+  if jax.process_count() > 1:
+    from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
+    return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+  return jax.device_get(tree)
+
+
+def writes_files() -> bool:
+  """Whether this process writes result files: process 0 alone, so hosts never race."""
+  return jax.process_index() == 0
+
+
+def _pad_keys(keys: jax.Array, multiple: int) -> jax.Array:
+  pad = (-keys.shape[0]) % multiple
+  if pad:
+    # Padding seeds are run and dropped; each seed's stream is its own, so they change nothing.
+    keys = jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (pad, 2))], axis=0)
+  return keys
+
+
+# ------------------------------------------------------------------------------------------------
+# Checkpoint files: the carry between chunks.
+
+
+class Progress(NamedTuple):
+  """What a checkpoint file holds besides the agent states."""
+
+  metrics: dict  # name -> [runs, windows or evals] float32, zeros where not yet run
+  chunks_done: int
+  run_s: float  # seconds spent running chunks, over every process that worked on the run
+
+
+def _empty_progress(num_runs: int, layout: RunLayout) -> Progress:
+  shape = {"greedy_success": (num_runs, layout.num_evals)}
+  return Progress(
+      metrics={name: np.zeros(shape.get(name, (num_runs, layout.num_windows)), np.float32)
+               for name in METRIC_NAMES},
+      chunks_done=0, run_s=0.0)
+
+
+def _restore(path: str, identity: dict, states_like, layout: RunLayout):
+  """`(host states, Progress)` from the checkpoint at `path`; `ValueError` saying what to do
+  when it belongs to another run or cannot be read."""
+  arrays, meta = checkpoint.load_arrays(path)
+  if meta.get("identity") != identity:
+    theirs = meta.get("identity") if isinstance(meta.get("identity"), dict) else {}
+    differ = sorted(k for k in set(identity) | set(theirs) if theirs.get(k) != identity.get(k))
+    raise ValueError(
+        f"checkpoint {path} was written for another run (differs in {differ}); use another "
+        "output path, or delete the file to start this run over")
+  try:
+    states = checkpoint.arrays_to_tree(arrays, "state", states_like)
+    progress = _empty_progress(jax.tree.leaves(states_like)[0].shape[0], layout)
+    for name, empty in progress.metrics.items():
+      value = arrays[f"metrics/{name}"]
+      if value.shape != empty.shape or value.dtype != empty.dtype:
+        raise ValueError(f"metrics/{name} has shape {value.shape}, expected {empty.shape}")
+      progress.metrics[name] = value
+    chunks_done, run_s = int(meta["chunks_done"]), float(meta["run_s"])
+  except (KeyError, TypeError, ValueError) as e:
+    raise ValueError(f"checkpoint {path} is damaged ({e}); delete it to start this run over") from e
+  return states, progress._replace(chunks_done=chunks_done, run_s=run_s)
+
+
+def _save(path: str, identity: dict, host_states, progress: Progress, num_chunks: int) -> None:
+  arrays = checkpoint.tree_to_arrays(host_states, "state")
+  arrays.update({f"metrics/{k}": v for k, v in progress.metrics.items()})
+  checkpoint.save_arrays(path, arrays, {
+      "identity": identity, "chunks_done": progress.chunks_done, "num_chunks": num_chunks,
+      "run_s": progress.run_s})
+
+
+# ------------------------------------------------------------------------------------------------
+# The driver.
+
+
+def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+                   log_every: int = 100, eval_every: int | None = None,
+                   chunk_episodes: int | None = None, checkpoint_path: str | None = None,
+                   resume: bool = False, config: dict | None = None, progress: bool = True,
+                   devices=None, max_memory_bytes: int | None = None,
+                   description: str | None = None, sweep: dict | None = None):
+  """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
+
+  Args:
+    agent, env, keys, num_episodes, log_every, eval_every: as in `train`.
+    chunk_episodes: episodes per chunk (a multiple of `eval_every` dividing `num_episodes`);
+      default about 10 chunks. One compile serves every chunk.
+    checkpoint_path: `.npz` file written atomically after every chunk (full carry: agent states
+      and metrics so far). None: no checkpoint file.
+    resume: continue from `checkpoint_path` if it exists. A file written for another run
+      (agent, hyperparameters, env, seeds, keys, layout or `config`) is refused.
+    config: extra JSON-able identification of the run, compared on resume.
+    progress: show a tqdm progress bar with ETA.
+    devices: devices to split the seed axis over (default: all of `jax.devices()`).
+    max_memory_bytes: refuse a run estimated to need more (default: 80% of available memory).
+    description: the progress bar's label (default: the agent's name).
+    sweep: optional `{param_name: [P] values}` over fields of the agent state's `params` (e.g.
+      `{"c": [0, 0.5, 1.4]}`): every value runs with the same seed keys (common random numbers)
+      in the same compiled batch, as one `vmap` of `P * seeds` runs (see `lakejax.sweep`).
+
+  Returns:
+    `(TrainResult, Timing)` with NumPy arrays. `Timing.run_s` is the time spent running chunks
+    (compilation excluded) summed over every process that worked on this checkpoint file, so a
+    resumed run reports its whole cost; `Timing.compile_s` is this process's compile time (0 when
+    the file was already complete). With `sweep`, every array has a leading `[P]` axis.
+  """
+  layout_lib.check_agent_env(agent, env)
+  layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
+  agent = for_run(agent, layout.num_episodes)
+  seed_keys = layout_lib.as_raw_keys(keys)
+  sweep, num_values = sweep_lib.check_sweep(agent, env, sweep)
+  keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
+  num_runs = keys.shape[0]
+  chunk_evals = _chunk_evals(layout, chunk_episodes)
+  num_chunks = layout.num_evals // chunk_evals
+  _check_options(checkpoint_path, resume, config, devices)
+  memory.check_memory(agent, env, num_runs, layout, max_memory_bytes)
+
+  mesh = seed_mesh(devices)
+  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+  padded = jax.device_put(_pad_keys(keys, mesh.size), sharding)
+  overrides = sweep_lib.sweep_overrides(sweep, seed_keys.shape[0], mesh.size)
+  init_fn = jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
+                    out_shardings=sharding)
+  states = init_fn(padded, overrides)
+  identity = json.loads(json.dumps({
+      "agent": agent.name, "env": env_config(env), "layout": layout._asdict(),
+      "num_seeds": num_runs, "keys": fingerprint(keys),
+      "initial_state": fingerprint(jax.tree.map(lambda x: x[:1], states)),
+      "program": program_fingerprint(agent, env),
+      "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
+      "config": config or {},
+  }))
+
+  done = _empty_progress(num_runs, layout)
+  if resume and os.path.exists(checkpoint_path):
+    like = jax.eval_shape(lambda: jax.tree.map(lambda x: x[:num_runs], states))
+    restored, done = _restore(os.fspath(checkpoint_path), identity, like, layout)
+    # Padding runs repeat the last run (same key, same params), so their state is its state.
+    pad = padded.shape[0] - num_runs
+    restored = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]),
+                            restored)
+    states = jax.device_put(restored, sharding)
+
+  compile_s = 0.0
+  if done.chunks_done < num_chunks:
+    t0 = time.perf_counter()
+    compiled = make_advance_fn(agent, env, layout, chunk_evals, mesh).lower(padded, states).compile()
+    compile_s = time.perf_counter() - t0
+
+  episodes_per_chunk = chunk_evals * layout.eval_every
+  windows_per_chunk = chunk_evals * layout.windows_per_eval
+  bar = tqdm.tqdm(total=num_episodes, initial=done.chunks_done * episodes_per_chunk, unit="ep",
+                  desc=description or agent.name, disable=not progress, dynamic_ncols=True,
+                  mininterval=1.0)
+  try:
+    for chunk in range(done.chunks_done, num_chunks):
+      t1 = time.perf_counter()
+      states, metrics = compiled(padded, states)
+      metrics = to_host(metrics)
+      elapsed = time.perf_counter() - t1
+      w0, e0 = chunk * windows_per_chunk, chunk * chunk_evals
+      for name in METRIC_NAMES:
+        span = chunk_evals if name == "greedy_success" else windows_per_chunk
+        start = e0 if name == "greedy_success" else w0
+        done.metrics[name][:, start:start + span] = getattr(metrics, name)[:num_runs]
+      done = done._replace(chunks_done=chunk + 1, run_s=done.run_s + elapsed)
+      if checkpoint_path is not None:
+        host_states = jax.tree.map(lambda x: x[:num_runs], to_host(states))
+        if writes_files():
+          _save(os.fspath(checkpoint_path), identity, host_states, done, num_chunks)
+      bar.update(episodes_per_chunk)
+  finally:
+    bar.close()
+  final = jax.tree.map(lambda x: x[:num_runs], to_host(states))
+  result = TrainResult(**done.metrics, env_steps=np.asarray(final.stats.steps),
+                       agent_state=final)
+  if sweep:
+    result = jax.tree.map(lambda x: np.reshape(x, (num_values, -1) + np.shape(x)[1:]), result)
+  return result, Timing(compile_s=compile_s, run_s=done.run_s)

@@ -1,0 +1,378 @@
+"""The pure multi-seed runner: every seed for exactly `num_episodes` episodes inside one `jit`.
+
+Layout of a run (see `lakejax.layout` for the words):
+
+  evaluations   (lax.scan)        -> exact greedy success of every seed after each
+    swaps       (lax.while_loop)  -> a pool of slots; a slot whose seed has `eval_every` more
+                                     episodes hands it back and takes the next waiting seed
+      steps     (lax.while_loop)  -> a `vmap` of `agent.update` over the slots; each ended
+                                     episode is added to its window's sums (`log_every`
+                                     episodes per window, by the seed's own episode count)
+
+A window holds exactly `log_every` episodes of its seed and memory grows only with
+`num_episodes / log_every`, never with steps.
+
+Randomness is counter based: seed `i` with key `k_i` initialises from `fold_in(k_i, 0)` and its
+`t`-th real step uses `fold_in(fold_in(k_i, 1), t)`, where `t` counts that seed's own steps. So a
+seed's results do not depend on the other seeds in the batch, on chunking, or on sharding.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from lakejax import env as env_lib
+from lakejax import layout as layout_lib
+from lakejax import rng
+from lakejax import solve
+from lakejax.agents.base import Agent
+from lakejax.agents.base import for_run
+from lakejax.layout import RunLayout
+
+# Slots stepped together. Measured on a 2-core CPU: the time per seed-step of the tabular agents
+# is lowest around 128-256 seeds per batch and 2-3x higher at 1024 (the working set of every
+# step's kernels falls out of cache), so more seeds than this queue for the slots.
+NUM_SLOTS = 128
+
+
+@chex.dataclass(frozen=True)
+class Metrics:
+  """Per-seed learning curves.
+
+  Attributes:
+    success: `[seeds, windows]`, fraction of the window's episodes that reached a goal.
+    episode_return: `[seeds, windows]`, mean undiscounted return per episode in the window.
+    episode_length: `[seeds, windows]`, mean steps per episode in the window.
+    greedy_success: `[seeds, evals]`, exact success probability (within the time limit) of the
+      agent's greedy policy at each evaluation, by `solve.evaluate_policy`.
+  """
+
+  success: jax.Array
+  episode_return: jax.Array
+  episode_length: jax.Array
+  greedy_success: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class TrainResult:
+  """Everything `train` returns.
+
+  Attributes:
+    success, episode_return, episode_length: `[seeds, windows]` window means (see `Metrics`).
+    greedy_success: `[seeds, evals]`.
+    env_steps: `[seeds] int32`, real environment steps taken by each seed.
+    agent_state: the final agent states, batched over seeds.
+  """
+
+  success: jax.Array
+  episode_return: jax.Array
+  episode_length: jax.Array
+  greedy_success: jax.Array
+  env_steps: jax.Array
+  agent_state: chex.ArrayTree
+
+
+def result_of(metrics: Metrics, states) -> TrainResult:
+  return TrainResult(success=metrics.success, episode_return=metrics.episode_return,
+                     episode_length=metrics.episode_length,
+                     greedy_success=metrics.greedy_success, env_steps=states.stats.steps,
+                     agent_state=states)
+
+
+class Timing(NamedTuple):
+  compile_s: float
+  run_s: float
+
+
+# ------------------------------------------------------------------------------------------------
+# One seed (unbatched). `vmap` lifts these over seeds.
+
+
+def init_seed(agent: Agent, env: env_lib.FrozenLake, seed_key: jax.Array):
+  """Initial agent state of one seed from its key `[2] uint32`."""
+  return agent.init(rng.fold_in(seed_key, 0), env)
+
+
+def init_states(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array):
+  """Initial agent states for a batch of seeds `keys: [seeds, 2] uint32`."""
+  return jax.vmap(init_seed, in_axes=(None, None, 0))(agent, env, keys)
+
+
+def greedy_success(agent: Agent, state, env: env_lib.FrozenLake | None = None) -> jax.Array:
+  """Exact success probability of one seed's greedy policy (`[]`), on `env` or the state's."""
+  env = state.env if env is None else env
+  return solve.evaluate_policy(env, agent.greedy_policy(state)).success
+
+
+def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
+  """`agent` acting on states whose `env` field is stripped, with `env` supplied from outside."""
+  def with_env(update):
+    if update is None:
+      return None
+    return lambda state, key: update(state.replace(env=env), key).replace(env=None)
+
+  return agent._replace(
+      update=with_env(agent.update),
+      greedy_policy=lambda state: agent.greedy_policy(state.replace(env=env)),
+      partial_update=with_env(agent.partial_update))
+
+
+def _select(mask: jax.Array, new, old):
+  """Leaf-wise `where(mask, new, old)` with `mask: [B]` over the leading batch axis."""
+  def pick(n, o):
+    return jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o)
+  return jax.tree.map(pick, new, old)
+
+
+# ------------------------------------------------------------------------------------------------
+# The slot pool: one evaluation period of every seed.
+
+
+class SlotInfo(NamedTuple):
+  """What a slot needs from its seed, gathered once per swap, not on every step."""
+
+  valid: jax.Array  # [slots] bool, holds a seed
+  key: jax.Array  # [slots, 2] the seed's step key
+  first: jax.Array  # [slots] the seed's episodes at the start of the period
+
+
+class SlotPool(NamedTuple):
+  """The carry of the swap loop. `seed[j] == num_seeds` marks slot `j` idle."""
+
+  all_states: chex.ArrayTree  # [seeds, ...] every seed's agent state
+  all_sums: jax.Array  # [seeds, windows_per_eval, 3] every seed's window sums
+  seed: jax.Array  # [slots] int32, the seed each slot runs
+  states: chex.ArrayTree  # [slots, ...] the slots' agent states
+  sums: jax.Array  # [slots, windows_per_eval, 3] the slots' window sums
+  next_seed: jax.Array  # [] int32, the first seed not yet handed to a slot
+
+
+def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayout,
+                     num_slots: int):
+  """Steps every seed until it has `layout.eval_every` more episodes, `num_slots` at a time.
+
+  Seeds differ a lot in how many steps their episodes take (a seed whose policy survives runs
+  episodes several times longer than one that falls into a hole early), so stepping all seeds
+  in lockstep until the slowest is done wastes most of the batch. Instead a fixed pool of
+  `num_slots` slots is stepped together (a `vmap` of `agent.update`) until some slot's seed has
+  its episodes; that seed's state is handed back and its slot takes the next waiting seed. Only
+  the last seeds of the pass leave slots idle. The step loop carries only the slots, unmasked:
+  a finished slot leaves the loop before its next step, and idle slots are never written back.
+  (A `cond` for the swap inside the step loop would make XLA copy every seed's state on every
+  step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend
+  on which slot runs it, or when.
+
+  Returns `(states, sums [N, windows_per_eval, 3])`: per window the sums of success, return and
+  length over its `log_every` episodes.
+  """
+  num_windows = layout.windows_per_eval
+  num_seeds = step_keys.shape[0]
+  first_episode = states.stats.episodes  # [N]
+  # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
+  # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
+  update = jax.vmap(agent.update if agent.partial_update is None else agent.partial_update)
+  slot_index = jnp.arange(num_slots)
+
+  def gather(tree, index):
+    return jax.tree.map(lambda x: x[jnp.minimum(index, num_seeds - 1)], tree)
+
+  def info_for(seed):
+    return SlotInfo(valid=seed < num_seeds, key=gather(step_keys, seed),
+                    first=gather(first_episode, seed))
+
+  def finished_slots(info, slot_states):
+    return info.valid & (slot_states.stats.episodes >= info.first + layout.eval_every)
+
+  # The hot loop carries only the slots: steps until some slot's seed is done. With one window
+  # per evaluation its sums are a plain add that fuses with the step; otherwise a scatter
+  # (measured: a one-hot add over 10 windows costs more than the scatter).
+  def step(carry):
+    info, slot_states, slot_sums = carry
+    steps_before = slot_states.stats.steps
+    keys = jax.vmap(rng.fold_in)(info.key, steps_before)
+    slot_states = update(slot_states, keys)
+    stats = slot_states.stats
+    values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
+                        stats.last_length.astype(jnp.float32)], axis=-1)
+    ended = stats.done & (stats.steps != steps_before) & info.valid
+    values = jnp.where(ended[:, None], values, 0.0)
+    if num_windows == 1:
+      slot_sums = slot_sums + values[:, None, :]
+    else:
+      window = jnp.clip((stats.episodes - 1 - info.first) // layout.log_every, 0,
+                        num_windows - 1)
+      slot_sums = slot_sums.at[slot_index, window].add(values)
+    return info, slot_states, slot_sums
+
+  def stepping(carry):
+    info, slot_states, _ = carry
+    # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
+    # also runs for batch members whose slots are all idle already.
+    return ~finished_slots(info, slot_states).any() & info.valid.any()
+
+  # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
+  def swap(pool: SlotPool) -> SlotPool:
+    info, slot_states, slot_sums = jax.lax.while_loop(
+        stepping, step, (info_for(pool.seed), pool.states, pool.sums))
+    finished = finished_slots(info, slot_states)
+    back = jnp.where(finished, pool.seed, num_seeds)  # out of range: dropped
+    all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), pool.all_states,
+                              slot_states)
+    all_sums = pool.all_sums.at[back].set(slot_sums, mode="drop")
+    seed = jnp.where(finished, pool.next_seed + jnp.cumsum(finished) - 1, pool.seed)
+    seed = jnp.where(finished & (seed >= num_seeds), num_seeds, seed)
+    return SlotPool(all_states=all_states, all_sums=all_sums, seed=seed,
+                    states=_select(finished, gather(all_states, seed), slot_states),
+                    sums=jnp.where(finished[:, None, None], 0.0, slot_sums),
+                    next_seed=pool.next_seed + finished.sum())
+
+  def busy(pool: SlotPool):
+    return jnp.any(pool.seed < num_seeds)
+
+  seed = slot_index  # num_slots <= num_seeds: every slot starts with a seed
+  pool = SlotPool(all_states=states,
+                  all_sums=jnp.zeros((num_seeds, num_windows, 3), jnp.float32),
+                  seed=seed, states=gather(states, seed),
+                  sums=jnp.zeros((num_slots, num_windows, 3), jnp.float32),
+                  next_seed=jnp.int32(num_slots))
+  pool = jax.lax.while_loop(busy, swap, pool)
+  return pool.all_states, pool.all_sums
+
+
+def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals: int,
+            env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS):
+  """Advances every seed by `num_evals` evaluation periods: `(states, Metrics [seeds, ...])`.
+
+  Args:
+    agent: the agent (already laid over the run: `agents.for_run`).
+    keys: `[seeds, 2] uint32` seed keys (as given to `init_states`).
+    states: batched agent states.
+    layout: the run layout.
+    num_evals: evaluation periods to run now (static).
+    env: the env shared by every seed; the loops then carry the states without their env, so
+      XLA hoists everything derived from the map out of the step loop. None: each state's own.
+    num_slots: seeds stepped at once (static; see `_run_eval_period`). Results do not depend on
+      it.
+  """
+  num_slots = min(num_slots, keys.shape[0])
+  own_env = states.env
+  if env is not None:
+    agent = _shared_env_agent(agent, env)
+    states = states.replace(env=None)
+  step_keys = jax.vmap(rng.fold_in, in_axes=(0, None))(keys, 1)
+
+  def period(states, _):
+    states, sums = _run_eval_period(agent, step_keys, states, layout, num_slots)
+    greedy = jax.vmap(greedy_success, in_axes=(None, 0, None))(agent, states, env)
+    return states, (sums / layout.log_every, greedy)
+
+  states, (means, greedy) = jax.lax.scan(period, states, None, length=num_evals)
+  # [evals, B, windows, 3] -> [B, evals * windows] per metric.
+  means = jnp.moveaxis(means, 1, 0).reshape(means.shape[1], -1, 3)
+  metrics = Metrics(success=means[..., 0], episode_return=means[..., 1],
+                    episode_length=means[..., 2], greedy_success=greedy.T)
+  return states.replace(env=own_env), metrics
+
+
+# ------------------------------------------------------------------------------------------------
+# Whole runs.
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "layout"))
+def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout):
+  states = init_states(agent, env, keys)
+  states, metrics = advance(agent, keys, states, layout, layout.num_evals, env)
+  return result_of(metrics, states)
+
+
+def _prepare(agent, env, keys, num_episodes, log_every, eval_every):
+  layout_lib.check_agent_env(agent, env)
+  layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
+  return for_run(agent, layout.num_episodes), layout, layout_lib.as_raw_keys(keys)
+
+
+def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+          log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+  """Trains every seed for exactly `num_episodes` episodes, in one `jit`.
+
+  Args:
+    agent: an `Agent` (e.g. `lakejax.agents.q_learning()`); static. Run-length defaults (such as
+      Q-learning's default epsilon decay) are laid over this run's `num_episodes`.
+    env: the `FrozenLake` every seed learns on.
+    keys: `[seeds, 2] uint32` (or typed `[seeds]`) keys, one per seed.
+    num_episodes: episodes per seed (static), a multiple of `log_every`.
+    log_every: episodes per metrics window (static).
+    eval_every: episodes between exact greedy-success evaluations (static, a multiple of
+      `log_every` dividing `num_episodes`); default: at most 100 evaluations.
+
+  Returns:
+    A `TrainResult`: window means `[seeds, num_episodes // log_every]`, greedy success
+    `[seeds, num_episodes // eval_every]`, `env_steps [seeds]`, final batched agent states.
+    Pure and jittable: it can be `vmap`ped over hyperparameters or maps by the caller.
+  """
+  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every)
+  return _train(agent, env, keys, layout)
+
+
+def train_timed(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+                log_every: int = 100, eval_every: int | None = None):
+  """`train`, with compile time and run time measured apart. Returns `(TrainResult, Timing)`."""
+  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every)
+  t0 = time.perf_counter()
+  compiled = _train.lower(agent, env, keys, layout).compile()
+  t1 = time.perf_counter()
+  result = jax.block_until_ready(compiled(env, keys))
+  t2 = time.perf_counter()
+  return result, Timing(compile_s=t1 - t0, run_s=t2 - t1)
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "layout"))
+def _train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout):
+  num_maps, num_seeds = keys.shape[:2]
+  flat_keys = keys.reshape(num_maps * num_seeds, 2)
+  flat_envs = jax.tree.map(lambda x: jnp.repeat(x, num_seeds, axis=0), envs)
+  states = jax.vmap(init_seed, in_axes=(None, 0, 0))(agent, flat_envs, flat_keys)
+  # env=None: every run steps and is scored on the map its own state carries.
+  states, metrics = advance(agent, flat_keys, states, layout, layout.num_evals)
+  result = result_of(metrics, states)
+  return jax.tree.map(lambda x: x.reshape((num_maps, num_seeds) + x.shape[1:]), result)
+
+
+def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: int, *,
+                  log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+  """`train` on many maps at once: every (map, seed) pair is one run of one flat batch.
+
+  Equivalent to `jax.vmap(lambda e, k: train(agent, e, k, ...))(envs, keys)` but faster: under
+  an outer `vmap` the runner's loop conditions become per-map and XLA selects every carried
+  table on every step, while one flat batch of runs keeps the slot pool of `train`.
+
+  Args:
+    agent: an `Agent`; static.
+    envs: a batched `FrozenLake` (`tiles: [maps, nrow, ncol]`, every other array leaf `[maps]`
+      or `[maps, 3]`), one shape and time limit for all.
+    keys: `[maps, seeds, 2] uint32`, a key per run.
+    num_episodes, log_every, eval_every: as in `train`.
+
+  Returns:
+    A `TrainResult` whose arrays have leading axes `[maps, seeds]`.
+  """
+  layout_lib.check_agent(agent)
+  if not isinstance(envs, env_lib.FrozenLake) or envs.tiles.ndim != 3:
+    raise ValueError("envs must be a batched FrozenLake with tiles of shape [maps, nrow, ncol], "
+                     f"got {getattr(getattr(envs, 'tiles', None), 'shape', type(envs).__name__)}")
+  given = getattr(keys, "shape", type(keys).__name__)
+  try:
+    keys = layout_lib.as_raw_keys(keys, batch_ndim=2)
+  except ValueError:
+    keys = None
+  if keys is None or keys.shape[0] != envs.tiles.shape[0]:
+    raise ValueError(f"keys must be [maps={envs.tiles.shape[0]}, seeds >= 1, 2] uint32 raw keys "
+                     f"(or typed [maps, seeds]), got {given}")
+  layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
+  return _train_on_maps(for_run(agent, layout.num_episodes), envs, keys, layout)

@@ -221,7 +221,9 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
 
   Args:
-    agent, env, keys, num_episodes, log_every, eval_every: as in `train`.
+    agent, env, keys, num_episodes, log_every, eval_every: as in `train`; or, as in
+      `train_on_maps`, an env batched over maps with keys `[maps, seeds, 2]` (every (map, seed)
+      pair one run; results lead with `[maps, seeds]`).
     chunk_episodes: episodes per chunk (a multiple of `eval_every` dividing `num_episodes`);
       default about 10 chunks. One compile serves every chunk.
     checkpoint_path: `.npz` file written atomically after every chunk (full carry: agent states
@@ -243,30 +245,47 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     resumed run reports its whole cost; `Timing.compile_s` is this process's compile time (0 when
     the file was already complete). With `sweep`, every array has a leading `[P]` axis.
   """
-  layout_lib.check_agent_env(agent, env)
+  maps = _check_agent_env_or_maps(agent, env)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   agent = for_run(agent, layout.num_episodes)
-  seed_keys = layout_lib.as_raw_keys(keys)
-  sweep, num_values = sweep_lib.check_sweep(agent, env, sweep)
+  seed_keys = layout_lib.as_raw_keys(keys, batch_ndim=1 if maps is None else 2)
+  if maps is not None and seed_keys.shape[0] != maps:
+    raise ValueError(f"keys must be [maps={maps}, seeds, 2] for an env batched over {maps} maps, "
+                     f"got shape {seed_keys.shape}")
+  one_env = env if maps is None else jax.tree.map(lambda x: x[0], env)
+  sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
+  if sweep and maps is not None:
+    raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")
+  if maps is not None:
+    seed_keys = seed_keys.reshape(-1, 2)  # (map, seed) pairs, map-major: one run each
   keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
   num_runs = keys.shape[0]
   chunk_evals = _chunk_evals(layout, chunk_episodes)
   num_chunks = layout.num_evals // chunk_evals
   _check_options(checkpoint_path, resume, config, devices)
-  memory.check_memory(agent, env, num_runs, layout, max_memory_bytes)
+  memory.check_memory(agent, one_env, num_runs, layout, max_memory_bytes)
 
   mesh = seed_mesh(devices)
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
   padded = jax.device_put(_pad_keys(keys, mesh.size), sharding)
   overrides = sweep_lib.sweep_overrides(sweep, seed_keys.shape[0], mesh.size)
-  init_fn = jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
-                    out_shardings=sharding)
+  if maps is None:
+    init_fn = jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
+                      out_shardings=sharding)
+  else:
+    # Every run carries its own map in its state; the step loop reads it from there.
+    run_envs = jax.tree.map(lambda x: jnp.repeat(x, num_runs // maps, axis=0), env)
+    run_envs = jax.tree.map(lambda x: jnp.concatenate(
+        [x, jnp.repeat(x[-1:], padded.shape[0] - num_runs, axis=0)]), run_envs)
+    init_fn = jax.jit(lambda k, o: jax.vmap(runner.init_seed, in_axes=(None, 0, 0))(
+        agent, run_envs, k), out_shardings=sharding)
   states = init_fn(padded, overrides)
   identity = json.loads(json.dumps({
-      "agent": agent.name, "env": env_config(env), "layout": layout._asdict(),
-      "num_seeds": num_runs, "keys": fingerprint(keys),
+      "agent": agent.name,
+      "env": env_config(env) if maps is None else {"maps": maps, "arrays": fingerprint(env)},
+      "layout": layout._asdict(), "num_seeds": num_runs, "keys": fingerprint(keys),
       "initial_state": fingerprint(jax.tree.map(lambda x: x[:1], states)),
-      "program": program_fingerprint(agent, env),
+      "program": program_fingerprint(agent, one_env),
       "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
       "config": config or {},
   }))
@@ -284,7 +303,9 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   compile_s = 0.0
   if done.chunks_done < num_chunks:
     t0 = time.perf_counter()
-    compiled = make_advance_fn(agent, env, layout, chunk_evals, mesh).lower(padded, states).compile()
+    shared_env = env if maps is None else None
+    compiled = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh).lower(
+        padded, states).compile()
     compile_s = time.perf_counter() - t0
 
   episodes_per_chunk = chunk_evals * layout.eval_every
@@ -314,6 +335,16 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   final = jax.tree.map(lambda x: x[:num_runs], to_host(states))
   result = TrainResult(**done.metrics, env_steps=np.asarray(final.stats.steps),
                        agent_state=final)
-  if sweep:
-    result = jax.tree.map(lambda x: np.reshape(x, (num_values, -1) + np.shape(x)[1:]), result)
+  if sweep or maps is not None:
+    lead = num_values if sweep else maps
+    result = jax.tree.map(lambda x: np.reshape(x, (lead, -1) + np.shape(x)[1:]), result)
   return result, Timing(compile_s=compile_s, run_s=done.run_s)
+
+
+def _check_agent_env_or_maps(agent: Agent, env) -> int | None:
+  """Checks agent and env; returns the number of maps of a batched env, None for one env."""
+  if isinstance(env, env_lib.FrozenLake) and env.tiles.ndim == 3:
+    layout_lib.check_agent(agent)
+    return int(env.tiles.shape[0])
+  layout_lib.check_agent_env(agent, env)
+  return None

@@ -71,6 +71,23 @@ def _new_figure(figsize) -> Figure:
   return fig
 
 
+@contextlib.contextmanager
+def new_figure(figsize=COLUMN_FIGSIZE):
+  """A blank Figure in lakejax's style, for figures of your own: `with new_figure() as fig:`.
+  Save it with `save_figure`."""
+  with _style():
+    yield _new_figure(figsize)
+
+
+def band(ax, x, estimate, low, high, *, label: str | None = None, color=None,
+         marker: str | None = None) -> None:
+  """A mean line with a shaded interval band along `x` (all `[N]`)."""
+  line, = ax.plot(np.asarray(x), np.asarray(estimate), marker=marker, markersize=3, color=color,
+                  label=label)
+  ax.fill_between(np.asarray(x), np.asarray(low), np.asarray(high), color=line.get_color(),
+                  alpha=0.25, linewidth=0)
+
+
 def save_figure(fig: Figure, path) -> tuple[Path, Path]:
   """Writes `fig` to `<path>.png` and `<path>.pdf` atomically; returns the two paths."""
   stem = Path(path)
@@ -155,13 +172,13 @@ def _optimum_line(ax, optimum, label, vertical=False):
 
 
 def learning_curves(curves: Mapping[str, np.ndarray], episodes_per_window: int | None = None, *,
-                    ylabel: str, title: str, checkpoints=None, path=None, optimum=None,
+                    ylabel: str, title: str, x=None, path=None, optimum=None,
                     optimum_label: str = "exact optimum", smooth_window: int = 1,
                     level: float = 0.95, method: str = "bootstrap", xlabel: str = "episodes",
-                    ylim=None, colors: Mapping[str, tuple] | None = None,
+                    ylim=None, colors: Mapping[str, tuple] | None = None, xscale: str = "linear",
                     figsize=COLUMN_FIGSIZE, num_resamples: int = stats.DEFAULT_NUM_RESAMPLES
                     ) -> Figure:
-  """Mean curve and 95% band over seeds per algorithm, against episodes.
+  """Mean curve and 95% band over seeds per algorithm, against episodes (or any x).
 
   Args:
     curves: name -> `[seeds, windows]` (seed counts and lengths may differ between names).
@@ -169,22 +186,27 @@ def learning_curves(curves: Mapping[str, np.ndarray], episodes_per_window: int |
       episodes completed at its end.
     ylabel: y-axis label with its unit.
     title: first title line; the second says "mean and 95% CI over N seeds".
-    checkpoints: instead of `episodes_per_window`, `[windows]` episode counts (one array for all,
-      or name -> array), e.g. the checkpoints of the greedy-policy evaluation.
+    x: instead of `episodes_per_window`, `[windows]` x positions (one array for all, or name ->
+      array), e.g. the episodes of the greedy-policy evaluations, or env steps.
     path: output stem for PNG and PDF, or None to only return the figure.
     optimum: value of the dashed optimum line (None: no line).
     optimum_label: its legend label (the value is appended).
     smooth_window: trailing mean over this many windows, per seed, before the band (1: none).
     level, method, num_resamples: the band, as in `lakejax.stats.mean_ci`.
     xlabel, ylim, colors, figsize: presentation.
+    xscale: "linear" or "log" (curves of very different lengths, such as 100 and 100,000
+      episodes, are only both visible on a log axis).
 
   Returns:
     The Figure: one Axes whose `lines` are the algorithms' mean curves, in order, then the
     optimum line if any.
   """
   curves = _check_mapping("curves", curves)
-  if (episodes_per_window is None) == (checkpoints is None):
-    raise ValueError("give exactly one of episodes_per_window and checkpoints")
+  if (episodes_per_window is None) == (x is None):
+    raise ValueError("give exactly one of episodes_per_window and x")
+  if xscale not in ("linear", "log"):
+    raise ValueError(f"xscale must be 'linear' or 'log', got {xscale!r}")
+  x_given = x
   if episodes_per_window is not None and (
       not isinstance(episodes_per_window, (int, np.integer)) or episodes_per_window < 1):
     raise ValueError(f"episodes_per_window must be an int >= 1, got {episodes_per_window!r}")
@@ -201,10 +223,9 @@ def learning_curves(curves: Mapping[str, np.ndarray], episodes_per_window: int |
       if episodes_per_window is not None:
         x = (np.arange(num_windows) + 1) * int(episodes_per_window)
       else:
-        x = np.asarray(checkpoints[name] if isinstance(checkpoints, Mapping) else checkpoints)
+        x = np.asarray(x_given[name] if isinstance(x_given, Mapping) else x_given)
         if x.shape != (num_windows,):
-          raise ValueError(f"checkpoints for {name!r} must have shape ({num_windows},), got "
-                           f"{x.shape}")
+          raise ValueError(f"x for {name!r} must have shape ({num_windows},), got {x.shape}")
       if smooth_window > 1:
         data = stats.smooth(data, smooth_window)
       ci = stats.mean_ci(data, axis=0, level=level, method=method, num_resamples=num_resamples)
@@ -224,6 +245,7 @@ def learning_curves(curves: Mapping[str, np.ndarray], episodes_per_window: int |
     ax.set_title(f"{title}\n{subtitle}", fontsize=8)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    ax.set_xscale(xscale)
     ax.xaxis.set_major_formatter(_episodes_formatter())
     if ylim is not None:
       ax.set_ylim(*ylim)
@@ -261,15 +283,15 @@ def success_curves(success: Mapping[str, np.ndarray], episodes_per_window: int, 
                          title=kwargs.pop("title", "Success rate while learning"), **kwargs)
 
 
-def greedy_success_curves(greedy_success: Mapping[str, np.ndarray], checkpoints, path=None, *,
+def greedy_success_curves(greedy_success: Mapping[str, np.ndarray], eval_episodes, path=None, *,
                           optimum=None, **kwargs) -> Figure:
-  """Figure 4: exact success probability of each seed's greedy policy at checkpoints.
+  """Figure 4: exact success probability of each seed's greedy policy at each evaluation.
 
   Args:
-    greedy_success: name -> `[seeds, checkpoints]`.
-    checkpoints: `[checkpoints]` episode counts, or name -> such an array.
+    greedy_success: name -> `[seeds, evals]`.
+    eval_episodes: `[evals]` episodes completed at each evaluation, or name -> such an array.
   """
-  return learning_curves(greedy_success, checkpoints=checkpoints, path=path, optimum=optimum,
+  return learning_curves(greedy_success, x=eval_episodes, path=path, optimum=optimum,
                          ylim=kwargs.pop("ylim", (0.0, 1.0)),
                          ylabel=kwargs.pop("ylabel", "success probability (exact)"),
                          title=kwargs.pop("title", "Greedy policy, exact success"), **kwargs)
@@ -559,4 +581,65 @@ def final_success_distribution(final: Mapping[str, np.ndarray], path=None, *, op
       ax.legend(frameon=False, loc="best")
     sub = default_subtitle if subtitle is None else subtitle
     ax.set_title(f"{title}\n{sub}" if sub else title, fontsize=8)
+    return _finish(fig, path)
+
+
+# ------------------------------------------------------------------------------------------------
+# Scores against a swept parameter (c, simulations per move, ...)
+
+
+def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlabel: str,
+                   ylabel: str = "success probability", title: str | None = None,
+                   optimum=None, optimum_label: str = "exact optimum", xscale: str = "linear",
+                   linthresh: float = 0.25, ylim=(0.0, 1.0),
+                   colors: Mapping[str, tuple] | None = None, figsize=None) -> Figure:
+  """Scores with 95% bands against a parameter, one panel per score, one line per series.
+
+  Args:
+    panels: panel title -> (series label -> `(x [P], estimate [P], low [P], high [P])`), e.g.
+      `{"final success": {"Optimized MCTS": (grid, mean, low, high)}}`.
+    path: output stem, or None.
+    xlabel, ylabel, title: labels; `title` goes above all panels.
+    optimum: the dashed optimum line in every panel (None: none).
+    xscale: "linear", "log", or "symlog" (linear below `linthresh`, so that 0 fits: c = 0); the
+      x axis is ticked at the union of the series' x values.
+    ylim, colors, figsize: presentation (default width: one column per panel, up to two).
+
+  Returns:
+    The Figure, one Axes per panel; each Axes' `lines` are the series, then the optimum line.
+  """
+  panels = _check_mapping("panels", panels)
+  if xscale not in ("linear", "log", "symlog"):
+    raise ValueError(f"xscale must be 'linear', 'log' or 'symlog', got {xscale!r}")
+  names = list(dict.fromkeys(name for series in panels.values() for name in series))
+  colors = dict(colors or algorithm_colors(names))
+  figsize = figsize or (WIDE_FIGSIZE if len(panels) > 1 else COLUMN_FIGSIZE)
+  with _style():
+    fig = _new_figure(figsize)
+    axes = np.atleast_1d(fig.subplots(1, len(panels), sharey=True))
+    for ax, (panel, series) in zip(axes, panels.items()):
+      ticks = set()
+      for name, (x, estimate, low, high) in _check_mapping(f"panels[{panel!r}]", series).items():
+        x = np.asarray(x, np.float64)
+        if not (x.shape == np.shape(estimate) == np.shape(low) == np.shape(high)) or x.ndim != 1:
+          raise ValueError(f"panels[{panel!r}][{name!r}] must be four [P] arrays of one length")
+        band(ax, x, estimate, low, high, label=name, color=colors.get(name), marker="o")
+        ticks.update(x.tolist())
+      _optimum_line(ax, optimum, optimum_label)
+      ticks = sorted(ticks)
+      if xscale == "symlog":
+        ax.set_xscale("symlog", linthresh=linthresh, linscale=0.5)
+        ax.set_xlim(min(0.0, ticks[0]), ticks[-1] * 1.15 if ticks[-1] > 0 else 1.0)
+      else:
+        ax.set_xscale(xscale)
+      ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+      ax.xaxis.set_minor_locator(ticker.NullLocator())
+      ax.set_xlabel(xlabel)
+      ax.set_title(panel, fontsize=8)
+      if ylim is not None:
+        ax.set_ylim(*ylim)
+    axes[0].set_ylabel(ylabel)
+    axes[-1].legend(frameon=False, loc="best")
+    if title:
+      fig.suptitle(title, fontsize=8)
     return _finish(fig, path)

@@ -117,11 +117,11 @@ class LearningCurvesTest(FilesMixin, parameterized.TestCase):
     self.assertLen(fig.axes[0].lines, 4)
     self.assertEqual(fig.axes[0].get_ylabel(), ylabel)
 
-  def test_greedy_success_at_checkpoints(self):
+  def test_greedy_success_at_evaluations(self):
     curves = {k: v[:, ::10] for k, v in _curves().items()}
-    checkpoints = {k: np.array([0, 1000, 2000]) for k in curves}
+    eval_episodes = {k: np.array([0, 1000, 2000]) for k in curves}
     stem = self.stem("greedy")
-    fig = plots.greedy_success_curves(curves, checkpoints, stem, optimum=0.744)
+    fig = plots.greedy_success_curves(curves, eval_episodes, stem, optimum=0.744)
     self.check_files(stem, COLUMN_PIXELS)
     ax = fig.axes[0]
     self.assertLen(ax.lines, 4)
@@ -146,8 +146,8 @@ class LearningCurvesTest(FilesMixin, parameterized.TestCase):
       plots.learning_curves({"a": np.ones(4)}, EPW, ylabel="y", title="t")
     with self.assertRaisesRegex(ValueError, "exactly one"):
       plots.learning_curves({"a": np.ones((2, 4))}, ylabel="y", title="t")
-    with self.assertRaisesRegex(ValueError, "checkpoints"):
-      plots.learning_curves({"a": np.ones((2, 4))}, checkpoints=[1, 2], ylabel="y", title="t")
+    with self.assertRaisesRegex(ValueError, "x for 'a'"):
+      plots.learning_curves({"a": np.ones((2, 4))}, x=[1, 2], ylabel="y", title="t")
     with self.assertRaisesRegex(ValueError, "optimum"):
       plots.learning_curves({"a": np.ones((2, 4))}, 1, ylabel="y", title="t", optimum=np.nan)
 

@@ -25,6 +25,7 @@ import _run_worker
 import lakejax
 from lakejax import checkpoint
 from lakejax.agents import q_learning
+from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
 POOL = jax.random.split(jax.random.PRNGKey(0), 64)  # the worker's keys: POOL[:seeds]
@@ -147,14 +148,6 @@ def _small_run(path, agent=None, env=ENV, keys=POOL[:2], resume=False, **overrid
                                 resume=resume, progress=False, **kwargs)
 
 
-def _optimized_mcts(**kwargs):
-  try:
-    from lakejax.agents.optimized_mcts import optimized_mcts
-  except ImportError:
-    return None
-  return optimized_mcts(**kwargs)
-
-
 class ConfigMismatchTest(parameterized.TestCase):
 
   @classmethod
@@ -191,22 +184,18 @@ class ConfigMismatchTest(parameterized.TestCase):
       ("not_slippery", dict(env=lakejax.make(is_slippery=False)), "env"),
       ("time_limit", dict(env=lakejax.make(max_episode_steps=50)), "env"),
       ("config", dict(config={"note": "other"}), "config"),
-      ("agent", dict(agent=_optimized_mcts()), "agent"),
+      ("agent", dict(agent=optimized_mcts()), "agent"),
   )
   def test_other_config_is_refused(self, overrides, field):
-    if "agent" in overrides and overrides["agent"] is None:
-      self.skipTest("optimized_mcts is not available")
     with self.assertRaisesRegex(ValueError, f"another run.*{field}"):
       _small_run(self.path, resume=True, **overrides)
 
   def test_static_agent_flag_is_refused(self):
-    if _optimized_mcts() is None:
-      self.skipTest("optimized_mcts is not available")
     with tempfile.TemporaryDirectory() as tmp:
       path = os.path.join(tmp, "mcts.npz")
-      _small_run(path, agent=_optimized_mcts(first_visit=False))
+      _small_run(path, agent=optimized_mcts(first_visit=False))
       with self.assertRaisesRegex(ValueError, "another run.*program"):
-        _small_run(path, agent=_optimized_mcts(first_visit=True), resume=True)
+        _small_run(path, agent=optimized_mcts(first_visit=True), resume=True)
 
   def test_resume_needs_a_path(self):
     with self.assertRaisesRegex(ValueError, "checkpoint_path"):

@@ -26,14 +26,8 @@ import lakejax
 from lakejax import run
 from lakejax.agents import q_learning
 
-try:
-  from lakejax.agents.optimized_mcts import optimized_mcts
-except ImportError:  # not written yet
-  optimized_mcts = None
-try:
-  from lakejax.agents.mcts_with_policy import mcts_with_policy
-except ImportError:
-  mcts_with_policy = None
+from lakejax.agents.mcts_with_policy import mcts_with_policy
+from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
 KEYS = np.asarray(jax.random.split(jax.random.PRNGKey(0), 1000))  # host: slicing compiles nothing
@@ -223,10 +217,7 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(NUMBER, st.lists(st.floats(0, 2), max_size=2)))
   def test_mcts_c(self, c):
-    factories = [f for f in (optimized_mcts, mcts_with_policy) if f is not None]
-    if not factories:
-      self.skipTest("no MCTS agent available")
-    for factory in factories:
+    for factory in (optimized_mcts, mcts_with_policy):
       if _is_number(c) and np.isfinite(c) and c >= 0:
         factory(c=c)
       else:
@@ -235,8 +226,6 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(st.integers(-3, 10**4), st.floats(), st.booleans(), st.none()))
   def test_num_simulations(self, value):
-    if mcts_with_policy is None:
-      self.skipTest("mcts_with_policy is not available")
     if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
       mcts_with_policy(num_simulations=value)
     else:
@@ -244,10 +233,8 @@ class AgentFuzzTest(absltest.TestCase):
 
   def test_flags_must_be_bools(self):
     for value in (None, 1, "yes", 0.0):
-      if optimized_mcts is not None:
-        _assert_rejected(self, "first_visit", optimized_mcts, first_visit=value)
-      if mcts_with_policy is not None:
-        _assert_rejected(self, "persistent", mcts_with_policy, persistent=value)
+      _assert_rejected(self, "first_visit", optimized_mcts, first_visit=value)
+      _assert_rejected(self, "persistent", mcts_with_policy, persistent=value)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -397,9 +384,6 @@ class EdgeCaseTest(absltest.TestCase):
     np.testing.assert_array_equal(out.env_steps, 200)
 
   def test_mcts_extremes_are_finite(self):
-    if optimized_mcts is None:
-      self.skipTest("optimized_mcts is not available")
-
     def run_one(c):
       return lakejax.train(optimized_mcts(c=c), ENV, KEYS[:4], 400, log_every=100)
 
@@ -418,18 +402,15 @@ def _compiled_bytes(agent, env, num_seeds, num_episodes, log_every=100):
   fn = jax.jit(lambda k: lakejax.train(agent, env, k, num_episodes, log_every=log_every))
   compiled = fn.lower(jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)).compile()
   stats = compiled.memory_analysis()
-  if stats is None:
-    raise absltest.SkipTest("this backend gives no memory analysis")
+  # XLA:CPU (and GPU) report it; a None would leave the memory claims unchecked, so it fails.
+  assert stats is not None, "this backend gives no memory analysis"
   return stats.argument_size_in_bytes + stats.output_size_in_bytes + stats.temp_size_in_bytes
 
 
 class MemoryTest(absltest.TestCase):
 
   def _agents(self):
-    agents = [q_learning(num_episodes=100_000)]
-    if optimized_mcts is not None:
-      agents.append(optimized_mcts())
-    return agents
+    return [q_learning(num_episodes=100_000), optimized_mcts()]
 
   def test_estimate_for_1000_seeds_100k_episodes_is_under_2gb(self):
     schedule = run.make_schedule(100_000, 100)

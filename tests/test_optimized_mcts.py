@@ -277,6 +277,18 @@ NUM_JAX_SEEDS = 200
 NUM_REF_SEEDS = {False: 30, True: 20}
 
 
+def _exact_greedy_success(env, tables):
+  """Exact success of the greedy policy of each reference `(Q, N)`: the best mean Q/N over the
+  tried actions, ties to the lowest action, action 0 where nothing was tried (as the agent's
+  `greedy_policy`, written again here in NumPy)."""
+  policies = []
+  for q, n in tables:
+    mean = np.where(n > 0, q / np.maximum(n, 1), -np.inf)
+    policies.append(mean.argmax(axis=1))
+  policies = jnp.asarray(np.stack(policies), jnp.int32)
+  return np.asarray(jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(policies))
+
+
 @pytest.fixture(scope="module")
 def runs():
   """Both variants, JAX and reference, run once per module: `runs(first_visit)`."""
@@ -297,6 +309,7 @@ def runs():
           "greedy": np.asarray(result.greedy_success),
           "ref_final": np.array([r.success[-FINAL:].mean() for r in ref]),
           "ref_length": np.array([r.length.mean() for r in ref]),
+          "ref_greedy": _exact_greedy_success(lakejax.make(), [(r.q, r.n) for r in ref]),
       }
     return cache[first_visit]
 
@@ -320,22 +333,22 @@ def test_agreement_test_has_power(runs):
 
 
 @pytest.mark.parametrize("first_visit", [False, True])
-def test_greedy_never_beats_optimum_4x4(runs, first_visit):
-  # Exact DP: no greedy policy, at any checkpoint, beats the optimum (float32 tolerance).
-  optimum = float(lakejax.optimal_success(lakejax.make()).success)
-  greedy = runs(first_visit)["greedy"]
-  assert np.isfinite(greedy).all()
-  assert greedy.max() <= optimum + 1e-5
-  assert greedy[:, -1].max() > 0.7  # not vacuous: some seeds are near the optimum
+def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
+  # The exact success of each seed's final greedy policy, the reference's taken from its own
+  # tables: a greedy policy read from wrong tables, or the wrong way, fails this. (That no greedy
+  # policy beats the optimum holds for every policy, so it would test no agent.)
+  r = runs(first_visit)
+  assert np.isfinite(r["greedy"]).all()
+  assert_agree(r["greedy"][:, -1], r["ref_greedy"], "final greedy success")
 
 
-def test_greedy_never_beats_optimum_8x8():
+def test_runs_on_8x8():
+  # A smoke test of the larger map (8x8, 200 steps): finite results, and some seed's greedy
+  # policy already reaches the goal after 500 episodes. After so few episodes the greedy success
+  # is near 0 for a correct agent, too small for a bound that a broken one would fail.
   env = lakejax.make("FrozenLake8x8-v1")
   keys = jax.random.split(jax.random.PRNGKey(12), 16)
   result = lakejax.train(optimized_mcts(), env, keys, 500, log_every=100)
-  optimum = float(lakejax.optimal_success(env).success)
-  np.testing.assert_allclose(optimum, 0.913220, atol=1e-5)
   greedy = np.asarray(result.greedy_success)
   assert np.isfinite(greedy).all()
-  assert greedy.max() <= optimum + 1e-5
   assert greedy.max() > 0.0

@@ -187,8 +187,13 @@ def test_agrees_with_gymnasium_loop():
                [r.success[-FINAL:].mean() for r in ref], "final success")
   assert_agree(np.asarray(result.episode_length).mean(axis=1), [r.length.mean() for r in ref],
                "mean episode length")
-  optimum = float(lakejax.optimal_success(env).success)
-  assert np.asarray(result.greedy_success).max() <= optimum + 1e-5
+  # The exact success of each seed's final greedy policy (argmax Q, ties to the lowest action,
+  # as `greedy_policy`), scored by the same DP for both: the reference's policies come from its
+  # own Q tables. A greedy policy taken from a wrong table, or the wrong way, fails this.
+  ref_policies = jnp.asarray(np.stack([r.q.argmax(axis=1) for r in ref]), jnp.int32)
+  ref_greedy = jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(ref_policies)
+  assert_agree(np.asarray(result.greedy_success)[:, -1], np.asarray(ref_greedy),
+               "final greedy success")
 
 
 def test_greedy_policy_approaches_best_stationary_policy():
@@ -197,8 +202,8 @@ def test_greedy_policy_approaches_best_stationary_policy():
   # stationary policy. Constant alpha keeps Q fluctuating, so a seed may sit on a near-best
   # policy at the end; a wrong action in the closest near-tied state (2) costs 0.0104. Required:
   # at least half of the seeds exactly at the best stationary value, the mean less than that one
-  # wrong action (0.01) below it, improvement over the run, and no seed above the time-limited
-  # optimum (0.744190).
+  # wrong action (0.01) below it, and improvement over the run. (No greedy policy, of any
+  # agent, can beat the optimum, so that is not checked here: it would test no agent.)
   env = lakejax.make()
   np.testing.assert_allclose(
       float(lakejax.evaluate_policy(env, lakejax.value_iteration(env, gamma=0.99).policy).success),
@@ -211,9 +216,6 @@ def test_greedy_policy_approaches_best_stationary_policy():
   final = greedy[:, -1]
   print(f"final greedy success: mean {final.mean():.5f}, min {final.min():.5f}, at best "
         f"{(final >= BEST_STATIONARY_4X4 - 1e-4).mean():.2f}; by checkpoint {greedy.mean(0)}")
-  optimum = float(lakejax.optimal_success(env).success)
-  assert greedy.max() <= optimum + 1e-5
-  assert final.max() <= BEST_STATIONARY_4X4 + 1e-5  # greedy policies are stationary
   assert (final >= BEST_STATIONARY_4X4 - 1e-4).mean() >= 0.5
   assert final.mean() >= BEST_STATIONARY_4X4 - 0.01
   assert final.mean() > greedy[:, 0].mean()  # it improves with episodes

@@ -518,6 +518,12 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
     succ, *_ = _run_public(num_sims, _keys(7, 64), env, persistent, 1)
     rate = float(succ.mean())
     assert rate <= optimum + 3.5 * se_at_optimum(64), (persistent, rate)
+    if persistent:
+      # And not below what a working planner reaches: in its first episode (tables from zero)
+      # it succeeds about 0.32 of the time (0.31 on these 64 seeds, 0.34 on 256 others); 0.15 is
+      # 3 s.e. (0.058 at n = 64) below 0.32. A uniform random policy succeeds 0.014 of the time;
+      # the same planner without its UCT bonus (c = 0) 0.08 on these seeds.
+      assert rate >= 0.15, rate
   # The same planner with the slip bits of its model given explicitly (classic variant): the
   # control, independent of the real env, stays below; the cheat, the real env's future slips,
   # beats the optimum by far.

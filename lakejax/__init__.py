@@ -5,6 +5,7 @@ optimum and for any policy, and agents that run thousands of seeds in one `jit`.
 """
 
 from lakejax import agents
+from lakejax import gymnasium_env
 from lakejax import solve
 from lakejax import stats
 from lakejax.env import EnvState
@@ -30,6 +31,8 @@ from lakejax.solve import optimal_success
 from lakejax.solve import value_iteration
 
 __version__ = "0.1.0"
+
+gymnasium_env.register()  # lakejax/FrozenLake-v1, lakejax/FrozenLake8x8-v1; idempotent
 
 # `lakejax.plots` (matplotlib) is imported on demand: `from lakejax import plots`.
 

@@ -5,7 +5,7 @@ optimum and for any policy, and agents that run thousands of seeds in one `jit`.
 """
 
 from lakejax import agents
-from lakejax import gymnasium_env
+from lakejax import gymnasium_adapter
 from lakejax import solve
 from lakejax import stats
 from lakejax.env import EnvState
@@ -32,9 +32,21 @@ from lakejax.solve import value_iteration
 
 __version__ = "0.1.0"
 
-gymnasium_env.register()  # lakejax/FrozenLake-v1, lakejax/FrozenLake8x8-v1; idempotent
+# lakejax/FrozenLake-v1, lakejax/FrozenLake8x8-v1 for gymnasium.make; idempotent (no re-register).
+gymnasium_adapter.register()
 
-# `lakejax.plots` (matplotlib) is imported on demand: `from lakejax import plots`.
+
+def gymnax_env(env: FrozenLake):
+  """`(environment, params)`: `env` behind gymnax's `Environment` API (needs `lakejax[gymnax]`).
+
+  Imports `lakejax.gymnax_adapter` (and with it gymnax) on call; see that module.
+  """
+  from lakejax import gymnax_adapter  # pylint: disable=g-import-not-at-top
+
+  return gymnax_adapter.gymnax_env(env)
+
+# `lakejax.plots` (matplotlib) and `lakejax.gymnax_adapter` (gymnax) are imported on demand:
+# `from lakejax import plots`, `lakejax.gymnax_env(env)`.
 
 __all__ = (
     "EnvState",
@@ -46,6 +58,8 @@ __all__ = (
     "agents",
     "evaluate_policy",
     "generate_random_map",
+    "gymnasium_adapter",
+    "gymnax_env",
     "make",
     "optimal_success",
     "random_map",

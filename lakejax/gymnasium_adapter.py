@@ -307,8 +307,8 @@ def register() -> None:
     max_steps = env_lib.ENV_IDS[base_id]["max_episode_steps"]
     gym.register(
         id=env_id,
-        entry_point="lakejax.gymnasium_env:FrozenLakeEnv",
-        vector_entry_point="lakejax.gymnasium_env:FrozenLakeVectorEnv",
+        entry_point="lakejax.gymnasium_adapter:FrozenLakeEnv",
+        vector_entry_point="lakejax.gymnasium_adapter:FrozenLakeVectorEnv",
         kwargs={"map_name": env_lib.ENV_IDS[base_id]["map_name"]},
         max_episode_steps=max_steps,
         reward_threshold=0.70 if base_id == "FrozenLake-v1" else 0.85,  # gymnasium's values

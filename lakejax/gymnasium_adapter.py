@@ -145,7 +145,7 @@ class FrozenLakeEnv(gym.Env):
 
   def __init__(self, render_mode: str | None = None, desc=None, map_name: str | None = "4x4",
                is_slippery: bool = True, success_rate: float = 1.0 / 3.0,
-               reward_schedule=(1.0, 0.0, 0.0), max_episode_steps: int = 100):
+               reward_schedule=(1, 0, 0), max_episode_steps: int = 100):
     _check_render_mode(render_mode)
     self._lake = _make_lake(desc, map_name, is_slippery, success_rate, reward_schedule,
                             max_episode_steps)
@@ -156,6 +156,12 @@ class FrozenLakeEnv(gym.Env):
     self.action_space = spaces.Discrete(env_lib.NUM_ACTIONS)
     self._success_rate = float(success_rate)
     self._is_slippery = bool(is_slippery)
+    # The reward of each landing tile as the caller's Python numbers (gymnasium returns them
+    # as given: int 1 with the default schedule); lakejax's float32 reward picks the entry.
+    goal, hole, frozen = reward_schedule
+    self._tile_rewards = {maps.GOAL: goal, maps.HOLE: hole, maps.FROZEN: frozen,
+                          maps.START: frozen}
+    self._tiles = np.asarray(self._lake.tiles).reshape(-1)
     self._key = None  # np.uint32 [2], a raw `jax.random.PRNGKey`
     self._time = None  # steps since reset (the wrapped `EnvState.time`)
     self.s = None
@@ -184,14 +190,16 @@ class FrozenLakeEnv(gym.Env):
     out = np.asarray(_step(self._key, np.int32(self.s), np.int32(self._time), action,
                            self._lake))
     self._key, self.s, self._time = out[:2], int(out[2]), int(out[3])
-    terminated, outcome, reward = bool(out[4]), int(out[5]), out[6:7].view(np.float32)[0]
+    terminated, outcome = bool(out[4]), int(out[5])
+    reward = 0 if outcome == 2 else self._tile_rewards[int(self._tiles[self.s])]
+    assert np.float32(reward) == out[6:7].view(np.float32)[0]  # lakejax's own reward
     if outcome == 2 or not self._is_slippery:
       prob = 1.0
     else:
       prob = (1.0 - self._success_rate) / 2.0 if outcome == 1 else self._success_rate
     self.lastaction = int(action)
     # truncated=False: the time limit is gymnasium's `TimeLimit` wrapper, as for FrozenLake.
-    return self.s, float(reward), terminated, False, {"prob": prob}
+    return self.s, reward, terminated, False, {"prob": prob}
 
   def render(self):
     if self.render_mode is None:

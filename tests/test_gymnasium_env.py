@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -273,3 +275,21 @@ def test_registration_idempotent_and_bad_input():
     gym.make("lakejax/FrozenLake-v1", success_rate=1.5)
   with pytest.raises(ValueError, match="num_envs"):
     gym.make_vec("lakejax/FrozenLake-v1", num_envs=0, vectorization_mode="vector_entry_point")
+
+
+def test_core_imports_and_registers_without_gymnax():
+  """`import lakejax` never imports gymnax; `lakejax.gymnax_env` says what is missing."""
+  code = "\n".join([
+      "import sys",
+      "sys.modules['gymnax'] = None  # blocked: any `import gymnax` raises ImportError",
+      "import gymnasium as gym",
+      "import lakejax",
+      "env = gym.make('lakejax/FrozenLake-v1')",
+      "env.reset(seed=0); env.step(1)",
+      "try:",
+      "  lakejax.gymnax_env(lakejax.make())",
+      "except ImportError as e:",
+      "  print('ImportError', e)",
+  ])
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+  assert out.stdout.startswith("ImportError") and "gymnax" in out.stdout, out.stdout + out.stderr

@@ -1,6 +1,7 @@
 """FrozenLake dynamics in pure `jax.numpy`, exactly as gymnasium's `FrozenLake-v1`.
 
-Conventions (gymnax-style, checked against gymnasium in `tests/test_env.py`):
+Conventions (checked against gymnasium in `tests/test_env.py`; `key` first and the env an argument as in
+gymnax, but `step` does not auto-reset: `step_auto_reset` does, see the README's gymnax section):
 
 * Actions: 0 = left, 1 = down, 2 = right, 3 = up (gymnasium's order).
 * Observation: the flat position `row * ncol + col`, int32.

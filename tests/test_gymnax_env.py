@@ -181,3 +181,8 @@ def test_purejaxrl_style_training_learns():
   assert np.all(np.asarray(success) > 0.5) and np.all(np.asarray(success) <= optimum + 1e-5), (
       success)
   chex.assert_shape(out["metrics"], (4, config["NUM_UPDATES"]))
+
+
+def test_readme_gymnax_example_runs():
+  import test_readme  # pylint: disable=g-import-not-at-top
+  assert test_readme._block_containing("lakejax.gymnax_env(") == ["(3,", "16)"]  # pylint: disable=protected-access

@@ -54,10 +54,8 @@ def main(argv=None):
   import lakejax
   from lakejax import agents
 
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  sys.path.insert(0, os.path.join(root, "tests"))
-  import reference_loops
-  import reference_mcts_with_policy
+  from lakejax import plain_loops as reference_loops
+  reference_mcts_with_policy = reference_loops
 
   env = lakejax.make("FrozenLake-v1")
   print(f"devices: {jax.devices()}; pinned to cores {cores}" if cores else

@@ -5,8 +5,6 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-import pathlib
-import sys
 
 import chex
 import jax
@@ -23,8 +21,7 @@ from lakejax.agents import uct
 # The module itself: `lakejax.agents.mcts_with_policy` is the re-exported factory.
 mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
 
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import reference_mcts_with_policy as reference  # noqa: E402
+from lakejax import plain_loops as reference
 
 OPTIMUM_4X4 = 0.744190  # optimal_success of 4x4 slippery, 100 steps (checked below)
 

@@ -14,8 +14,8 @@ import pytest
 import lakejax
 from lakejax.agents import uct
 from lakejax.agents.optimized_mcts import optimized_mcts
-from reference_loops import assert_agree
-import reference_loops
+from agreement import assert_agree
+from lakejax import plain_loops as reference_loops
 
 NUM_DRAWS = 4000  # selections per frequency check
 # A uniform choice among k actions is checked per action at 4 binomial standard errors.

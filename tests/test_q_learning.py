@@ -12,8 +12,8 @@ import pytest
 import lakejax
 from lakejax.agents import default_epsilon_schedule
 from lakejax.agents import q_learning
-from reference_loops import assert_agree
-import reference_loops
+from agreement import assert_agree
+from lakejax import plain_loops as reference_loops
 
 BEST_STATIONARY_4X4 = 0.740165  # best stationary policy, 4x4 slippery, 100 steps (exact DP)
 Z = 4.0  # binomial frequency checks at 4 standard errors

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import math
 import random
-from typing import NamedTuple
+import time
+from typing import Callable, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -249,3 +250,20 @@ def run_reference(num_episodes, *, seed=0, c=1.4, num_simulations=10, persistent
     length[episode] = t
   env.close()
   return {"success": success, "length": length, "model_steps": planner.model_steps}
+
+
+def time_per_step(run_fn: Callable[[int], int], budget_s: float, max_episodes: int) -> dict:
+  """Times a plain loop: `run_fn(num_episodes)` runs that many episodes of one seed and returns
+  the env steps taken; the episode count doubles until a run lasts `budget_s` (or reaches
+  `max_episodes`). Early episodes are shorter than late ones (a policy that avoids holes survives
+  longer), so the time per env step, not per episode, is what extrapolates to a long run."""
+  episodes = 1
+  while True:
+    t0 = time.perf_counter()
+    steps = int(run_fn(episodes))
+    elapsed = time.perf_counter() - t0
+    if elapsed >= budget_s or episodes >= max_episodes:
+      break
+    episodes = min(max_episodes, episodes * 2)
+  return {"episodes_timed": episodes, "steps_timed": steps, "seconds_timed": elapsed,
+          "seconds_per_step": elapsed / max(steps, 1)}

@@ -128,6 +128,12 @@ def algorithm_colors(names: Sequence[str]) -> dict[str, tuple]:
   return {name: cycle[i % len(cycle)] for i, name in enumerate(names)}
 
 
+def sequential_colors(names: Sequence[str]) -> dict[str, tuple]:
+  """Colors along viridis, for ordered series such as the values of a swept parameter."""
+  cmap = matplotlib.colormaps["viridis"]
+  return {name: cmap(0.9 * i / max(1, len(names) - 1)) for i, name in enumerate(names)}
+
+
 def _episodes_formatter():
   def fmt(v, _):
     if abs(v) >= 1000:

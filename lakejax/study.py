@@ -692,7 +692,10 @@ def compute_x(result: TrainResult, log_every: int) -> np.ndarray:
 
 
 def standard_figures(done: StudyResult) -> dict:
-  """Writes the standard figures into `done.out`; returns `{stem: Figure}`."""
+  """Writes the standard figures into `done.out`; returns `{stem: Figure}`.
+
+  The unswept arms share one figure of each kind; a swept arm gets its own learning and greedy
+  curves, one curve per value (`learning_curves_<arm>`, `greedy_curves_<arm>`)."""
   from lakejax import plots  # pylint: disable=g-import-not-at-top  (matplotlib on demand)
 
   names = {"learning_curves": "learning_curves", "average_reward": "average_reward",
@@ -701,27 +704,49 @@ def standard_figures(done: StudyResult) -> dict:
            "final_success_distribution": "final_success_distribution",
            "execution_time": "execution_time"}
   names.update(done.study.figure_names)
-  series = {}  # label -> (result, log_every, eval_every)
+  figures = {}
+  plain = [a for a in done.arms.values() if not a.arm.sweep]
+  if plain:
+    figures.update(_curve_figures(done, plain, names, plots))
   for a in done.arms.values():
-    layout = layout_lib.make_layout(a.arm.budget.num_episodes, a.arm.budget.log_every,
-                                    a.arm.budget.eval_every)
+    if a.arm.sweep:
+      own = {"learning_curves": f"learning_curves_{a.arm.name}",
+             "greedy_curves": f"greedy_curves_{a.arm.name}"}
+      colors = plots.sequential_colors(list(a.series()))
+      figures.update(_curve_figures(done, [a], own, plots, colors=colors, title=a.arm.display))
+  if names.get("execution_time"):
+    figures[names["execution_time"]] = plots.execution_times(
+        {"lakejax, all seeds": {a.arm.display: a.block["wall_time_s"] for a in done.arms.values()}},
+        os.path.join(done.out, names["execution_time"]), paper=None,
+        subtitle="each arm's wall time, compile excluded")
+  return figures
+
+
+def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots, colors=None,
+                   title: str | None = None) -> dict:
+  series = {}  # label -> (result [seeds, ...], layout)
+  for a in arms:
+    b = a.arm.budget
+    layout = layout_lib.make_layout(b.num_episodes, b.log_every, b.eval_every)
     for label, r in a.series().items():
       series[label] = (r, layout)
-  optima = [a.optimum for a in done.arms.values() if np.ndim(a.optimum) == 0]
-  optimum = optima[0] if optima and np.allclose(optima, optima[0]) else None
+  optima = [a.optimum for a in arms if np.ndim(a.optimum) == 0]
+  optimum = optima[0] if len(optima) == len(arms) and np.allclose(optima, optima[0]) else None
   lengths = [lay.num_episodes for _, lay in series.values()]
   xscale = "log" if max(lengths) >= 10 * min(lengths) else "linear"
-  colors = plots.algorithm_colors(list(series))
-  smooth = done.study.smooth_windows
+  colors = colors or plots.algorithm_colors(list(series))
+  smooth = min([done.study.smooth_windows] + [max(1, lay.num_windows // 5)
+                                               for _, lay in series.values()])
   field = lambda f: {k: np.asarray(getattr(r, f)) for k, (r, _) in series.items()}
   windows = {k: lay.window_episodes() for k, (_, lay) in series.items()}
-  smooth_of = min([smooth] + [max(1, lay.num_windows // 5) for _, lay in series.values()])
-  figures, stem = {}, lambda key: os.path.join(done.out, names[key])
-  common = dict(x=windows, colors=colors, xscale=xscale, smooth_window=smooth_of)
+  prefix = f"{title}: " if title else ""
+  stem = lambda key: os.path.join(done.out, names[key])
+  common = dict(x=windows, colors=colors, xscale=xscale, smooth_window=smooth)
+  figures = {}
   if names.get("learning_curves"):
     figures[names["learning_curves"]] = plots.success_curves(
         field("success"), None, stem("learning_curves"), optimum=optimum,
-        title="Success rate while learning", **common)
+        title=f"{prefix}success rate while learning", **common)
   if names.get("average_reward"):
     figures[names["average_reward"]] = plots.reward_curves(
         field("episode_return"), None, stem("average_reward"), optimum=optimum, **common)
@@ -734,20 +759,17 @@ def standard_figures(done: StudyResult) -> dict:
     steps = {k: compute_x(r, lay.log_every).mean(0) for k, (r, lay) in series.items()}
     figures[names["compute_curves"]] = plots.success_curves(
         field("success"), None, stem("compute_curves"), x=steps, optimum=optimum, colors=colors,
-        xscale="log", smooth_window=smooth_of, xlabel="env steps, real + simulated (log scale)",
-        title="Success rate against compute (real + simulated env steps)")
+        xscale="log", smooth_window=smooth, xlabel="env steps, real + simulated (log scale)",
+        title=f"{prefix}success rate against compute (real + simulated env steps)")
   if names.get("greedy_curves"):
     figures[names["greedy_curves"]] = plots.greedy_success_curves(
         field("greedy_success"), {k: lay.eval_episodes() for k, (_, lay) in series.items()},
-        stem("greedy_curves"), optimum=optimum, colors=colors, xscale=xscale)
+        stem("greedy_curves"), optimum=optimum, colors=colors, xscale=xscale,
+        title=f"{prefix}greedy policy, exact success")
   if names.get("final_success_distribution"):
     figures[names["final_success_distribution"]] = plots.final_success_distribution(
         {k: final_scores(r, "final_success") for k, (r, _) in series.items()},
         stem("final_success_distribution"), optimum=optimum, colors=colors)
-  if names.get("execution_time"):
-    figures[names["execution_time"]] = plots.execution_times(
-        {"lakejax, all seeds": {a.arm.display: a.block["wall_time_s"] for a in done.arms.values()}},
-        stem("execution_time"), paper=None, subtitle="each arm's wall time, compile excluded")
   return figures
 
 
@@ -778,6 +800,14 @@ class Launch:
   num_processes: int | None = None
   process_id: int | None = None
   distributed: bool = False
+
+  def check_positive_ints(self, *names: str) -> None:
+    """For a subclass's `__post_init__`: `ValueError` naming the first field that is not an
+    int >= 1."""
+    for name in names:
+      value = getattr(self, name)
+      if not layout_lib.is_int(value) or value < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
 
 
 def cli(config_cls, argv: Sequence[str] | None = None, *, presets: Mapping[str, dict] | None = None,

@@ -587,7 +587,8 @@ def write_json(path: str, obj) -> None:
 
 def save_curves(path: str, arms: dict[str, ArmResult]) -> None:
   """Every arm's curves in one `.npz` (`<arm>/<field>`; a sweep's leading axis is its values,
-  listed in `<arm>/<param>`), atomically."""
+  listed in `<arm>/<param>`; a batch of maps leads with `[maps]`, its `<arm>/tiles` and
+  `<arm>/optimal_success` beside), atomically."""
   arrays = {}
   for name, a in arms.items():
     for field in CURVE_FIELDS:
@@ -597,6 +598,9 @@ def save_curves(path: str, arms: dict[str, ArmResult]) -> None:
       arrays[f"{name}/model_steps"] = model_steps
     for param, values in (a.arm.sweep or {}).items():
       arrays[f"{name}/{param}"] = np.asarray(values, np.float32)
+    if a.arm.num_maps is not None:
+      arrays[f"{name}/tiles"] = np.asarray(a.arm.env.tiles)
+      arrays[f"{name}/optimal_success"] = np.asarray(a.optimum)
   checkpoint.save_arrays(path, arrays)
 
 

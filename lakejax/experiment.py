@@ -248,10 +248,16 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   maps = _check_agent_env_or_maps(agent, env)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   agent = for_run(agent, layout.num_episodes)
-  seed_keys = layout_lib.as_raw_keys(keys, batch_ndim=1 if maps is None else 2)
-  if maps is not None and seed_keys.shape[0] != maps:
-    raise ValueError(f"keys must be [maps={maps}, seeds, 2] for an env batched over {maps} maps, "
-                     f"got shape {seed_keys.shape}")
+  if maps is None:
+    seed_keys = layout_lib.as_raw_keys(keys)
+  else:
+    try:
+      seed_keys = layout_lib.as_raw_keys(keys, batch_ndim=2)
+    except ValueError:
+      seed_keys = None
+    if seed_keys is None or seed_keys.shape[0] != maps:
+      raise ValueError(f"env is batched over {maps} maps, so keys must be [maps={maps}, seeds, 2] "
+                       f"uint32, got shape {getattr(keys, 'shape', type(keys).__name__)}")
   one_env = env if maps is None else jax.tree.map(lambda x: x[0], env)
   sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
   if sweep and maps is not None:

@@ -29,8 +29,8 @@ from __future__ import annotations
 from functools import partial
 from typing import Any
 
+import gymnax  # first: a missing gymnax fails here, with gymnax's name
 from flax import struct
-import gymnax
 from gymnax.environments import environment
 from gymnax.environments import spaces
 from gymnax.wrappers import purerl
@@ -40,7 +40,7 @@ import jax.numpy as jnp
 from lakejax import env as env_lib
 from lakejax.rng import random_words
 
-del gymnax  # imported first so that a missing gymnax fails here, with gymnax's name
+del gymnax
 
 
 @struct.dataclass

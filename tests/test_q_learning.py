@@ -7,6 +7,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 import lakejax
@@ -219,3 +220,44 @@ def test_greedy_policy_approaches_best_stationary_policy():
   assert (final >= BEST_STATIONARY_4X4 - 1e-4).mean() >= 0.5
   assert final.mean() >= BEST_STATIONARY_4X4 - 0.01
   assert final.mean() > greedy[:, 0].mean()  # it improves with episodes
+
+
+# ----------------------------------------------------------------------------------------------
+# The default epsilon decay follows the run it is trained in.
+
+
+def test_default_decay_follows_the_run():
+  """`q_learning()` trained for 2,000 episodes decays over 1,000 of them, exactly as an agent
+  built for 2,000 episodes, and not over the 100,000 of some other run."""
+  env = lakejax.make()
+  keys = jax.random.split(jax.random.PRNGKey(0), 8)
+  follows = lakejax.train(q_learning(), env, keys, 2000, log_every=100)
+  built = lakejax.train(q_learning(num_episodes=2000), env, keys, 2000, log_every=100)
+  for a, b in zip(jax.tree.leaves(follows), jax.tree.leaves(built)):
+    np.testing.assert_array_equal(a, b)
+  # The old silent default: a decay laid over 100,000 episodes still explores at 0.98 here.
+  stale = lakejax.train(q_learning(epsilon=optax.linear_schedule(1.0, 0.01, 50_000)), env, keys,
+                        2000, log_every=100)
+  final = lambda r: np.asarray(r.success)[:, -5:].mean()
+  assert final(follows) > final(stale) + 0.2, (final(follows), final(stale))
+
+
+def test_a_decay_built_for_another_run_length_is_refused_before_compiling():
+  env = lakejax.make()
+  keys = jax.random.split(jax.random.PRNGKey(0), 2)
+  with pytest.raises(ValueError, match="laid over num_episodes=100000, but the run has 2000"):
+    lakejax.train(q_learning(num_episodes=100_000), env, keys, 2000)
+  with pytest.raises(ValueError, match="laid over num_episodes=100000, but the run has 2000"):
+    lakejax.run_experiment(q_learning(num_episodes=100_000), env, keys, 2000, progress=False)
+  with pytest.raises(ValueError, match="leave num_episodes=None"):
+    q_learning(epsilon=0.1, num_episodes=10)
+
+
+def test_stepping_the_unbound_default_by_hand_says_how_to_bind_it():
+  agent = q_learning()
+  state = agent.init(jax.random.PRNGKey(0), lakejax.make())
+  with pytest.raises(ValueError, match="follows the run"):
+    agent.update(state, jax.random.PRNGKey(1))
+  bound = lakejax.agents.for_run(agent, 500)
+  assert bound is lakejax.agents.for_run(agent, 500)  # cached: jit sees one agent per length
+  bound.update(state, jax.random.PRNGKey(1))

@@ -1,0 +1,68 @@
+"""How long should Q-learning explore? Epsilon schedules on FrozenLake8x8-v1 (200-step limit).
+
+Linear decays from 1.0 to 0.01 over 10%, 25%, 50% and 90% of the run, and an exponential decay
+to 0.01 at half the run; every schedule with the same seed keys, against the exact optimum.
+
+Examples:
+  python experiments/epsilon_schedules.py           # 1000 seeds x 20,000 episodes per schedule
+  python experiments/epsilon_schedules.py --quick   # a smoke run
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+
+import optax  # noqa: E402
+
+import lakejax  # noqa: E402
+from lakejax import agents  # noqa: E402
+from lakejax import study  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class EpsilonConfig(study.Launch):
+  """Q-learning's epsilon schedule on FrozenLake8x8-v1."""
+
+  out: str = "results/epsilon_schedules"
+  seeds: int = 1000
+  """seeds per schedule"""
+  episodes: int = 20_000
+  """episodes per seed"""
+  fractions: tuple[float, ...] = (0.1, 0.25, 0.5, 0.9)
+  """linear decays from 1.0 to 0.01 over these fractions of the run"""
+
+  def __post_init__(self):
+    self.check_positive_ints("seeds", "episodes")
+    if not self.fractions or not all(0 < f <= 1 for f in self.fractions):
+      raise ValueError(f"fractions must be numbers in (0, 1], got {list(self.fractions)}")
+
+
+def make_study(config: EpsilonConfig) -> study.Study:
+  env = lakejax.make("FrozenLake8x8-v1")
+  budget = study.Budget(config.seeds, config.episodes, log_every=100)
+  horizon = lambda f: max(1, round(f * config.episodes))  # in episodes: epsilon's clock
+  schedules = {f"linear_{f:g}": (f"linear over {f:.0%}", optax.linear_schedule(1.0, 0.01, horizon(f)))
+               for f in config.fractions}
+  schedules["exponential"] = ("exponential, 0.01 at 50%",  # 1.0 * 0.01 ** (episode / horizon)
+                              optax.exponential_decay(1.0, horizon(0.5), 0.01, end_value=0.01))
+  arms = tuple(study.Arm(name, agents.q_learning(epsilon=schedule), env, budget, label,
+                         key_path=(0,))  # one key path: every schedule sees the same seeds
+               for name, (label, schedule) in schedules.items())
+  return study.Study("epsilon_schedules", arms, title="Q-learning: how long to explore",
+                     intro="Q-learning (alpha 0.1, gamma 0.99) on FrozenLake8x8-v1.")
+
+
+def main(argv=None) -> study.StudyResult:
+  config = study.cli(EpsilonConfig, argv, presets={"quick": dict(seeds=32, episodes=2_000)},
+                     description=__doc__)
+  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
+                         resume=config.resume, progress=config.progress)
+
+
+if __name__ == "__main__":
+  study.main(main)

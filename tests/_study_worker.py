@@ -1,0 +1,51 @@
+"""A small study run as a script, for the tests that kill, rerun and distribute studies.
+
+Used by `tests/test_study.py` (SIGKILL at random points, reruns, two runs on one folder) and
+`tests/test_multihost.py` (two processes over `jax.distributed` on localhost). Not a test itself.
+
+  python tests/_study_worker.py --out DIR [--no-progress] [--coordinator-address ... ]
+
+Its three arms (Q-learning, Optimized MCTS with a sweep over c, MCTS with Policy) each save
+several chunks, so a kill can land before, between or after arms, or while the report is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import lakejax
+from lakejax import agents
+from lakejax import study
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkerConfig(study.Launch):
+  """A tiny study."""
+
+  out: str = "results/worker"
+  seeds: int = 6
+  """seeds per arm"""
+  episodes: int = 600
+  """episodes per seed (Q-learning, Optimized MCTS)"""
+
+
+def make_study(config: WorkerConfig) -> study.Study:
+  env = lakejax.make("FrozenLake-v1")
+  budget = study.Budget(config.seeds, config.episodes, log_every=20, chunk_episodes=100)
+  return study.Study("worker", (
+      study.Arm("q", agents.q_learning(), env, budget, "Q-learning"),
+      study.Arm("omcts", agents.optimized_mcts(), env, budget, "Optimized MCTS",
+                sweep={"c": [0.5, 1.4]}, reference={"c": 1.4}),
+      study.Arm("mwp", agents.mcts_with_policy(num_simulations=4), env,
+                study.Budget(2, 20, log_every=5, chunk_episodes=5), "MCTS with Policy")))
+
+
+def main() -> None:
+  config = study.cli(WorkerConfig)
+  study.run_study(make_study(config), config.out, config=study.launch_config(config),
+                  resume=config.resume, progress=config.progress)
+  print("done", flush=True)
+
+
+if __name__ == "__main__":
+  study.main(main)

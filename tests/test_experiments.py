@@ -1,0 +1,226 @@
+"""The study scripts in experiments/, end to end at sizes below `--quick`, plus each script's own
+science on hand-made numbers, and the rules of the folder: no script imports another, nothing
+outside lakejax uses lakejax's private names.
+
+Compiles dominate: the whole file stays around a minute on one core.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import pathlib
+import sys
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import ablate_c  # noqa: E402
+import ablate_simulations  # noqa: E402
+import epsilon_schedules  # noqa: E402
+import paper  # noqa: E402
+import random_maps  # noqa: E402
+
+SCRIPTS = sorted((ROOT / "experiments").glob("*.py"))
+
+
+def _outputs(out, figures):
+  for name in ("summary.json", "curves.npz", "REPORT.md"):
+    assert os.path.isfile(os.path.join(out, name)), name
+  for stem in figures:
+    image = matplotlib.image.imread(os.path.join(out, f"{stem}.png"))
+    assert image.ndim == 3 and min(image.shape[:2]) > 100 and image[..., :3].std() > 0.01, stem
+    assert open(os.path.join(out, f"{stem}.pdf"), "rb").read(5) == b"%PDF-", stem
+  assert not [n for n in os.listdir(out) if ".tmp" in n]
+  summary = json.load(open(os.path.join(out, "summary.json")))
+  return summary, open(os.path.join(out, "REPORT.md")).read(), np.load(os.path.join(out, "curves.npz"))
+
+
+def _interval_ok(d):
+  assert d["ci_low"] - 1e-9 <= d["mean"] <= d["ci_high"] + 1e-9, d
+
+
+# ------------------------------------------------------------------------------------------------
+# The folder's rules.
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
+def test_scripts_import_no_script_and_no_private_name(script):
+  siblings = {p.stem for p in SCRIPTS} - {"_cpu"}
+  for node in ast.walk(ast.parse(script.read_text())):
+    if isinstance(node, ast.Import):
+      names = [a.name for a in node.names]
+    elif isinstance(node, ast.ImportFrom):
+      names = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+    elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+      pytest.fail(f"{script.name} uses a private name .{node.attr}")
+    else:
+      continue
+    for name in names:
+      assert name.split(".")[0] not in siblings, f"{script.name} imports {name}"
+      assert not any(part.startswith("_") and part != "__future__" for part in name.split(".")
+                     if name.startswith("lakejax")), f"{script.name} imports {name}"
+
+
+# ------------------------------------------------------------------------------------------------
+# paper.py
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+  out = str(tmp_path_factory.mktemp("paper"))
+  done = paper.main(["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes", "500",
+                     "--policy-seeds", "2", "--policy-episodes", "20", "--simulations", "4",
+                     "--baseline-seconds", "0.05"])
+  return out, done
+
+
+def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
+  out, done = paper_run
+  summary, report, curves = _outputs(out, [
+      "fig1_average_reward", "fig2_steps_per_episode", "fig3_success_rate", "fig4_greedy_success",
+      "fig5_execution_time", "fig6_policy_maps", "fig7_final_success_distribution",
+      "fig8_success_vs_env_steps"])
+  assert summary["optimal_success"] == pytest.approx(0.744190, abs=1e-6)
+  assert set(summary["arms"]) == set(paper.ALGORITHMS)
+  for name, block in summary["arms"].items():
+    for key in ("final_success", "average_reward", "steps_per_episode", "greedy_success"):
+      _interval_ok(block[key])
+    # Under reward 1 at the goal an episode's return is its success.
+    assert block["average_reward"]["mean"] == pytest.approx(block["final_success"]["mean"])
+    assert block["wall_time_s"] > 0 and summary["plain_loops"][name]["extrapolated_seconds"] > 0
+  assert summary["arms"]["mcts_with_policy"]["model_steps"] > 0
+  assert curves["q_learning/success"].shape == (8, 5)
+  assert curves["mcts_with_policy/success"].shape == (2, 2)  # 20 episodes, windows of 10
+  assert report.count("| not reproduced | impossible") == 2  # the two 0.8 average rewards
+  assert "not comparable" in report and "0.744190" in report
+  # Learning curves of 500 and 20 episodes share a log x axis.
+  figures = paper.study.standard_figures(done)
+  assert figures["fig3_success_rate"].axes[0].get_xscale() == "log"
+  assert len(figures["fig3_success_rate"].axes[0].lines) == len(paper.ALGORITHMS) + 1  # + optimum
+
+
+def test_paper_rerun_reports_without_recomputing(paper_run):
+  out, done = paper_run
+  again = paper.main(["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes",
+                      "500", "--policy-seeds", "2", "--policy-episodes", "20", "--simulations",
+                      "4", "--baseline-seconds", "0.05"])
+  for name, block in again.summary["arms"].items():
+    assert block["compile_time_s"] == 0.0
+    assert block["wall_time_s"] == done.summary["arms"][name]["wall_time_s"]
+  # The plain loops were timed once, for this folder.
+  assert again.summary["plain_loops"] == done.summary["plain_loops"]
+
+
+def _ci(mean, low, high):
+  return {"mean": mean, "ci_low": low, "ci_high": high}
+
+
+def test_paper_verdicts():
+  opt = 0.744
+  assert paper.verdict("final_success", 0.70, _ci(0.70, 0.68, 0.72), opt)[0] == "reproduced"
+  assert paper.verdict("final_success", 0.70, _ci(0.60, 0.58, 0.62), opt)[0] == "not reproduced"
+  assert paper.verdict("final_success", 0.70, _ci(0.66, 0.64, 0.655), opt)[0] == "reproduced"
+  v, reason = paper.verdict("average_reward", 0.8, _ci(0.8, 0.79, 0.81), opt)
+  assert v == "not reproduced" and "impossible" in reason
+  assert paper.verdict("wall_time_s", 48.41, 3.0, opt)[0] == "not comparable"
+  assert paper.verdict("final_success", 0.7, None, opt)[0] == "not comparable"
+  plateau = {"median": 9000.0, "ci_low": 8000.0, "ci_high": 9500.0}
+  assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "reproduced"
+  plateau = {"median": 900.0, "ci_low": 800.0, "ci_high": 1000.0}
+  assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "not reproduced"
+  plateau = {"median": None, "ci_low": 800.0, "ci_high": None}
+  assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "not comparable"
+  assert paper.verdict("steps_per_episode", 40, _ci(35, 33, 37), opt)[0] == "reproduced"
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--map-name", "5x5"], "map_name"), (["--episodes", "150"], "num_episodes"),
+    (["--seeds", "0"], "seeds"), (["--algorithms", "sarsa"], "algorithms"),
+    (["--c", "-1"], "c must be"), (["--simulations", "0"], "simulations"),
+])
+def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
+  with pytest.raises((SystemExit, ValueError)) as e:
+    paper.main(["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
+  assert field in str(e.value) + capsys.readouterr().err
+  assert not (tmp_path / "summary.json").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# The ablations, random maps and epsilon schedules.
+
+
+def test_ablate_c_end_to_end(tmp_path):
+  out = str(tmp_path)
+  ablate_c.main(["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
+                 "--episodes-4x4", "100", "--log-every", "10", "--policy-seeds", "1",
+                 "--policy-episodes", "2", "--policy-simulations", "2", "--policy-log-every", "1",
+                 "--no-progress"])
+  summary, report, curves = _outputs(out, [
+      "success_vs_c_4x4", "learning_curves_4x4_optimized_mcts", "greedy_curves_4x4_optimized_mcts",
+      "learning_curves_4x4_mcts_with_policy", "greedy_curves_4x4_mcts_with_policy"])
+  for name, block in summary["arms"].items():
+    assert block["sweep"]["c"] == [0.0, 1.4, 8.0] and len(block["values"]) == 3
+    for metric in ("final_success", "greedy_success"):
+      best = block["best"][metric]
+      means = [v[metric]["mean"] for v in block["values"]]
+      assert best["best_values"]["c"] == block["sweep"]["c"][int(np.argmax(means))]
+      assert best["reference"] == "c = 1.4"
+  assert len(summary["best_c_table"]) == 4
+  assert curves["4x4_optimized_mcts/success"].shape == (3, 4, 10)  # [P, seeds, windows]
+  assert curves["4x4_mcts_with_policy/success"].shape == (3, 1, 2)
+  assert "## Optimized MCTS 4x4: best value against c = 1.4" in report
+
+
+def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
+  out = str(tmp_path)
+  ablate_simulations.main(["--out", out, "--simulations", "2", "4", "--grid", "0.5", "4",
+                           "--seeds", "2", "--episodes", "4", "--no-progress"])
+  summary, report, curves = _outputs(out, ["success_vs_simulations", "cost_vs_simulations"])
+  assert [(r["simulations"], r["c"]) for r in summary["settings"]] == [(2, 0.5), (2, 4.0),
+                                                                       (4, 0.5), (4, 4.0)]
+  assert curves["simulations_4/model_steps"].shape == (2, 2)
+  assert "## Best settings" in report
+  rows = [{"simulations": s, "c": 1.0, "attributed_seconds_per_episode": t,
+           "greedy_success": _ci(m, m - 0.05, m + 0.05), "final_success": _ci(m, m, m),
+           "success_all_episodes": _ci(m, m, m)} for s, t, m in ((10, 0.1, 0.60), (50, 0.5, 0.62),
+                                                                 (200, 2.0, 0.70))]
+  best = ablate_simulations.best_settings(rows)["greedy_success"]
+  assert best["best"]["simulations"] == 200
+  assert best["cheapest_within_ci"]["simulations"] == 200  # 0.62 < 0.70 - 0.05
+  rows[2]["greedy_success"] = _ci(0.64, 0.58, 0.70)
+  assert ablate_simulations.best_settings(rows)["greedy_success"]["cheapest_within_ci"]["simulations"] == 10
+
+
+def test_random_maps_end_to_end(tmp_path):
+  out = str(tmp_path)
+  random_maps.main(["--out", out, "--num-maps", "3", "--size", "4", "--seeds", "2",
+                    "--episodes", "100", "--log-every", "50", "--policy-maps", "1",
+                    "--policy-seeds", "1", "--policy-episodes", "2", "--policy-simulations", "2",
+                    "--policy-log-every", "1", "--no-progress"])
+  summary, report, curves = _outputs(out, ["performance_profile", "per_map"])
+  assert curves["q_learning/success"].shape == (3, 2, 2)  # [maps, seeds, windows]
+  assert curves["mcts_with_policy/success"].shape == (1, 1, 2)
+  optimum = curves["q_learning/optimal_success"]
+  assert optimum.shape == (3,) and (optimum > 0).all()
+  np.testing.assert_allclose(
+      summary["normalised"]["q_learning"]["greedy_success"]["per_map_mean"],
+      (curves["q_learning/greedy_success"][..., -1] / optimum[:, None]).mean(1))
+  assert {p["metric"] for p in summary["comparisons_normalised"]} == {"final_success", "greedy_success"}
+  assert "optimality gap" in report and len(summary["maps"]) == 3
+
+
+def test_epsilon_schedules_end_to_end(tmp_path):
+  out = str(tmp_path)
+  epsilon_schedules.main(["--out", out, "--seeds", "4", "--episodes", "200", "--fractions",
+                          "0.1", "0.9", "--no-progress"])
+  summary, report, curves = _outputs(out, ["learning_curves", "greedy_curves"])
+  assert set(summary["arms"]) == {"linear_0.1", "linear_0.9", "exponential"}
+  assert summary["arms"]["linear_0.1"]["optimal_success"] == pytest.approx(0.913220, abs=1e-6)
+  assert curves["exponential/success"].shape == (4, 2)
+  assert "linear over 10%" in report

@@ -1,0 +1,299 @@
+"""lakejax.study: the harness's pieces on hand-made numbers, its refusals, and a study used the way
+a user does: killed (SIGKILL) at random points and rerun, rerun when finished, started twice on
+one folder, given a damaged checkpoint or an output path that is a file.
+
+The subprocess tests run `tests/_study_worker.py` with a persistent compilation cache shared by
+the test's processes, so each rerun compiles nothing new.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import agents
+from lakejax import checkpoint
+from lakejax import experiment
+from lakejax import study
+
+import _study_worker
+from _run_worker import worker_env
+
+WORKER = os.path.abspath(_study_worker.__file__)
+ENV = lakejax.make("FrozenLake-v1")
+
+
+def _arm(name="a", **kwargs):
+  return study.Arm(name, kwargs.pop("agent", agents.q_learning()), kwargs.pop("env", ENV),
+                   kwargs.pop("budget", study.Budget(2, 100, log_every=10)), **kwargs)
+
+
+# ------------------------------------------------------------------------------------------------
+# Pieces, on hand-made numbers.
+
+
+def test_compare_and_best_value_on_hand_made_scores():
+  x, y = np.full(6, 0.6), np.full(6, 0.4)
+  c = study.compare(x, y, paired=True)
+  assert c["difference"]["estimate"] == pytest.approx(0.2)
+  assert c["poi"]["estimate"] == 1.0 and c["paired_difference"]["estimate"] == pytest.approx(0.2)
+  assert study.compare(y, x)["poi"]["estimate"] == 0.0
+  # A swept arm whose second value is better: best c = 2, compared with the reference c = 1.4.
+  success = np.stack([np.full((6, 10), 0.4), np.full((6, 10), 0.6)])  # [P, seeds, windows]
+  result = lakejax.TrainResult(success=success, episode_return=success, episode_length=success,
+                               greedy_success=success, env_steps=np.ones((2, 6)), agent_state=None)
+  arm = _arm(sweep={"c": [1.4, 2.0]}, reference={"c": 1.4})
+  best = study.best_value(study.ArmResult(arm, result, lakejax.Timing(0.0, 1.0), 0.74, {}),
+                          "final_success")
+  assert best["best"] == "c = 2" and best["reference"] == "c = 1.4" and not best["best_is_reference"]
+  assert best["difference"]["estimate"] == pytest.approx(0.2)
+
+
+def test_a_sampled_mean_above_the_optimum_is_explained_with_its_sample_size():
+  block = {"final_success": {"mean": 0.775}, "num_seeds": 8, "final_episodes_per_seed": 5}
+  note = study.above_optimum_note(block, 0.744)
+  assert "sampling noise" in note and "8 seeds x 5 final episodes = 40 episodes" in note
+  assert study.above_optimum_note({**block, "final_success": {"mean": 0.7}}, 0.744) is None
+
+
+@pytest.mark.parametrize("arms, message", [
+    ((), "at least one Arm"),
+    ((_arm("a"), _arm("a")), "unique"),
+    ((_arm("no spaces"),), "letters, digits"),
+    ((_arm(budget=study.Budget(0, 100)),), "arm 'a': budget.num_seeds"),
+    ((_arm(budget=study.Budget(2, 100, log_every=30)),), "arm 'a': budget: num_episodes"),
+    ((_arm(sweep={"c": [1.0]}, reference={"c": 2.0}, agent=agents.optimized_mcts()),),
+     "not a value of the sweep"),
+])
+def test_bad_studies_are_refused_naming_the_arm(arms, message):
+  with pytest.raises(ValueError, match=message):
+    study.check_study(study.Study("s", arms))
+
+
+def test_a_sweep_over_a_parameter_the_agent_ignores_is_refused(tmp_path):
+  s = study.Study("s", (_arm(agent=agents.q_learning(epsilon=lambda k: 0.1), sweep={"epsilon": [0.1, 0.2]}),))
+  with pytest.raises(ValueError, match="not read by this q_learning"):
+    study.run_study(s, str(tmp_path), progress=False)
+
+
+def test_output_paths_that_cannot_be_written_are_refused_before_any_compute(tmp_path, monkeypatch):
+  monkeypatch.setattr(experiment, "run_experiment", lambda *a, **k: pytest.fail("computed"))
+  a_file = tmp_path / "file"
+  a_file.write_text("")
+  s = study.Study("s", (_arm(),))
+  with pytest.raises(ValueError, match="is an existing file; pass another --out"):
+    study.run_study(s, str(a_file))
+  with pytest.raises(ValueError, match="cannot create output folder"):
+    study.run_study(s, str(a_file / "below"))
+  locked = tmp_path / "ro"
+  locked.mkdir()
+  locked.chmod(0o500)
+  if os.access(locked, os.W_OK):  # root ignores permissions: nothing to refuse then
+    return
+  with pytest.raises(ValueError, match="not writable"):
+    study.run_study(s, str(locked))
+
+
+def test_the_folder_lock_refuses_a_second_holder(tmp_path):
+  with study.folder_lock(str(tmp_path)):
+    with pytest.raises(ValueError, match=f"in use by process {os.getpid()}"):
+      with study.folder_lock(str(tmp_path)):
+        pass
+  with study.folder_lock(str(tmp_path)):  # released on exit
+    pass
+
+
+def test_cli_presets_flags_and_launch_errors(capsys):
+  config = study.cli(_study_worker.WorkerConfig, ["--quick", "--seeds", "3"],
+                     presets={"quick": {"seeds": 2, "episodes": 100}})
+  assert (config.quick, config.seeds, config.episodes) == (True, 3, 100)  # the flag wins
+  with pytest.raises(SystemExit, match="go together"):
+    study.cli(_study_worker.WorkerConfig, ["--num-processes", "2"])
+  with pytest.raises(SystemExit, match=r"--process-id must be in \[0, 2\)"):
+    study.cli(_study_worker.WorkerConfig, ["--coordinator-address", "localhost:1",
+                                           "--num-processes", "2", "--process-id", "2"])
+
+
+# ------------------------------------------------------------------------------------------------
+# In one process: interruptions at chosen points.
+
+
+def _curves(out):
+  with np.load(os.path.join(out, "curves.npz"), allow_pickle=False) as f:
+    return {k: f[k] for k in f.files if k != "__meta_json__"}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+  """An uninterrupted in-process run of the worker's study: `(out, summary, curves)`."""
+  out = str(tmp_path_factory.mktemp("finished"))
+  config = _study_worker.WorkerConfig(out=out, progress=False)
+  done = study.run_study(_study_worker.make_study(config), out, progress=False)
+  return out, done.summary, _curves(out)
+
+
+def _assert_same_curves(out, reference):
+  curves = _curves(out)
+  assert curves.keys() == reference.keys()
+  for k, v in reference.items():
+    np.testing.assert_array_equal(curves[k], v, err_msg=k)
+
+
+def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_path, monkeypatch):
+  _, _, reference = finished
+  out = str(tmp_path)
+  saves = []
+  real_save = experiment._save  # pylint: disable=protected-access
+
+  def save_then_interrupt(*args):
+    real_save(*args)
+    saves.append(args[0])
+    if len(saves) == 3:  # the q arm's third of six chunks is on disk
+      raise KeyboardInterrupt
+
+  monkeypatch.setattr(experiment, "_save", save_then_interrupt)
+  make = lambda: _study_worker.make_study(_study_worker.WorkerConfig(out=out))
+  with pytest.raises(KeyboardInterrupt):
+    study.run_study(make(), out, progress=False)
+  _, meta = checkpoint.load_arrays(saves[-1])
+  partial = meta["run_s"]
+  assert meta["chunks_done"] == 3 and partial > 0
+  monkeypatch.setattr(experiment, "_save", real_save)
+  done = study.run_study(make(), out, progress=False)
+  _assert_same_curves(out, reference)
+  _, meta = checkpoint.load_arrays(saves[-1])
+  assert done.summary["arms"]["q"]["wall_time_s"] == meta["run_s"] > partial
+
+
+def test_interrupted_report_writing_then_rerun(finished, tmp_path, monkeypatch):
+  _, _, reference = finished
+  out = str(tmp_path)
+  make = lambda: _study_worker.make_study(_study_worker.WorkerConfig(out=out))
+
+  def interrupt(*_):
+    raise KeyboardInterrupt
+
+  monkeypatch.setattr(study, "write_json", interrupt)
+  with pytest.raises(KeyboardInterrupt):
+    study.run_study(make(), out, progress=False)
+  assert not os.path.exists(os.path.join(out, "summary.json"))
+  monkeypatch.undo()
+  study.run_study(make(), out, progress=False)
+  _assert_same_curves(out, reference)
+  assert json.load(open(os.path.join(out, "summary.json")))["arms"].keys() == {"q", "omcts", "mwp"}
+  assert not [n for n in os.listdir(out) if n.startswith(".tmp")]
+
+
+def test_a_finished_study_reruns_without_recomputing(finished, tmp_path):
+  out, summary, reference = finished
+  copy = str(tmp_path / "copy")
+  shutil.copytree(out, copy)
+  os.remove(os.path.join(copy, "REPORT.md"))
+  done = study.run_study(_study_worker.make_study(_study_worker.WorkerConfig(out=copy)), copy,
+                         progress=False)
+  for name, block in done.summary["arms"].items():
+    assert block["compile_time_s"] == 0.0, name  # nothing was compiled: nothing ran
+    assert block["wall_time_s"] == summary["arms"][name]["wall_time_s"], name
+  _assert_same_curves(copy, reference)
+  assert os.path.isfile(os.path.join(copy, "REPORT.md"))
+
+
+def test_a_damaged_checkpoint_names_the_file_and_what_to_do(finished, tmp_path):
+  out, _, _ = finished
+  copy = str(tmp_path / "copy")
+  shutil.copytree(out, copy)
+  path = os.path.join(copy, "checkpoints", "omcts.npz")
+  data = open(path, "rb").read()
+  open(path, "wb").write(data[: len(data) // 2])
+  with pytest.raises(ValueError, match=f"{path}.*(delete it|damaged)"):
+    study.run_study(_study_worker.make_study(_study_worker.WorkerConfig(out=copy)), copy,
+                    progress=False)
+
+
+def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
+  out, _, _ = finished
+  copy = str(tmp_path / "copy")
+  shutil.copytree(out, copy)
+  with pytest.raises(ValueError, match="checkpoints/q.npz was written for another run"):
+    study.run_study(_study_worker.make_study(_study_worker.WorkerConfig(out=copy, seeds=7)), copy,
+                    progress=False)
+
+
+# ------------------------------------------------------------------------------------------------
+# As a user runs it: a script, killed with SIGKILL, rerun, started twice.
+
+
+def _worker_env(cache):
+  env = worker_env(1)
+  env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
+  env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+  return env
+
+
+def _start(out, cache, *flags):
+  return subprocess.Popen([sys.executable, WORKER, "--out", str(out), "--no-progress", *flags],
+                          env=_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True)
+
+
+def _finish(proc, timeout=300):
+  stdout, stderr = proc.communicate(timeout=timeout)
+  assert proc.returncode == 0, stderr[-3000:]
+  return stdout
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path):
+  _, _, reference = finished
+  cache = tmp_path / "cache"
+  t0 = time.perf_counter()
+  _finish(_start(tmp_path / "warm", cache))  # fills the compilation cache; times a whole run
+  duration = time.perf_counter() - t0
+  rng = np.random.default_rng(0)
+  # One kill in each third of a run (compile, arms, report); then a plain rerun finishes it.
+  for i, (low, high) in enumerate(((0.05, 0.35), (0.35, 0.65), (0.65, 0.98))):
+    out = tmp_path / f"kill{i}"
+    proc = _start(out, cache)
+    time.sleep(rng.uniform(low, high) * duration)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    _finish(_start(out, cache))
+    _assert_same_curves(str(out), reference)
+    summary = json.load(open(out / "summary.json"))
+    assert all(b["wall_time_s"] > 0 for b in summary["arms"].values())
+
+
+@pytest.mark.slow
+def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path):
+  _, _, reference = finished
+  cache, out = tmp_path / "cache", tmp_path / "out"
+  first = _start(out, cache)
+  lock = out / ".lock"
+  deadline = time.time() + 120
+  while not (lock.exists() and lock.read_text().startswith("process")) and time.time() < deadline:
+    time.sleep(0.05)
+  second = _start(out, cache)
+  _, stderr = second.communicate(timeout=120)
+  assert second.returncode != 0 and "Traceback" not in stderr
+  assert stderr.strip().splitlines()[-1].startswith(f"error: output folder '{out}' is in use by process")
+  _finish(first)
+  _assert_same_curves(str(out), reference)
+
+
+@pytest.mark.slow
+def test_bad_input_from_the_command_line_is_one_line(tmp_path):
+  a_file = tmp_path / "file"
+  a_file.write_text("")
+  proc = _start(a_file, tmp_path / "cache")
+  _, stderr = proc.communicate(timeout=120)
+  assert proc.returncode != 0 and "Traceback" not in stderr
+  assert stderr.strip() == f"error: output folder '{a_file}' is an existing file; pass another --out"

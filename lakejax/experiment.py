@@ -179,7 +179,10 @@ def _empty_progress(num_runs: int, layout: RunLayout) -> Progress:
 def _restore(path: str, identity: dict, states_like, layout: RunLayout):
   """`(host states, Progress)` from the checkpoint at `path`; `ValueError` saying what to do
   when it belongs to another run or cannot be read."""
-  arrays, meta = checkpoint.load_arrays(path)
+  try:
+    arrays, meta = checkpoint.load_arrays(path)
+  except ValueError as e:
+    raise ValueError(f"{e}; delete {path} to start this run over") from None
   if meta.get("identity") != identity:
     theirs = meta.get("identity") if isinstance(meta.get("identity"), dict) else {}
     differ = sorted(k for k in set(identity) | set(theirs) if theirs.get(k) != identity.get(k))

@@ -18,7 +18,8 @@ import pytest
 import _study_worker
 from test_study import _assert_same_curves
 from test_study import _worker_env
-from test_study import finished  # noqa: F401  (the one-process reference run, a fixture)
+from test_study import compile_cache  # noqa: F401  (fixtures: a shared compilation cache,
+from test_study import finished  # noqa: F401  (and the one-process reference run)
 
 WORKER = os.path.abspath(_study_worker.__file__)
 
@@ -45,9 +46,9 @@ def _wait(procs, timeout=300):
 
 
 @pytest.mark.slow
-def test_two_processes_equal_one_and_resume_after_a_kill(finished, tmp_path):  # noqa: F811
+def test_two_processes_equal_one_and_resume_after_a_kill(finished, tmp_path, compile_cache):  # noqa: F811
   _, _, reference = finished
-  cache = tmp_path / "cache"
+  cache = compile_cache
   out = tmp_path / "two"
   t0 = time.perf_counter()
   outputs = _wait(_launch(out, cache, _free_port()))

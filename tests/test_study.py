@@ -232,6 +232,12 @@ def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
 # As a user runs it: a script, killed with SIGKILL, rerun, started twice.
 
 
+@pytest.fixture(scope="session")
+def compile_cache(tmp_path_factory):
+  """One persistent compilation cache for every worker process of the session."""
+  return tmp_path_factory.mktemp("compile_cache")
+
+
 def _worker_env(cache):
   env = worker_env(1)
   env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
@@ -252,9 +258,9 @@ def _finish(proc, timeout=300):
 
 
 @pytest.mark.slow
-def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path):
+def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path, compile_cache):
   _, _, reference = finished
-  cache = tmp_path / "cache"
+  cache = compile_cache
   t0 = time.perf_counter()
   _finish(_start(tmp_path / "warm", cache))  # fills the compilation cache; times a whole run
   duration = time.perf_counter() - t0
@@ -273,9 +279,9 @@ def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp
 
 
 @pytest.mark.slow
-def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path):
+def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path, compile_cache):
   _, _, reference = finished
-  cache, out = tmp_path / "cache", tmp_path / "out"
+  cache, out = compile_cache, tmp_path / "out"
   first = _start(out, cache)
   lock = out / ".lock"
   deadline = time.time() + 120
@@ -290,10 +296,10 @@ def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path):
 
 
 @pytest.mark.slow
-def test_bad_input_from_the_command_line_is_one_line(tmp_path):
+def test_bad_input_from_the_command_line_is_one_line(tmp_path, compile_cache):
   a_file = tmp_path / "file"
   a_file.write_text("")
-  proc = _start(a_file, tmp_path / "cache")
+  proc = _start(a_file, compile_cache)
   _, stderr = proc.communicate(timeout=120)
   assert proc.returncode != 0 and "Traceback" not in stderr
   assert stderr.strip() == f"error: output folder '{a_file}' is an existing file; pass another --out"

@@ -45,7 +45,7 @@ class OptimalSolution:
 
 @chex.dataclass(frozen=True)
 class PolicyEvaluation:
-  """Exact value of a stationary policy within the time limit, from the start distribution.
+  """Exact value of a (stationary or time-dependent) policy within the time limit, from the start distribution.
 
   Attributes:
     success: `[]`, probability of landing on a goal within the time limit.
@@ -95,36 +95,50 @@ def _as_action_probs(policy: jax.Array, num_actions: int, dtype) -> jax.Array:
 
 
 def evaluate_policy(env: FrozenLake, policy: jax.Array) -> PolicyEvaluation:
-  """Exact success, expected return and expected length of a stationary policy.
+  """Exact success, expected return and expected length of a stationary or time-dependent policy.
 
   Args:
     env: a `FrozenLake` (unbatched; vmap for many).
-    policy: `[S] int` deterministic actions, or `[S, A] float` action probabilities per state.
+    policy: stationary `[S] int` deterministic actions or `[S, A] float` action probabilities
+      per state; or time-dependent `[T, S] int` / `[T, S, A] float` with `T` the env's
+      `max_episode_steps`, row `t` the policy at elapsed time `t` (0-based: `T - t` steps left,
+      as in `optimal_success(env).policy`).
 
   Returns:
-    A `PolicyEvaluation` within the env's time limit, from its start distribution.
+    A `PolicyEvaluation` within the env's time limit, from its start distribution (an episode
+    starts at elapsed time 0).
   """
   model = transitions(env)
-  pi = _as_action_probs(jnp.asarray(policy), env.num_actions, model.probs.dtype)
-  chex.assert_shape(pi, (env.num_states, env.num_actions))
-  p_pi = jnp.einsum("sa,sat->st", pi, model.probs)  # [S, S']
-  goal_now = jnp.einsum("sa,sa->s", pi, _goal_landing(model))
-  reward_now = jnp.einsum("sa,sat,sat->s", pi, model.probs, model.rewards)
+  policy = jnp.asarray(policy)
+  num_steps, num_states, num_actions = env.max_episode_steps, env.num_states, env.num_actions
+  integer = jnp.issubdtype(policy.dtype, jnp.integer)
+  time_dependent = policy.ndim == (2 if integer else 3)
+  pi = _as_action_probs(policy, num_actions, model.probs.dtype)
+  if time_dependent:
+    chex.assert_shape(pi, (num_steps, num_states, num_actions))
+  else:
+    chex.assert_shape(pi, (num_states, num_actions))
+  goal_landing = _goal_landing(model)  # [S, A]
+  reward_landing = jnp.einsum("sat,sat->sa", model.probs, model.rewards)  # [S, A]
   live_s = ~model.terminal
-  live = live_s.astype(p_pi.dtype)
   # Transitions into non-terminal states only: the episode goes on after them.
-  p_live = p_pi * live[None, :]
+  p_live = model.probs * live_s.astype(model.probs.dtype)[None, None, :]
 
-  def backup(carry, _):
+  def backup(carry, pi_t):
     success, ret, length = carry
-    success = jnp.where(live_s, goal_now + p_live @ success, 0.0)
-    ret = jnp.where(live_s, reward_now + p_live @ ret, 0.0)
-    length = jnp.where(live_s, 1.0 + p_live @ length, 0.0)
+    p_pi = jnp.einsum("sa,sat->st", pi_t, p_live)  # [S, S']
+    success = jnp.where(live_s, jnp.einsum("sa,sa->s", pi_t, goal_landing) + p_pi @ success, 0.0)
+    ret = jnp.where(live_s, jnp.einsum("sa,sa->s", pi_t, reward_landing) + p_pi @ ret, 0.0)
+    length = jnp.where(live_s, 1.0 + p_pi @ length, 0.0)
     return (success, ret, length), None
 
-  zeros = jnp.zeros(env.num_states, p_pi.dtype)
-  (success, ret, length), _ = jax.lax.scan(backup, (zeros, zeros, zeros), None,
-                                           length=env.max_episode_steps)
+  zeros = jnp.zeros(num_states, model.probs.dtype)
+  if time_dependent:
+    # Backward induction from the last step (t = T - 1, one step left) to t = 0.
+    (success, ret, length), _ = jax.lax.scan(backup, (zeros, zeros, zeros), pi, reverse=True)
+  else:
+    (success, ret, length), _ = jax.lax.scan(lambda c, _: backup(c, pi), (zeros, zeros, zeros),
+                                             None, length=num_steps)
   return PolicyEvaluation(success=model.start @ success, expected_return=model.start @ ret,
                           expected_length=model.start @ length, success_by_state=success)
 

@@ -7,19 +7,31 @@ from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import OptimizedMCTSState
 from lakejax.agents.optimized_mcts import optimized_mcts
+from lakejax.agents.psrl import PSRLState
+from lakejax.agents.psrl import psrl
 from lakejax.agents.q_learning import QLearningState
 from lakejax.agents.q_learning import default_epsilon_schedule
 from lakejax.agents.q_learning import q_learning
+from lakejax.agents.ucb_q_learning import UCBQLearningState
+from lakejax.agents.ucb_q_learning import ucb_q_learning
+from lakejax.agents.ucbvi import UCBVIState
+from lakejax.agents.ucbvi import ucbvi
 
 __all__ = (
     "Agent",
     "EpisodeStats",
     "MCTSWithPolicyState",
     "OptimizedMCTSState",
+    "PSRLState",
     "QLearningState",
+    "UCBQLearningState",
+    "UCBVIState",
     "default_epsilon_schedule",
     "for_run",
     "mcts_with_policy",
     "optimized_mcts",
+    "psrl",
     "q_learning",
+    "ucb_q_learning",
+    "ucbvi",
 )

@@ -21,6 +21,20 @@ An agent with a default that depends on the length of the run it is trained in (
 default epsilon decay) gives `bind_run(num_episodes) -> Agent`: the same agent with that default
 laid over the run. The runner calls it (through `for_run`) with the run's own `num_episodes`, so
 such defaults follow the run they are used in; an agent built for one length refuses another.
+
+An agent that can say exactly which policy it follows in the episode starting now gives
+`episode_policy(state) -> [S, A]` (stationary) or `[T, S, A]` (row `t` at elapsed time `t`)
+action probabilities, read at the start of every episode; `lakejax.train(..., regret=True)`
+scores it exactly (`solve.evaluate_policy`) to give each episode's exact regret. It is read on
+the state after the auto-reset (and after `begin_episode`), before the episode's first step.
+
+An agent with work to do once at the start of every episode (PSRL's posterior sample and its
+finite-horizon DP) gives `begin_episode(state, key) -> state` and `step_in_episode(state, key)
+-> state`, such that `update(state, key)` is, bit for bit, `step_in_episode(begin_episode(state,
+key), key)` at an episode start not yet begun and `step_in_episode(state, key)` otherwise. Under
+`vmap` a `cond` in `update` becomes a select and every seed would pay the episode-start work on
+every step; the runner instead calls `begin_episode` only on the slots whose episode starts
+(a few at a time, `runner.NUM_BEGIN_SLOTS`), then `step_in_episode` on all of them.
 """
 
 from __future__ import annotations
@@ -38,6 +52,7 @@ from lakejax import maps
 InitFn = Callable[[jax.Array, env_lib.FrozenLake], chex.ArrayTree]  # (key, env) -> state
 UpdateFn = Callable[[chex.ArrayTree, jax.Array], chex.ArrayTree]  # (state, key) -> state
 GreedyPolicyFn = Callable[[chex.ArrayTree], jax.Array]  # state -> [S] int32
+EpisodePolicyFn = Callable[[chex.ArrayTree], jax.Array]  # state -> [S, A] or [T, S, A] probs
 
 
 class Agent(NamedTuple):
@@ -45,7 +60,9 @@ class Agent(NamedTuple):
 
   `partial_update` is optional (see the module docstring); None means `update` is already a
   bounded amount of work. `bind_run` is optional too; None means nothing in the agent depends on
-  the run's length.
+  the run's length. `episode_policy` is optional (None: the agent cannot give its episode's
+  policy, and exact regret is refused for it). `begin_episode` and `step_in_episode` come
+  together or not at all.
   """
 
   init: InitFn
@@ -54,6 +71,9 @@ class Agent(NamedTuple):
   name: str = "agent"
   partial_update: UpdateFn | None = None
   bind_run: Callable[[int], "Agent"] | None = None
+  episode_policy: EpisodePolicyFn | None = None
+  begin_episode: UpdateFn | None = None
+  step_in_episode: UpdateFn | None = None
 
 
 def for_run(agent: Agent, num_episodes: int) -> Agent:
@@ -153,6 +173,20 @@ def argmax_random_tie(bits: jax.Array, values: jax.Array, mask: jax.Array | None
   mask = jnp.where(any_valid, mask, True)
   best = jnp.max(jnp.where(mask, values, -jnp.inf))
   return env_lib.choose_index(bits, mask & (values == best))
+
+
+def tie_probabilities(values: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+  """`[..., A]` probabilities of `argmax_random_tie` / `choose_index` over the maximal entries.
+
+  Uniform over the maximal entries of `values` within `mask` (all `A` when `mask` has no True
+  entry), as `argmax_random_tie` draws them.
+  """
+  if mask is None:
+    mask = jnp.ones(values.shape, bool)
+  mask = jnp.where(mask.any(axis=-1, keepdims=True), mask, True)
+  best = jnp.max(jnp.where(mask, values, -jnp.inf), axis=-1, keepdims=True)
+  hit = (mask & (values == best)).astype(jnp.float32)
+  return hit / hit.sum(axis=-1, keepdims=True)
 
 
 def check_exploration_constant(c, name: str = "c") -> None:

@@ -28,6 +28,11 @@ the real trajectory, then backpropagate the reward along the path"):
 * Greedy policy: `argmax_a Q(s, a) / N(s, a)` over tried actions (untried ones count as -inf),
   ties to the lowest index, action 0 where no action was tried (e.g. holes and the goal).
 
+Episode policy (for exact regret): the tables change only when an episode ends, so within an
+episode Optimized MCTS follows one fixed stationary stochastic policy, exactly: in state `s`,
+uniform over the untried actions if any, else uniform over the maximal UCT scores (read from the
+tables as they are when the episode starts). `episode_policy` gives it as `[S, A]` probabilities.
+
 No NaN or inf is produced: `N = 0` is masked before any division, and `ln N(s) >= ln 4 > 0`
 whenever the formula is used (every action tried at least once).
 """
@@ -134,4 +139,11 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
     mean = state.q / jnp.maximum(state.n, 1).astype(jnp.float32)
     return jnp.argmax(jnp.where(state.n > 0, mean, -jnp.inf), axis=-1).astype(jnp.int32)
 
-  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="optimized_mcts")
+  def episode_policy(state: OptimizedMCTSState) -> jax.Array:
+    q_mean = state.q / jnp.maximum(state.n, 1).astype(jnp.float32)
+    scores = jax.vmap(uct.uct_scores, in_axes=(0, 0, None))(q_mean, state.n, state.params.c)
+    scores = jnp.where(state.n > 0, scores, jnp.inf)
+    return base.tie_probabilities(scores)
+
+  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="optimized_mcts",
+                    episode_policy=episode_policy)

@@ -15,6 +15,10 @@ What lakejax implements:
   run of another length, and so does one whose `update` is traced outside a runner without
   `num_episodes`. A schedule you pass is used as you wrote it: its horizon is yours.
 * Greedy policy: `argmax_a Q(s, a)`, ties to the lowest action index.
+* Episode policy (for exact regret): the epsilon-greedy policy of `Q` as it is when the episode
+  starts, `[S, A]` probabilities `epsilon / A + (1 - epsilon) / |ties| on the maximal actions`,
+  with epsilon of the episode. Q-learning changes `Q` on every step, so this is the policy it
+  commits to at the start, not exactly the one it follows through the episode.
 """
 
 from __future__ import annotations
@@ -176,4 +180,13 @@ def _agent(alpha, gamma, schedule, constant_epsilon) -> base.Agent:
   def greedy_policy(state: QLearningState) -> jax.Array:
     return jnp.argmax(state.q, axis=-1).astype(jnp.int32)
 
-  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="q_learning")
+  def episode_policy(state: QLearningState) -> jax.Array:
+    if schedule is None and constant_epsilon is None:
+      raise ValueError("q_learning() with the default epsilon decay follows the run it is "
+                       "trained in: lay it over a run first (agents.for_run(agent, N))")
+    eps = state.params.epsilon if schedule is None else schedule(state.stats.episodes)
+    greedy = base.tie_probabilities(state.q)
+    return eps / state.q.shape[-1] + (1.0 - eps) * greedy
+
+  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="q_learning",
+                    episode_policy=episode_policy)

@@ -34,6 +34,12 @@ from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 
 METRIC_NAMES = ("success", "episode_return", "episode_length", "greedy_success")
+REGRET_METRIC_NAMES = ("regret", "realized_regret")  # only in runs with regret=True
+
+
+def metric_names(regret: bool = False) -> tuple[str, ...]:
+  """The metrics a run records (and its checkpoint carries)."""
+  return METRIC_NAMES + (REGRET_METRIC_NAMES if regret else ())
 
 
 def env_config(env: env_lib.FrozenLake) -> dict:
@@ -56,7 +62,7 @@ def fingerprint(arrays) -> str:
   return digest.hexdigest()[:16]
 
 
-def program_fingerprint(agent: Agent, env: env_lib.FrozenLake) -> str:
+def program_fingerprint(agent: Agent, env: env_lib.FrozenLake, regret: bool = False) -> str:
   """Hash of the jaxprs of one `update` (and `partial_update`) and of `greedy_policy`. It tells
   apart agents whose states look alike but whose programs differ: static flags, closed-over
   schedules, or another lakejax version."""
@@ -68,6 +74,11 @@ def program_fingerprint(agent: Agent, env: env_lib.FrozenLake) -> str:
   if agent.partial_update is not None:
     text += str(jax.make_jaxpr(agent.partial_update)(state, key))
   text += str(jax.make_jaxpr(agent.greedy_policy)(state))
+  if agent.begin_episode is not None:
+    text += str(jax.make_jaxpr(agent.begin_episode)(state, key))
+    text += str(jax.make_jaxpr(agent.step_in_episode)(state, key))
+  if regret:
+    text += str(jax.make_jaxpr(agent.episode_policy)(state))
   return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -119,13 +130,13 @@ def seed_mesh(devices=None) -> jax.sharding.Mesh:
 
 
 def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, layout: RunLayout, chunk_evals: int,
-                    mesh):
+                    mesh, regret: bool = False):
   """A jitted `(keys, states) -> (states, Metrics)` over `chunk_evals` evaluation periods, with
   the seed axis split over the devices of `mesh` (each device runs its own seeds)."""
   spec = jax.sharding.PartitionSpec("seeds")
 
   def local(keys, states):
-    return runner.advance(agent, keys, states, layout, chunk_evals, env)
+    return runner.advance(agent, keys, states, layout, chunk_evals, env, regret=regret)
 
   if mesh.size == 1:
     return jax.jit(local)
@@ -168,15 +179,15 @@ class Progress(NamedTuple):
   run_s: float  # seconds spent running chunks, over every process that worked on the run
 
 
-def _empty_progress(num_runs: int, layout: RunLayout) -> Progress:
+def _empty_progress(num_runs: int, layout: RunLayout, regret: bool = False) -> Progress:
   shape = {"greedy_success": (num_runs, layout.num_evals)}
   return Progress(
       metrics={name: np.zeros(shape.get(name, (num_runs, layout.num_windows)), np.float32)
-               for name in METRIC_NAMES},
+               for name in metric_names(regret)},
       chunks_done=0, run_s=0.0)
 
 
-def _restore(path: str, identity: dict, states_like, layout: RunLayout):
+def _restore(path: str, identity: dict, states_like, layout: RunLayout, regret: bool = False):
   """`(host states, Progress)` from the checkpoint at `path`; `ValueError` saying what to do
   when it belongs to another run or cannot be read."""
   arrays, meta = checkpoint.load_arrays(path)
@@ -188,7 +199,7 @@ def _restore(path: str, identity: dict, states_like, layout: RunLayout):
         "output path, or delete the file to start this run over")
   try:
     states = checkpoint.arrays_to_tree(arrays, "state", states_like)
-    progress = _empty_progress(jax.tree.leaves(states_like)[0].shape[0], layout)
+    progress = _empty_progress(jax.tree.leaves(states_like)[0].shape[0], layout, regret)
     for name, empty in progress.metrics.items():
       value = arrays[f"metrics/{name}"]
       if value.shape != empty.shape or value.dtype != empty.dtype:
@@ -217,7 +228,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
                    chunk_episodes: int | None = None, checkpoint_path: str | None = None,
                    resume: bool = False, config: dict | None = None, progress: bool = True,
                    devices=None, max_memory_bytes: int | None = None,
-                   description: str | None = None, sweep: dict | None = None):
+                   description: str | None = None, sweep: dict | None = None,
+                   regret: bool = False):
   """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
 
   Args:
@@ -236,6 +248,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     sweep: optional `{param_name: [P] values}` over fields of the agent state's `params` (e.g.
       `{"c": [0, 0.5, 1.4]}`): every value runs with the same seed keys (common random numbers)
       in the same compiled batch, as one `vmap` of `P * seeds` runs (see `lakejax.sweep`).
+    regret: as in `train` (static): also record `regret` and `realized_regret`, which the
+      checkpoint then carries; part of the run's identity only when True.
 
   Returns:
     `(TrainResult, Timing)` with NumPy arrays. `Timing.run_s` is the time spent running chunks
@@ -244,6 +258,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     the file was already complete). With `sweep`, every array has a leading `[P]` axis.
   """
   layout_lib.check_agent_env(agent, env)
+  layout_lib.check_regret(agent, regret)
+  regret = bool(regret)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   agent = for_run(agent, layout.num_episodes)
   seed_keys = layout_lib.as_raw_keys(keys)
@@ -253,7 +269,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   chunk_evals = _chunk_evals(layout, chunk_episodes)
   num_chunks = layout.num_evals // chunk_evals
   _check_options(checkpoint_path, resume, config, devices)
-  memory.check_memory(agent, env, num_runs, layout, max_memory_bytes)
+  memory.check_memory(agent, env, num_runs, layout, max_memory_bytes, regret)
 
   mesh = seed_mesh(devices)
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
@@ -262,19 +278,22 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   init_fn = jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
                     out_shardings=sharding)
   states = init_fn(padded, overrides)
-  identity = json.loads(json.dumps({
+  identity = {
       "agent": agent.name, "env": env_config(env), "layout": layout._asdict(),
       "num_seeds": num_runs, "keys": fingerprint(keys),
       "initial_state": fingerprint(jax.tree.map(lambda x: x[:1], states)),
-      "program": program_fingerprint(agent, env),
+      "program": program_fingerprint(agent, env, regret),
       "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
       "config": config or {},
-  }))
+  }
+  if regret:  # absent when off, so that the identities of earlier runs are unchanged
+    identity["regret"] = True
+  identity = json.loads(json.dumps(identity))
 
-  done = _empty_progress(num_runs, layout)
+  done = _empty_progress(num_runs, layout, regret)
   if resume and os.path.exists(checkpoint_path):
     like = jax.eval_shape(lambda: jax.tree.map(lambda x: x[:num_runs], states))
-    restored, done = _restore(os.fspath(checkpoint_path), identity, like, layout)
+    restored, done = _restore(os.fspath(checkpoint_path), identity, like, layout, regret)
     # Padding runs repeat the last run (same key, same params), so their state is its state.
     pad = padded.shape[0] - num_runs
     restored = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]),
@@ -284,7 +303,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   compile_s = 0.0
   if done.chunks_done < num_chunks:
     t0 = time.perf_counter()
-    compiled = make_advance_fn(agent, env, layout, chunk_evals, mesh).lower(padded, states).compile()
+    compiled = make_advance_fn(agent, env, layout, chunk_evals, mesh, regret).lower(
+        padded, states).compile()
     compile_s = time.perf_counter() - t0
 
   episodes_per_chunk = chunk_evals * layout.eval_every
@@ -299,7 +319,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       metrics = to_host(metrics)
       elapsed = time.perf_counter() - t1
       w0, e0 = chunk * windows_per_chunk, chunk * chunk_evals
-      for name in METRIC_NAMES:
+      for name in metric_names(regret):
         span = chunk_evals if name == "greedy_success" else windows_per_chunk
         start = e0 if name == "greedy_success" else w0
         done.metrics[name][:, start:start + span] = getattr(metrics, name)[:num_runs]

@@ -87,6 +87,16 @@ def check_agent(agent) -> None:
         f"agent must be an Agent (e.g. lakejax.agents.q_learning()), got {type(agent).__name__}")
 
 
+def check_regret(agent, regret) -> None:
+  """`ValueError` unless `regret` is a bool, and the agent gives `episode_policy` when it is True."""
+  if not isinstance(regret, (bool, np.bool_)):
+    raise ValueError(f"regret must be a bool, got {regret!r}")
+  if regret and agent.episode_policy is None:
+    raise ValueError(
+        f"regret=True needs the policy the agent follows in each episode, but {agent.name} has no "
+        "episode_policy (Agent.episode_policy is None); run it with regret=False")
+
+
 def check_agent_env(agent, env) -> None:
   """`ValueError` unless `agent` is an `Agent` and `env` an unbatched `FrozenLake`."""
   check_agent(agent)

@@ -21,14 +21,15 @@ def tree_bytes(tree) -> int:
 
 
 def estimate_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int,
-                    layout: RunLayout) -> dict[str, int]:
+                    layout: RunLayout, regret: bool = False) -> dict[str, int]:
   """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys, and the
   exact greedy evaluation (`solve.evaluate_policy` builds the `[S, A, S']` model per seed, with
   a `[S, A, 3, S']` one-hot on the way: 4 such tensors, which dominate on large maps)."""
   states = jax.eval_shape(lambda k: runner.init_states(agent, env, k),
                           jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32))
   state_bytes = tree_bytes(states)
-  metrics_bytes = num_seeds * (3 * layout.num_windows + layout.num_evals) * 4
+  window_metrics = 5 if regret else 3  # regret=True adds regret and realized_regret
+  metrics_bytes = num_seeds * (window_metrics * layout.num_windows + layout.num_evals) * 4
   itemsize = np.dtype(env.success_rate.dtype).itemsize
   evaluation_bytes = num_seeds * 4 * env.num_states * env.num_actions * env.num_states * itemsize
   total = metrics_bytes + 3 * state_bytes + evaluation_bytes + num_seeds * 8
@@ -54,12 +55,12 @@ def available_memory_bytes() -> int:
 
 
 def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, layout: RunLayout,
-                 max_memory_bytes: int | None = None) -> dict[str, int]:
+                 max_memory_bytes: int | None = None, regret: bool = False) -> dict[str, int]:
   """Raises `ValueError` with the estimate and what would fit when a run would not fit."""
   if max_memory_bytes is not None and (not is_int(max_memory_bytes) or max_memory_bytes < 1):
     raise ValueError(f"max_memory_bytes must be an int >= 1 or None, got {max_memory_bytes!r}")
   limit = int(0.8 * available_memory_bytes()) if max_memory_bytes is None else int(max_memory_bytes)
-  need = estimate_memory(agent, env, num_seeds, layout)
+  need = estimate_memory(agent, env, num_seeds, layout, regret)
   if need["total"] > limit:
     per_seed = need["total"] / num_seeds
     max_seeds = int(limit // per_seed)

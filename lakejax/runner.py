@@ -12,6 +12,17 @@ Layout of a run (see `lakejax.layout` for the words):
 A window holds exactly `log_every` episodes of its seed and memory grows only with
 `num_episodes / log_every`, never with steps.
 
+Exact regret (`regret=True`, static; off by default, and then the program is the one without
+it): at the start of every episode the runner scores the policy the agent commits to for it,
+`agent.episode_policy(state)` (`[S, A]` or `[T, S, A]`), exactly with `solve.evaluate_policy`,
+and adds that success probability `V^{pi_k}` to the episode's window when the episode ends.
+Per window, `regret = V* - mean_k V^{pi_k}` and `realized_regret = V* - mean_k success_k`, with
+`V* = optimal_success(env).success`: success probabilities within the time limit from the
+env's start distribution (so the expectation over the start tile, not the tile drawn; for a
+frozen policy both regrets have the same mean). Episode starts are handled, like an agent's
+`begin_episode`, a few slots at a time (`NUM_BEGIN_SLOTS`): only the slots whose episode
+starts pay for the `T`-step evaluation.
+
 Randomness is counter based: seed `i` with key `k_i` initialises from `fold_in(k_i, 0)` and its
 `t`-th real step uses `fold_in(fold_in(k_i, 1), t)`, where `t` counts that seed's own steps. So a
 seed's results do not depend on the other seeds in the batch, on chunking, or on sharding.
@@ -40,6 +51,11 @@ from lakejax.layout import RunLayout
 # step's kernels falls out of cache), so more seeds than this queue for the slots.
 NUM_SLOTS = 128
 
+# Slots handled together at episode starts (an agent's `begin_episode`, the exact evaluation of
+# the episode's policy for `regret=True`). With 128 slots and episodes of tens of steps a few
+# episodes start per step; the work is a `T`-step scan whose cost hardly depends on the batch.
+NUM_BEGIN_SLOTS = 8
+
 
 @chex.dataclass(frozen=True)
 class Metrics:
@@ -51,12 +67,17 @@ class Metrics:
     episode_length: `[seeds, windows]`, mean steps per episode in the window.
     greedy_success: `[seeds, evals]`, exact success probability (within the time limit) of the
       agent's greedy policy at each evaluation, by `solve.evaluate_policy`.
+    regret: `[seeds, windows]` with `regret=True` (else None): mean over the window's episodes
+      of `V* - V^{pi_k}`, the exact regret of the policy each episode started with.
+    realized_regret: `[seeds, windows]` with `regret=True` (else None): `V* - success`.
   """
 
   success: jax.Array
   episode_return: jax.Array
   episode_length: jax.Array
   greedy_success: jax.Array
+  regret: jax.Array | None = None
+  realized_regret: jax.Array | None = None
 
 
 @chex.dataclass(frozen=True)
@@ -68,6 +89,7 @@ class TrainResult:
     greedy_success: `[seeds, evals]`.
     env_steps: `[seeds] int32`, real environment steps taken by each seed.
     agent_state: the final agent states, batched over seeds.
+    regret, realized_regret: `[seeds, windows]` with `regret=True`, else None (see `Metrics`).
   """
 
   success: jax.Array
@@ -76,13 +98,16 @@ class TrainResult:
   greedy_success: jax.Array
   env_steps: jax.Array
   agent_state: chex.ArrayTree
+  regret: jax.Array | None = None
+  realized_regret: jax.Array | None = None
 
 
 def result_of(metrics: Metrics, states) -> TrainResult:
   return TrainResult(success=metrics.success, episode_return=metrics.episode_return,
                      episode_length=metrics.episode_length,
                      greedy_success=metrics.greedy_success, env_steps=states.stats.steps,
-                     agent_state=states)
+                     agent_state=states, regret=metrics.regret,
+                     realized_regret=metrics.realized_regret)
 
 
 class Timing(NamedTuple):
@@ -117,10 +142,15 @@ def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
       return None
     return lambda state, key: update(state.replace(env=env), key).replace(env=None)
 
+  episode_policy = agent.episode_policy
   return agent._replace(
       update=with_env(agent.update),
       greedy_policy=lambda state: agent.greedy_policy(state.replace(env=env)),
-      partial_update=with_env(agent.partial_update))
+      partial_update=with_env(agent.partial_update),
+      episode_policy=None if episode_policy is None else (
+          lambda state: episode_policy(state.replace(env=env))),
+      begin_episode=with_env(agent.begin_episode),
+      step_in_episode=with_env(agent.step_in_episode))
 
 
 def _select(mask: jax.Array, new, old):
@@ -146,15 +176,33 @@ class SlotPool(NamedTuple):
   """The carry of the swap loop. `seed[j] == num_seeds` marks slot `j` idle."""
 
   all_states: chex.ArrayTree  # [seeds, ...] every seed's agent state
-  all_sums: jax.Array  # [seeds, windows_per_eval, 3] every seed's window sums
+  all_sums: jax.Array  # [seeds, windows_per_eval, M] every seed's window sums
   seed: jax.Array  # [slots] int32, the seed each slot runs
   states: chex.ArrayTree  # [slots, ...] the slots' agent states
-  sums: jax.Array  # [slots, windows_per_eval, 3] the slots' window sums
+  sums: jax.Array  # [slots, windows_per_eval, M] the slots' window sums
   next_seed: jax.Array  # [] int32, the first seed not yet handed to a slot
+  # Only with episode-start work (`begin_episode` or `regret=True`), else None:
+  pending: jax.Array | None = None  # [slots] bool, the slot's episode starts, not yet begun
+  start_value: jax.Array | None = None  # [slots], V^pi of the slot's episode (regret=True)
+
+
+def _episode_start_fn(agent: Agent, env: env_lib.FrozenLake | None, regret: bool):
+  """`(state, key) -> (state, value)` of one slot at an episode start: the agent's
+  `begin_episode` (if any), then the exact success of its `episode_policy` (if `regret`)."""
+  def start(state, key):
+    if agent.begin_episode is not None:
+      state = agent.begin_episode(state, key)
+    value = jnp.zeros((), jnp.float32)
+    if regret:
+      own = state.env if env is None else env
+      value = solve.evaluate_policy(own, agent.episode_policy(state)).success.astype(jnp.float32)
+    return state, value
+  return start
 
 
 def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayout,
-                     num_slots: int):
+                     num_slots: int, env: env_lib.FrozenLake | None = None,
+                     regret: bool = False):
   """Steps every seed until it has `layout.eval_every` more episodes, `num_slots` at a time.
 
   Seeds differ a lot in how many steps their episodes take (a seed whose policy survives runs
@@ -168,16 +216,28 @@ def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayo
   step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend
   on which slot runs it, or when.
 
-  Returns `(states, sums [N, windows_per_eval, 3])`: per window the sums of success, return and
-  length over its `log_every` episodes.
+  Episode-start work (an agent's `begin_episode`, the exact evaluation for `regret`) is done
+  before a slot's first step of each episode, for the pending slots only, `NUM_BEGIN_SLOTS` at a
+  time, with that first step's key. A seed handed to a slot is always at an episode start (its
+  last period ended with an episode), so handing out marks it pending.
+
+  Returns `(states, sums [N, windows_per_eval, M])`: per window the sums of success, return and
+  length over its `log_every` episodes (M = 3), and with `regret` of `V^{pi_k}` (M = 4).
   """
   num_windows = layout.windows_per_eval
   num_seeds = step_keys.shape[0]
+  num_metrics = 4 if regret else 3
+  starts = regret or agent.begin_episode is not None
   first_episode = states.stats.episodes  # [N]
   # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
   # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
-  update = jax.vmap(agent.update if agent.partial_update is None else agent.partial_update)
+  if agent.step_in_episode is not None:
+    update = jax.vmap(agent.step_in_episode)
+  else:
+    update = jax.vmap(agent.update if agent.partial_update is None else agent.partial_update)
   slot_index = jnp.arange(num_slots)
+  num_begin = min(NUM_BEGIN_SLOTS, num_slots)
+  start_fn = jax.vmap(_episode_start_fn(agent, env, regret))
 
   def gather(tree, index):
     return jax.tree.map(lambda x: x[jnp.minimum(index, num_seeds - 1)], tree)
@@ -189,17 +249,38 @@ def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayo
   def finished_slots(info, slot_states):
     return info.valid & (slot_states.stats.episodes >= info.first + layout.eval_every)
 
+  def begin_pending(info, slot_states, pending, start_value):
+    """Episode-start work for the pending slots, `num_begin` at a time."""
+    def body(carry):
+      slot_states, pending, start_value = carry
+      index = jnp.nonzero(pending, size=num_begin, fill_value=num_slots)[0]
+      safe = jnp.minimum(index, num_slots - 1)
+      sub = jax.tree.map(lambda x: x[safe], slot_states)
+      keys = jax.vmap(rng.fold_in)(info.key[safe], sub.stats.steps)
+      sub, value = start_fn(sub, keys)
+      if agent.begin_episode is not None:
+        slot_states = jax.tree.map(lambda a, x: a.at[index].set(x, mode="drop"), slot_states, sub)
+      start_value = start_value.at[index].set(value, mode="drop")
+      return slot_states, pending.at[index].set(False, mode="drop"), start_value
+
+    return jax.lax.while_loop(lambda c: c[1].any(), body, (slot_states, pending, start_value))
+
   # The hot loop carries only the slots: steps until some slot's seed is done. With one window
   # per evaluation its sums are a plain add that fuses with the step; otherwise a scatter
   # (measured: a one-hot add over 10 windows costs more than the scatter).
   def step(carry):
-    info, slot_states, slot_sums = carry
+    info, slot_states, slot_sums = carry[:3]
+    if starts:
+      slot_states, pending, start_value = begin_pending(info, slot_states, *carry[3:])
     steps_before = slot_states.stats.steps
     keys = jax.vmap(rng.fold_in)(info.key, steps_before)
     slot_states = update(slot_states, keys)
     stats = slot_states.stats
-    values = jnp.stack([stats.last_success.astype(jnp.float32), stats.last_return,
-                        stats.last_length.astype(jnp.float32)], axis=-1)
+    columns = [stats.last_success.astype(jnp.float32), stats.last_return,
+               stats.last_length.astype(jnp.float32)]
+    if regret:
+      columns.append(start_value)
+    values = jnp.stack(columns, axis=-1)
     ended = stats.done & (stats.steps != steps_before) & info.valid
     values = jnp.where(ended[:, None], values, 0.0)
     if num_windows == 1:
@@ -208,18 +289,23 @@ def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayo
       window = jnp.clip((stats.episodes - 1 - info.first) // layout.log_every, 0,
                         num_windows - 1)
       slot_sums = slot_sums.at[slot_index, window].add(values)
+    if starts:
+      return info, slot_states, slot_sums, pending | ended, start_value
     return info, slot_states, slot_sums
 
   def stepping(carry):
-    info, slot_states, _ = carry
+    info, slot_states = carry[:2]
     # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
     # also runs for batch members whose slots are all idle already.
     return ~finished_slots(info, slot_states).any() & info.valid.any()
 
   # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
   def swap(pool: SlotPool) -> SlotPool:
-    info, slot_states, slot_sums = jax.lax.while_loop(
-        stepping, step, (info_for(pool.seed), pool.states, pool.sums))
+    carry = (info_for(pool.seed), pool.states, pool.sums)
+    if starts:
+      carry += (pool.pending, pool.start_value)
+    carry = jax.lax.while_loop(stepping, step, carry)
+    info, slot_states, slot_sums = carry[:3]
     finished = finished_slots(info, slot_states)
     back = jnp.where(finished, pool.seed, num_seeds)  # out of range: dropped
     all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), pool.all_states,
@@ -227,26 +313,35 @@ def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayo
     all_sums = pool.all_sums.at[back].set(slot_sums, mode="drop")
     seed = jnp.where(finished, pool.next_seed + jnp.cumsum(finished) - 1, pool.seed)
     seed = jnp.where(finished & (seed >= num_seeds), num_seeds, seed)
+    extra = {}
+    if starts:
+      # A seed handed to a slot is at an episode start; an idle slot has nothing pending.
+      extra = dict(pending=(carry[3] | finished) & (seed < num_seeds), start_value=carry[4])
     return SlotPool(all_states=all_states, all_sums=all_sums, seed=seed,
                     states=_select(finished, gather(all_states, seed), slot_states),
                     sums=jnp.where(finished[:, None, None], 0.0, slot_sums),
-                    next_seed=pool.next_seed + finished.sum())
+                    next_seed=pool.next_seed + finished.sum(), **extra)
 
   def busy(pool: SlotPool):
     return jnp.any(pool.seed < num_seeds)
 
   seed = slot_index  # num_slots <= num_seeds: every slot starts with a seed
+  extra = {}
+  if starts:
+    extra = dict(pending=jnp.ones((num_slots,), bool),
+                 start_value=jnp.zeros((num_slots,), jnp.float32))
   pool = SlotPool(all_states=states,
-                  all_sums=jnp.zeros((num_seeds, num_windows, 3), jnp.float32),
+                  all_sums=jnp.zeros((num_seeds, num_windows, num_metrics), jnp.float32),
                   seed=seed, states=gather(states, seed),
-                  sums=jnp.zeros((num_slots, num_windows, 3), jnp.float32),
-                  next_seed=jnp.int32(num_slots))
+                  sums=jnp.zeros((num_slots, num_windows, num_metrics), jnp.float32),
+                  next_seed=jnp.int32(num_slots), **extra)
   pool = jax.lax.while_loop(busy, swap, pool)
   return pool.all_states, pool.all_sums
 
 
 def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals: int,
-            env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS):
+            env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS,
+            regret: bool = False):
   """Advances every seed by `num_evals` evaluation periods: `(states, Metrics [seeds, ...])`.
 
   Args:
@@ -259,24 +354,33 @@ def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals:
       XLA hoists everything derived from the map out of the step loop. None: each state's own.
     num_slots: seeds stepped at once (static; see `_run_eval_period`). Results do not depend on
       it.
+    regret: static; also record each episode's exact regret (`Metrics.regret`,
+      `realized_regret`; the agent must give `episode_policy`).
   """
   num_slots = min(num_slots, keys.shape[0])
   own_env = states.env
+  if regret:
+    optimum = lambda e: solve.optimal_success(e).success.astype(jnp.float32)
+    v_star = optimum(env) if env is not None else jax.vmap(optimum)(own_env)  # [] or [seeds]
   if env is not None:
     agent = _shared_env_agent(agent, env)
     states = states.replace(env=None)
   step_keys = jax.vmap(rng.fold_in, in_axes=(0, None))(keys, 1)
 
   def period(states, _):
-    states, sums = _run_eval_period(agent, step_keys, states, layout, num_slots)
+    states, sums = _run_eval_period(agent, step_keys, states, layout, num_slots, env, regret)
     greedy = jax.vmap(greedy_success, in_axes=(None, 0, None))(agent, states, env)
     return states, (sums / layout.log_every, greedy)
 
   states, (means, greedy) = jax.lax.scan(period, states, None, length=num_evals)
-  # [evals, B, windows, 3] -> [B, evals * windows] per metric.
-  means = jnp.moveaxis(means, 1, 0).reshape(means.shape[1], -1, 3)
+  # [evals, B, windows, M] -> [B, evals * windows] per metric.
+  means = jnp.moveaxis(means, 1, 0).reshape(means.shape[1], -1, means.shape[-1])
+  extra = {}
+  if regret:
+    v = jnp.reshape(v_star, (-1, 1))  # [1 or seeds, 1]
+    extra = dict(regret=v - means[..., 3], realized_regret=v - means[..., 0])
   metrics = Metrics(success=means[..., 0], episode_return=means[..., 1],
-                    episode_length=means[..., 2], greedy_success=greedy.T)
+                    episode_length=means[..., 2], greedy_success=greedy.T, **extra)
   return states.replace(env=own_env), metrics
 
 
@@ -284,21 +388,24 @@ def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals:
 # Whole runs.
 
 
-@functools.partial(jax.jit, static_argnames=("agent", "layout"))
-def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout):
+@functools.partial(jax.jit, static_argnames=("agent", "layout", "regret"))
+def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout,
+           regret: bool = False):
   states = init_states(agent, env, keys)
-  states, metrics = advance(agent, keys, states, layout, layout.num_evals, env)
+  states, metrics = advance(agent, keys, states, layout, layout.num_evals, env, regret=regret)
   return result_of(metrics, states)
 
 
-def _prepare(agent, env, keys, num_episodes, log_every, eval_every):
+def _prepare(agent, env, keys, num_episodes, log_every, eval_every, regret=False):
   layout_lib.check_agent_env(agent, env)
+  layout_lib.check_regret(agent, regret)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   return for_run(agent, layout.num_episodes), layout, layout_lib.as_raw_keys(keys)
 
 
 def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
-          log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+          log_every: int = 100, eval_every: int | None = None,
+          regret: bool = False) -> TrainResult:
   """Trains every seed for exactly `num_episodes` episodes, in one `jit`.
 
   Args:
@@ -310,42 +417,47 @@ def train(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
     log_every: episodes per metrics window (static).
     eval_every: episodes between exact greedy-success evaluations (static, a multiple of
       `log_every` dividing `num_episodes`); default: at most 100 evaluations.
+    regret: static; also record the exact regret of every episode's starting policy and the
+      realised regret (`TrainResult.regret`, `realized_regret`; see the module docstring). The
+      agent must give `episode_policy`. Off, the program is exactly the one without it.
 
   Returns:
     A `TrainResult`: window means `[seeds, num_episodes // log_every]`, greedy success
     `[seeds, num_episodes // eval_every]`, `env_steps [seeds]`, final batched agent states.
     Pure and jittable: it can be `vmap`ped over hyperparameters or maps by the caller.
   """
-  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every)
-  return _train(agent, env, keys, layout)
+  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every, regret)
+  return _train(agent, env, keys, layout, bool(regret))
 
 
 def train_timed(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
-                log_every: int = 100, eval_every: int | None = None):
+                log_every: int = 100, eval_every: int | None = None, regret: bool = False):
   """`train`, with compile time and run time measured apart. Returns `(TrainResult, Timing)`."""
-  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every)
+  agent, layout, keys = _prepare(agent, env, keys, num_episodes, log_every, eval_every, regret)
   t0 = time.perf_counter()
-  compiled = _train.lower(agent, env, keys, layout).compile()
+  compiled = _train.lower(agent, env, keys, layout, bool(regret)).compile()
   t1 = time.perf_counter()
   result = jax.block_until_ready(compiled(env, keys))
   t2 = time.perf_counter()
   return result, Timing(compile_s=t1 - t0, run_s=t2 - t1)
 
 
-@functools.partial(jax.jit, static_argnames=("agent", "layout"))
-def _train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout):
+@functools.partial(jax.jit, static_argnames=("agent", "layout", "regret"))
+def _train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys: jax.Array, layout: RunLayout,
+                   regret: bool = False):
   num_maps, num_seeds = keys.shape[:2]
   flat_keys = keys.reshape(num_maps * num_seeds, 2)
   flat_envs = jax.tree.map(lambda x: jnp.repeat(x, num_seeds, axis=0), envs)
   states = jax.vmap(init_seed, in_axes=(None, 0, 0))(agent, flat_envs, flat_keys)
   # env=None: every run steps and is scored on the map its own state carries.
-  states, metrics = advance(agent, flat_keys, states, layout, layout.num_evals)
+  states, metrics = advance(agent, flat_keys, states, layout, layout.num_evals, regret=regret)
   result = result_of(metrics, states)
   return jax.tree.map(lambda x: x.reshape((num_maps, num_seeds) + x.shape[1:]), result)
 
 
 def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: int, *,
-                  log_every: int = 100, eval_every: int | None = None) -> TrainResult:
+                  log_every: int = 100, eval_every: int | None = None,
+                  regret: bool = False) -> TrainResult:
   """`train` on many maps at once: every (map, seed) pair is one run of one flat batch.
 
   Equivalent to `jax.vmap(lambda e, k: train(agent, e, k, ...))(envs, keys)` but faster: under
@@ -357,12 +469,13 @@ def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: in
     envs: a batched `FrozenLake` (`tiles: [maps, nrow, ncol]`, every other array leaf `[maps]`
       or `[maps, 3]`), one shape and time limit for all.
     keys: `[maps, seeds, 2] uint32`, a key per run.
-    num_episodes, log_every, eval_every: as in `train`.
+    num_episodes, log_every, eval_every, regret: as in `train`.
 
   Returns:
     A `TrainResult` whose arrays have leading axes `[maps, seeds]`.
   """
   layout_lib.check_agent(agent)
+  layout_lib.check_regret(agent, regret)
   if not isinstance(envs, env_lib.FrozenLake) or envs.tiles.ndim != 3:
     raise ValueError("envs must be a batched FrozenLake with tiles of shape [maps, nrow, ncol], "
                      f"got {getattr(getattr(envs, 'tiles', None), 'shape', type(envs).__name__)}")
@@ -375,4 +488,4 @@ def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: in
     raise ValueError(f"keys must be [maps={envs.tiles.shape[0]}, seeds >= 1, 2] uint32 raw keys "
                      f"(or typed [maps, seeds]), got {given}")
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
-  return _train_on_maps(for_run(agent, layout.num_episodes), envs, keys, layout)
+  return _train_on_maps(for_run(agent, layout.num_episodes), envs, keys, layout, bool(regret))

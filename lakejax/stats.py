@@ -643,3 +643,34 @@ def modal_policy(policies, num_actions: int = 4) -> tuple[np.ndarray, np.ndarray
   counts = np.stack([(p == a).sum(axis=0) for a in range(num_actions)])  # [A, S]
   policy = counts.argmax(axis=0).astype(np.int32)
   return policy, counts.max(axis=0) / p.shape[0]
+
+
+# ------------------------------------------------------------------------------------------------
+# Cumulative regret (issue 13).
+
+
+def cumulative_regret(regret, episodes_per_window: int, level: float = 0.95,
+                      method: str = "bootstrap", num_resamples: int = DEFAULT_NUM_RESAMPLES,
+                      key: jax.Array | None = None) -> Interval:
+  """Mean cumulative regret over seeds after each window, with a pointwise confidence band.
+
+  Args:
+    regret: `[seeds, windows]` per-window mean regret per episode (the runner's `regret` or
+      `realized_regret`).
+    episodes_per_window: episodes per window (the run's `log_every`), an int >= 1.
+    level, method, num_resamples, key: as in `mean_ci`. A bootstrap resample draws whole
+      seeds, so every window's band comes from the same resampled curves.
+
+  Returns:
+    `Interval` of `[windows]`: the mean over seeds of `episodes_per_window * cumsum(regret)`,
+    the regret summed over all episodes up to the end of each window.
+  """
+  x = _check_numpy("regret", regret, min_ndim=2)
+  if x.ndim != 2:
+    raise ValueError(f"regret must be [seeds, windows], got shape {x.shape}")
+  if (not isinstance(episodes_per_window, (int, np.integer)) or isinstance(episodes_per_window, bool)
+      or episodes_per_window < 1):
+    raise ValueError(f"episodes_per_window must be an int >= 1, got {episodes_per_window!r}")
+  total = np.cumsum(x.astype(np.float64), axis=1) * int(episodes_per_window)
+  return mean_ci(total.astype(np.float32), axis=0, level=level, method=method,
+                 num_resamples=num_resamples, key=key)

@@ -80,7 +80,7 @@ def iota(env: env_lib.FrozenLake) -> float:
   return math.log(env.num_states * env.num_actions * total / P_FAIL)
 
 
-def ucb_q_learning(c=1e-3) -> base.Agent:
+def ucb_q_learning(c=1e-4) -> base.Agent:
   """UCB-Hoeffding Q-learning (see the module docstring for the constants).
 
   Args:

@@ -98,7 +98,7 @@ def optimistic_model(counts: jax.Array, c: jax.Array, nb: model_based.Neighbours
   return model_based.dense(nb, p_hat, env.num_states), bonus
 
 
-def ucbvi(c=0.1) -> base.Agent:
+def ucbvi(c=0.003) -> base.Agent:
   """UCBVI-CH (see the module docstring for the constants).
 
   Args:

@@ -1,0 +1,229 @@
+"""Exact regret: time-dependent policy evaluation, the runner's regret recording, cumulative
+regret curves."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import agents
+from lakejax import stats
+from lakejax.agents import base
+from lakejax.experiment import fingerprint
+
+ENV = lakejax.make("FrozenLake-v1")
+
+
+def numpy_time_dependent_success(model, pi, start):
+  """Independent backward induction in float64 over gymnasium's model: `pi [T, S, A]`."""
+  num_steps = pi.shape[0]
+  live = ~model.terminal
+  v = np.zeros(model.probs.shape[0])
+  for t in reversed(range(num_steps)):
+    landing = model.goal.astype(float) + live * v  # value of landing on each tile
+    q = model.probs @ landing  # [S, A]
+    v = np.where(live, (pi[t] * q).sum(axis=1), 0.0)
+  return start @ v, v
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+@pytest.mark.parametrize("env_id, kwargs", [("FrozenLake-v1", {}),
+                                            ("FrozenLake8x8-v1", {"max_episode_steps": 30})])
+def test_evaluate_time_dependent_policy_against_numpy(gym_ref, deterministic, env_id, kwargs):
+  env = lakejax.make(env_id, **kwargs)
+  model = gym_ref.model_of(gym_ref.make(env_id))
+  rng = np.random.default_rng(0)
+  shape = (env.max_episode_steps, env.num_states, env.num_actions)
+  if deterministic:
+    actions = rng.integers(0, 4, shape[:2])
+    policy, pi = jnp.asarray(actions, jnp.int32), np.eye(4)[actions]
+  else:
+    pi = rng.dirichlet(np.ones(4), shape[:2])
+    policy = jnp.asarray(pi, jnp.float32)
+  got = lakejax.evaluate_policy(env, policy)
+  want, want_by_state = numpy_time_dependent_success(model, pi, model.start)
+  np.testing.assert_allclose(float(got.success), want, atol=2e-5)
+  np.testing.assert_allclose(np.asarray(got.success_by_state), want_by_state, atol=2e-5)
+
+
+def test_time_dependent_constant_rows_equal_stationary():
+  pi = jax.random.dirichlet(jax.random.PRNGKey(1), jnp.ones(4), (ENV.num_states,))
+  stationary = lakejax.evaluate_policy(ENV, pi)
+  repeated = lakejax.evaluate_policy(ENV, jnp.broadcast_to(pi, (ENV.max_episode_steps,) + pi.shape))
+  for a, b in zip(jax.tree.leaves(stationary), jax.tree.leaves(repeated)):
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_optimal_time_dependent_policy_scores_the_optimum():
+  opt = lakejax.optimal_success(ENV)
+  np.testing.assert_allclose(lakejax.evaluate_policy(ENV, opt.policy).success, opt.success,
+                             atol=1e-6)
+
+
+# ------------------------------------------------------------------------------------------------
+# Frozen test agents: a fixed policy, exactly known.
+
+
+@chex.dataclass(frozen=True)
+class FixedState:
+  env_state: lakejax.EnvState
+  stats: base.EpisodeStats
+  params: dict
+  env: lakejax.FrozenLake
+
+
+def fixed_policy_agent(pi: jax.Array, name: str) -> base.Agent:
+  """An agent that never learns: action probabilities `pi [T, S, A]` at elapsed time t."""
+  def init(key, env):
+    _, env_state = lakejax.reset(key, env)
+    return FixedState(env_state=env_state, stats=base.init_stats(), params={}, env=env)
+
+  def update(state, key):
+    from lakejax import rng  # pylint: disable=g-import-not-at-top
+    bits = rng.random_words(key, 3)
+    probs = pi[state.env_state.time, state.env_state.pos]
+    u = lakejax.env.uniform_from_bits(bits[0])
+    action = jnp.minimum(jnp.searchsorted(jnp.cumsum(probs), u, side="right"), 3)
+    step = base.real_step(state.env, state.env_state, state.stats, action.astype(jnp.int32),
+                          bits[1:])
+    return state.replace(env_state=step.next_env_state, stats=step.stats)
+
+  return base.Agent(init=init, update=update, name=name,
+                    greedy_policy=lambda s: jnp.argmax(pi[0], axis=-1).astype(jnp.int32),
+                    episode_policy=lambda s: pi)
+
+
+OPTIMAL = fixed_policy_agent(
+    jax.nn.one_hot(lakejax.optimal_success(ENV).policy, 4, dtype=jnp.float32), "optimal")
+UNIFORM = fixed_policy_agent(jnp.full((ENV.max_episode_steps, ENV.num_states, 4), 0.25),
+                             "uniform")
+
+
+def se_of_window_mean(x):
+  """Standard error of the mean over all (seed, window) entries, each a mean of episodes."""
+  x = np.asarray(x, np.float64).ravel()
+  return x.std(ddof=1) / np.sqrt(x.size)
+
+
+def test_optimal_policy_has_zero_exact_regret():
+  keys = jax.random.split(jax.random.PRNGKey(0), 64)
+  r = lakejax.train(OPTIMAL, ENV, keys, 200, log_every=50, regret=True)
+  assert np.asarray(r.regret).shape == (64, 4)
+  np.testing.assert_allclose(np.asarray(r.regret), 0.0, atol=1e-5)
+  # Realised regret: V* - success, mean 0 within 4 standard errors.
+  realized = np.asarray(r.realized_regret)
+  assert abs(realized.mean()) <= 4 * se_of_window_mean(realized) + 1e-6
+  np.testing.assert_allclose(realized, lakejax.optimal_success(ENV).success - np.asarray(r.success),
+                             atol=1e-6)
+
+
+def test_uniform_policy_has_the_regret_dp_says():
+  keys = jax.random.split(jax.random.PRNGKey(1), 64)
+  r = lakejax.train(UNIFORM, ENV, keys, 400, log_every=100, regret=True)
+  v_star = float(lakejax.optimal_success(ENV).success)
+  v_uniform = float(lakejax.evaluate_policy(ENV, jnp.full((ENV.num_states, 4), 0.25)).success)
+  np.testing.assert_allclose(np.asarray(r.regret), v_star - v_uniform, atol=1e-5)
+  # Realised regret averages to the exact regret (a frozen policy) within 4 standard errors.
+  realized = np.asarray(r.realized_regret)
+  assert abs(realized.mean() - (v_star - v_uniform)) <= 4 * se_of_window_mean(realized)
+
+
+@pytest.mark.parametrize("make_agent", [lambda: agents.q_learning(),
+                                        lambda: agents.optimized_mcts(c=1.4),
+                                        lambda: agents.psrl()])
+def test_regret_on_leaves_the_run_bitwise_unchanged(make_agent):
+  keys = jax.random.split(jax.random.PRNGKey(2), 12)
+  off = lakejax.train(make_agent(), ENV, keys, 60, log_every=20)
+  on = lakejax.train(make_agent(), ENV, keys, 60, log_every=20, regret=True)
+  assert off.regret is None and off.realized_regret is None
+  assert fingerprint(off) == fingerprint(on.replace(regret=None, realized_regret=None))
+
+
+def test_q_learning_regret_matches_its_episode_policy():
+  """The first episode's exact regret is that of epsilon = 1 (uniform) from a zero table."""
+  keys = jax.random.split(jax.random.PRNGKey(3), 8)
+  r = lakejax.train(agents.q_learning(epsilon=1.0), ENV, keys, 10, log_every=1, regret=True)
+  v_star = float(lakejax.optimal_success(ENV).success)
+  v_uniform = float(lakejax.evaluate_policy(ENV, jnp.full((ENV.num_states, 4), 0.25)).success)
+  np.testing.assert_allclose(np.asarray(r.regret), v_star - v_uniform, atol=1e-5)
+
+
+def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
+  keys = jax.random.split(jax.random.PRNGKey(4), 5)
+  agent = agents.optimized_mcts()
+  together = lakejax.train(agent, ENV, keys, 40, log_every=10, regret=True)
+  alone = lakejax.train(agent, ENV, keys[2:3], 40, log_every=10, regret=True)
+  np.testing.assert_array_equal(np.asarray(together.regret)[2:3], np.asarray(alone.regret))
+  path = str(tmp_path / "run.npz")
+  chunked, _ = lakejax.run_experiment(agent, ENV, keys, 40, log_every=10, eval_every=20,
+                                      chunk_episodes=20, checkpoint_path=path, progress=False,
+                                      regret=True)
+  whole = lakejax.train(agent, ENV, keys, 40, log_every=10, eval_every=20, regret=True)
+  # The agents' trajectories are bitwise the same; the exact values may differ in the last bit
+  # (the chunked program compiles the evaluation into a different fusion).
+  np.testing.assert_array_equal(chunked.success, np.asarray(whole.success))
+  np.testing.assert_allclose(chunked.regret, np.asarray(whole.regret), atol=1e-6)
+  np.testing.assert_allclose(chunked.realized_regret, np.asarray(whole.realized_regret), atol=1e-6)
+  resumed, _ = lakejax.run_experiment(agent, ENV, keys, 40, log_every=10, eval_every=20,
+                                      chunk_episodes=20, checkpoint_path=path, resume=True,
+                                      progress=False, regret=True)
+  np.testing.assert_array_equal(resumed.regret, chunked.regret)
+  with pytest.raises(ValueError, match="another run"):  # regret is part of the identity
+    lakejax.run_experiment(agent, ENV, keys, 40, log_every=10, eval_every=20,
+                           chunk_episodes=20, checkpoint_path=path, resume=True, progress=False)
+
+
+def test_train_on_maps_records_regret():
+  envs = jax.tree.map(lambda *x: jnp.stack(x), ENV, lakejax.make(is_slippery=False))
+  keys = jax.random.split(jax.random.PRNGKey(5), 6).reshape(2, 3, 2)
+  r = lakejax.train_on_maps(UNIFORM, envs, keys, 20, log_every=10, regret=True)
+  for m, env in enumerate([ENV, lakejax.make(is_slippery=False)]):
+    want = lakejax.optimal_success(env).success - lakejax.evaluate_policy(
+        env, jnp.full((16, 4), 0.25)).success
+    np.testing.assert_allclose(np.asarray(r.regret)[m], float(want), atol=1e-5)
+
+
+@pytest.mark.parametrize("regret", ["yes", 1, None])
+def test_bad_regret_flag_raises(regret):
+  with pytest.raises(ValueError, match="regret must be a bool"):
+    lakejax.train(agents.q_learning(), ENV, jax.random.split(jax.random.PRNGKey(0), 2), 10,
+                  log_every=10, regret=regret)
+
+
+def test_regret_refused_without_episode_policy():
+  keys = jax.random.split(jax.random.PRNGKey(0), 2)
+  with pytest.raises(ValueError, match="episode_policy"):
+    lakejax.train(agents.mcts_with_policy(), ENV, keys, 10, log_every=10, regret=True)
+  with pytest.raises(ValueError, match="episode_policy"):
+    lakejax.run_experiment(agents.mcts_with_policy(), ENV, keys, 10, log_every=10, regret=True,
+                           progress=False)
+
+
+# ------------------------------------------------------------------------------------------------
+# Cumulative regret curves.
+
+
+def test_cumulative_regret_against_numpy():
+  x = np.random.default_rng(0).uniform(0, 1, (50, 7))
+  band = stats.cumulative_regret(x, 10, method="normal")
+  total = 10 * np.cumsum(x, axis=1)
+  np.testing.assert_allclose(band.estimate, total.mean(axis=0), rtol=1e-5)
+  half = 1.959964 * total.std(axis=0, ddof=1) / np.sqrt(50)
+  np.testing.assert_allclose(band.high - band.estimate, half, rtol=1e-4)
+  boot = stats.cumulative_regret(x, 10)
+  assert (boot.low <= boot.estimate + 1e-4).all() and (boot.estimate <= boot.high + 1e-4).all()
+  assert (np.diff(np.asarray(boot.estimate)) > 0).all()
+
+
+@pytest.mark.parametrize("kwargs, field", [({"regret": np.zeros(3)}, "regret"),
+                                           ({"regret": np.full((2, 2), np.nan)}, "regret"),
+                                           ({"episodes_per_window": 0}, "episodes_per_window"),
+                                           ({"episodes_per_window": 1.5}, "episodes_per_window")])
+def test_cumulative_regret_bad_arguments(kwargs, field):
+  args = {"regret": np.zeros((3, 2)), "episodes_per_window": 10} | kwargs
+  with pytest.raises(ValueError, match=field):
+    stats.cumulative_regret(**args)

@@ -1,0 +1,53 @@
+"""Shared checks for the exploration agents' tests: one-compile sweeps and seed invariance."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+import lakejax
+
+
+def count_update_traces(agent):
+  counter = {"traces": 0}
+
+  def counted(fn):
+    def traced(state, key):
+      counter["traces"] += 1
+      return fn(state, key)
+    return traced
+
+  fields = {"update": counted(agent.update)}
+  if agent.step_in_episode is not None:
+    fields["step_in_episode"] = counted(agent.step_in_episode)
+  return agent._replace(**fields), counter
+
+
+def assert_sweep_is_one_compile(agent, name, grid, num_episodes=20):
+  """A sweep of `len(grid)` values traces the stepping function as often as one value does."""
+  env = lakejax.make()
+  keys = jax.random.split(jax.random.PRNGKey(3), 3)
+  traces = []
+  for values in ([grid[0]], grid):
+    counted, counter = count_update_traces(agent)
+    result, _ = lakejax.run_experiment(counted, env, keys, num_episodes, log_every=10,
+                                       sweep={name: values}, progress=False)
+    traces.append(counter["traces"])
+  assert traces[0] >= 1 and traces[1] == traces[0], traces
+  return result
+
+
+def assert_seed_invariant(agent, num_episodes=30, regret=False):
+  env = lakejax.make()
+  keys = jax.random.split(jax.random.PRNGKey(9), 4)
+  together = lakejax.train(agent, env, keys, num_episodes, log_every=num_episodes, regret=regret)
+  alone = lakejax.train(agent, env, keys[1:2], num_episodes, log_every=num_episodes,
+                        regret=regret)
+  for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone)):
+    np.testing.assert_array_equal(np.asarray(a)[1:2], np.asarray(b))
+
+
+def paired_drop(regret):
+  """`(mean, standard error)` over seeds of first-window minus last-window regret."""
+  d = np.asarray(regret, np.float64)[:, 0] - np.asarray(regret, np.float64)[:, -1]
+  return d.mean(), d.std(ddof=1) / np.sqrt(d.size)

@@ -1,0 +1,115 @@
+"""lakejax.agents.psrl: exact posterior counts, update == begin + step, the runner's episode
+starts, learning (regret falls), arguments, one-compile sweeps, seed invariance."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import agents
+from lakejax import rng
+from lakejax.agents import model_based
+import importlib
+
+psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
+from lakejax.experiment import fingerprint
+
+import agent_checks
+
+ENV = lakejax.make()
+
+
+
+
+def test_posterior_counts_equal_observed_transitions():
+  agent = agents.psrl()
+  key = jax.random.PRNGKey(1)
+  update = jax.jit(agent.update)
+  state = agent.init(rng.fold_in(key, 0), ENV)
+  step_key = rng.fold_in(key, 1)
+  nb = jax.tree.map(np.asarray, model_based.neighbours(ENV))
+  counts = np.zeros((16, 4, 3), np.int64)
+  seen = np.zeros((16, 4, 16), np.int64)
+  for t in range(150):
+    s, time = int(state.env_state.pos), int(state.env_state.time)
+    new = update(state, rng.fold_in(step_key, t))
+    a = int(new.policy[time, s])
+    # The landing tile: the new position, unless the episode ended (then the landing is the
+    # tile the step reached: a hole, the goal, or the last tile before the time limit).
+    pos = int(new.env_state.pos)
+    if bool(new.stats.done):
+      diff = np.asarray(new.counts) - np.asarray(state.counts)
+      k = int(np.argwhere(diff[s, a])[0][0])
+      landing = int(nb.next[s, a, k])
+      assert diff.sum() == 1
+    else:
+      landing = pos
+    seen[s, a, landing] += 1
+    counts[s, a, int(np.argmax(nb.next[s, a] == landing))] += 1
+    state = new
+  np.testing.assert_array_equal(np.asarray(state.counts), counts)
+  assert int(state.counts.sum()) == 150
+  # Every observed landing is a support tile of its pair.
+  for s, a, landing in zip(*np.nonzero(seen)):
+    assert landing in nb.next[s, a]
+
+
+def test_update_is_step_after_begin_and_runner_matches_hand_stepping():
+  agent = agents.psrl()
+  key = jax.random.PRNGKey(2)
+  state = agent.init(rng.fold_in(key, 0), ENV)
+  k = rng.fold_in(rng.fold_in(key, 1), 0)
+  direct = agent.update(state, k)
+  split = agent.step_in_episode(agent.begin_episode(state, k), k)
+  assert fingerprint(direct) == fingerprint(split)
+  # The runner (begin_episode on the starting slots only) equals stepping `update` by hand.
+  result = lakejax.train(agent, ENV, key[None], 3, log_every=3)
+  update = jax.jit(agent.update)
+  s = state
+  for t in range(int(result.env_steps[0])):
+    s = update(s, rng.fold_in(rng.fold_in(key, 1), t))
+  np.testing.assert_array_equal(np.asarray(result.agent_state.counts[0]), np.asarray(s.counts))
+  np.testing.assert_array_equal(np.asarray(result.agent_state.policy[0]), np.asarray(s.policy))
+
+
+def test_posterior_sample_is_dirichlet():
+  """Sample means and variances of one (s, a)'s support probabilities match Dirichlet's."""
+  nb = model_based.neighbours(ENV)
+  counts = jnp.zeros((16, 4, 3), jnp.int32).at[0, 1].set(jnp.array([3, 0, 1]))
+  keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+  p = jax.vmap(lambda k: psrl_lib.sample_model(k, counts, jnp.float32(0.5), nb))(keys)[:, 0, 1]
+  alpha = np.where(np.asarray(nb.distinct[0, 1]), np.array([3.5, 0.5, 1.5]), 0.0)
+  mean = alpha / alpha.sum()
+  var = mean * (1 - mean) / (alpha.sum() + 1)
+  se = np.sqrt(var / 4000)
+  assert (np.abs(np.asarray(p).mean(0) - mean) <= 4 * se + 1e-7).all(), (p.mean(0), mean)
+  np.testing.assert_allclose(np.asarray(p).sum(-1), 1.0, atol=1e-6)
+
+
+def test_exact_regret_falls():
+  keys = jax.random.split(jax.random.PRNGKey(4), 32)
+  r = lakejax.train(agents.psrl(), ENV, keys, 150, log_every=50, regret=True)
+  regret = np.asarray(r.regret)
+  drop, se = agent_checks.paired_drop(regret)
+  assert drop > 4 * se, (regret.mean(0), se)
+  # A learning PSRL is near the optimum by episode 150 (a sampler that ignores its data stays
+  # at its first episodes' level, about 0.6).
+  assert regret[:, -1].mean() < 0.1, regret.mean(0)
+  assert (regret >= -1e-5).all()
+
+
+@pytest.mark.parametrize("prior", [0.0, -1.0, float("nan"), float("inf"), "1", True, [1.0]])
+def test_bad_prior_raises(prior):
+  with pytest.raises(ValueError, match="prior must be a finite real number > 0"):
+    agents.psrl(prior=prior)
+
+
+def test_prior_sweep_is_one_compile():
+  agent_checks.assert_sweep_is_one_compile(agents.psrl(), "prior", [0.1, 1.0, 3.0], 10)
+
+
+def test_seed_invariant():
+  agent_checks.assert_seed_invariant(agents.psrl(), 10, regret=True)

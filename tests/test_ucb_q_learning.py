@@ -1,0 +1,76 @@
+"""lakejax.agents.ucb_q_learning: one update by hand, the episode policy, learning, arguments,
+one-compile sweeps, seed invariance."""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import agents
+from lakejax import rng
+
+import agent_checks
+
+ucbq_lib = importlib.import_module("lakejax.agents.ucb_q_learning")
+ENV = lakejax.make()
+
+
+def test_first_update_by_hand():
+  c = 1e-3
+  agent = agents.ucb_q_learning(c=c)
+  state = agent.init(jax.random.PRNGKey(0), ENV)
+  np.testing.assert_array_equal(np.asarray(state.q), 1.0)  # V_max = 1 under (1, 0, 0)
+  new = agent.update(state, jax.random.PRNGKey(1))
+  changed = np.argwhere(np.asarray(new.n) != 0)
+  assert changed.shape == (1, 3) and tuple(changed[0][:2]) == (0, 0)
+  h, s, a = changed[0]
+  horizon = ENV.max_episode_steps
+  iota = math.log(16 * 4 * horizon * 100_000 / 0.05)
+  assert ucbq_lib.iota(ENV) == pytest.approx(iota)
+  bonus = c * math.sqrt(horizon**3 * iota)
+  # alpha_1 = 1: Q = r + V_1(s') + b, with V_1(s') = min(1, max_a Q_1(s', a)) = 1 (no terminal
+  # tile is reachable in one step from the 4x4 start).
+  np.testing.assert_allclose(float(new.q[h, s, a]), 0.0 + 1.0 + bonus, rtol=1e-6)
+
+
+def test_episode_policy_is_uniform_over_ties():
+  state = agents.ucb_q_learning().init(jax.random.PRNGKey(0), ENV)
+  state = state.replace(q=state.q.at[3, 5, 2].set(2.0))
+  pi = np.asarray(agents.ucb_q_learning().episode_policy(state))
+  assert pi.shape == (100, 16, 4)
+  np.testing.assert_allclose(pi[3, 5], [0, 0, 1, 0])
+  np.testing.assert_allclose(pi[0, 0], 0.25)
+
+
+def test_regret_falls():
+  keys = jax.random.split(jax.random.PRNGKey(4), 64)
+  r = lakejax.train(agents.ucb_q_learning(c=1e-4), ENV, keys, 2000, log_every=500)
+  regret = float(lakejax.optimal_success(ENV).success) - np.asarray(r.success, np.float64)
+  drop, se = agent_checks.paired_drop(regret)
+  # Without the bonus the tables stay at their optimistic start until visited and the agent
+  # falls in holes for good (a drop of a few hundredths); with it the regret falls markedly.
+  assert drop > 4 * se and drop > 0.1, regret.mean(0)
+
+
+def test_exact_regret_matches_realised():
+  keys = jax.random.split(jax.random.PRNGKey(5), 32)
+  r = lakejax.train(agents.ucb_q_learning(), ENV, keys, 100, log_every=50, regret=True)
+  diff = np.asarray(r.regret, np.float64) - np.asarray(r.realized_regret, np.float64)
+  assert abs(diff.mean()) <= 4 * diff.std(ddof=1) / math.sqrt(diff.size)
+
+
+@pytest.mark.parametrize("c", [-1.0, float("nan"), float("inf"), "1", True])
+def test_bad_c_raises(c):
+  with pytest.raises(ValueError, match="c must be a finite real number >= 0"):
+    agents.ucb_q_learning(c=c)
+
+
+def test_c_sweep_is_one_compile_and_seed_invariant():
+  agent_checks.assert_sweep_is_one_compile(agents.ucb_q_learning(), "c", [0.0, 1e-4, 1e-3], 10)
+  agent_checks.assert_seed_invariant(agents.ucb_q_learning(), 10, regret=True)

@@ -6,7 +6,11 @@
 For each agent: env-steps/s and episodes/s of `lakejax.run_experiment` at `--seeds` seeds on 4x4
 (compile time excluded and printed apart), the same figures for the plain loop in
 `tests/reference_*.py` run for about `--baseline-seconds`, and the ratio. For MCTS with Policy
-the figure of merit is simulated (model) steps per second.
+the figure of merit is simulated (model) steps per second. The exploration agents (`ucb_q_learning`,
+`psrl`, `ucbvi`; `--agents`) have no plain loop here: their rows give env-steps/s and, for the
+two that plan at each episode start, the measured cost of that DP per episode (`begin_episode`
+on `runner.NUM_BEGIN_SLOTS` slots at once, divided by their number). `--regret` runs with exact
+regret recording on.
 """
 
 from __future__ import annotations
@@ -29,7 +33,12 @@ def parse_args(argv=None):
   parser.add_argument("--no-pin", action="store_true",
                       help="do not pin the process to --devices cores (see benchmarks/_pin.py)")
   parser.add_argument("--agents", nargs="+",
-                      default=["q_learning", "optimized_mcts", "mcts_with_policy"])
+                      default=["q_learning", "optimized_mcts", "mcts_with_policy"],
+                      choices=["q_learning", "optimized_mcts", "mcts_with_policy",
+                               "ucb_q_learning", "psrl", "ucbvi"])
+  parser.add_argument("--explore-episodes", type=int, default=200,
+                      help="episodes per seed for ucb_q_learning, psrl and ucbvi")
+  parser.add_argument("--regret", action="store_true", help="record exact regret (slower)")
   args = parser.parse_args(argv)
   for name in ("seeds", "episodes", "policy_seeds", "policy_episodes", "simulations", "devices"):
     if getattr(args, name) < 1:
@@ -64,6 +73,9 @@ def main(argv=None):
         f"devices: {jax.devices()}; not pinned")
   rows = []
   for name in args.agents:
+    if name in ("ucb_q_learning", "psrl", "ucbvi"):
+      rows.append(exploration_row(name, args, env))
+      continue
     if name == "mcts_with_policy":
       seeds, episodes = args.policy_seeds, args.policy_episodes
       agent = agents.mcts_with_policy(num_simulations=args.simulations)
@@ -122,6 +134,43 @@ def main(argv=None):
           f"{row['plain_episodes_per_s']:.3g} episodes/s{extra}; ratio {row['ratio']:.0f}x",
           flush=True)
   return rows
+
+
+def exploration_row(name, args, env):
+  import jax
+  import numpy as np
+
+  import lakejax
+  from lakejax import agents, runner
+
+  agent = getattr(agents, name)()
+  keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
+  episodes = args.explore_episodes
+  result, timing = lakejax.run_experiment(agent, env, keys, episodes, log_every=episodes,
+                                          chunk_episodes=episodes, progress=False,
+                                          regret=args.regret)
+  steps = float(np.asarray(result.env_steps, np.int64).sum())
+  row = {"agent": name, "seeds": args.seeds, "episodes": episodes, "regret": args.regret,
+         "compile_s": timing.compile_s, "run_s": timing.run_s,
+         "env_steps_per_s": steps / timing.run_s,
+         "episodes_per_s": args.seeds * episodes / timing.run_s}
+  extra = ""
+  if agent.begin_episode is not None:
+    k = runner.NUM_BEGIN_SLOTS
+    states = runner.init_states(agent, env, keys[:k])
+    begin = jax.jit(jax.vmap(agent.begin_episode))
+    jax.block_until_ready(begin(states, keys[:k]))
+    reps = 50
+    t0 = time.perf_counter()
+    for _ in range(reps):
+      out = begin(states, keys[:k])
+    jax.block_until_ready(out)
+    row["dp_us_per_episode"] = (time.perf_counter() - t0) / reps / k * 1e6
+    extra = f"; episode-start DP {row['dp_us_per_episode']:.0f} us per episode ({k} at once)"
+  print(f"{name:18s} {args.seeds} seeds x {episodes} episodes{' (regret on)' if args.regret else ''}: "
+        f"{row['env_steps_per_s']:.3g} env-steps/s, {row['episodes_per_s']:.3g} episodes/s "
+        f"(compile {timing.compile_s:.1f} s, run {timing.run_s:.1f} s){extra}", flush=True)
+  return row
 
 
 if __name__ == "__main__":

@@ -56,7 +56,8 @@ from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 
 FINAL_FRACTION = 0.1  # "final" = the last 10% of a run's windows
-CURVE_FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps")
+CURVE_FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps",
+                "regret", "realized_regret")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -101,6 +102,8 @@ class Arm:
       gets `split(fold_in(that key, m), seeds)`. Arms with one key path share seed keys (common
       random numbers).
     keys: explicit keys instead (`[seeds, 2]`, or `[maps, seeds, 2]` for a batch of maps).
+    regret: record the exact regret of every episode (`run_experiment(regret=True)`; the agent
+      must give `episode_policy`); the summary then has cumulative and final regret.
   """
 
   name: str
@@ -112,6 +115,7 @@ class Arm:
   reference: Mapping[str, float] | None = None
   key_path: tuple[int, ...] | None = None
   keys: Any = None
+  regret: bool = False
 
   @property
   def display(self) -> str:
@@ -135,7 +139,7 @@ class Study:
     title: the report's title.
     intro: markdown placed under the title.
     figure_names: standard figure -> file stem, to rename them (keys: `learning_curves`,
-      `average_reward`, `steps_per_episode`, `compute_curves`, `greedy_curves`,
+      `average_reward`, `steps_per_episode`, `compute_curves`, `regret_curves`, `greedy_curves`,
       `final_success_distribution`, `execution_time`; a stem of None leaves that figure out).
     smooth_windows: trailing mean, in windows, of the learning curves and of the plateau rule.
   """
@@ -339,7 +343,7 @@ def run_arm(study: Study, index: int, arm: Arm, out: str, *, resume: bool = True
       chunk_episodes=b.chunk_episodes,
       checkpoint_path=os.path.join(out, "checkpoints", f"{arm.name}.npz"), resume=resume,
       config={"study": study.name, "arm": arm.name}, progress=progress, description=arm.display,
-      sweep=dict(arm.sweep) if arm.sweep else None)
+      sweep=dict(arm.sweep) if arm.sweep else None, regret=arm.regret)
 
 
 def run_study(study: Study, out: str, *, config: dict | None = None,
@@ -464,6 +468,12 @@ def series_block(result: TrainResult, log_every: int, smooth_windows: int, optim
       "episodes_to_plateau": plateau_episodes(success, log_every, smooth_windows),
       "env_steps": int(np.asarray(result.env_steps, np.int64).sum()),
   }
+  if result.regret is not None:
+    total = np.asarray(result.regret, np.float64).sum(1) * log_every  # [seeds], over the run
+    block["cumulative_regret"] = interval(total)
+    block["final_regret"] = interval(stats.tail_mean(result.regret, FINAL_FRACTION))
+    block["final_realized_regret"] = interval(stats.tail_mean(result.realized_regret,
+                                                              FINAL_FRACTION))
   model_steps = model_steps_of(result)
   if model_steps is not None:
     block["model_steps"] = int(model_steps.sum())
@@ -592,7 +602,8 @@ def save_curves(path: str, arms: dict[str, ArmResult]) -> None:
   arrays = {}
   for name, a in arms.items():
     for field in CURVE_FIELDS:
-      arrays[f"{name}/{field}"] = np.asarray(getattr(a.result, field))
+      if getattr(a.result, field) is not None:  # regret only where it was recorded
+        arrays[f"{name}/{field}"] = np.asarray(getattr(a.result, field))
     model_steps = model_steps_of(a.result)
     if model_steps is not None:
       arrays[f"{name}/model_steps"] = model_steps
@@ -704,7 +715,7 @@ def standard_figures(done: StudyResult) -> dict:
 
   names = {"learning_curves": "learning_curves", "average_reward": "average_reward",
            "steps_per_episode": "steps_per_episode", "compute_curves": "success_vs_env_steps",
-           "greedy_curves": "greedy_curves",
+           "regret_curves": "cumulative_regret", "greedy_curves": "greedy_curves",
            "final_success_distribution": "final_success_distribution",
            "execution_time": "execution_time"}
   names.update(done.study.figure_names)
@@ -715,6 +726,7 @@ def standard_figures(done: StudyResult) -> dict:
   for a in done.arms.values():
     if a.arm.sweep:
       own = {"learning_curves": f"learning_curves_{a.arm.name}",
+             "regret_curves": f"cumulative_regret_{a.arm.name}",
              "greedy_curves": f"greedy_curves_{a.arm.name}"}
       colors = plots.sequential_colors(list(a.series()))
       figures.update(_curve_figures(done, [a], own, plots, colors=colors, title=a.arm.display))
@@ -765,6 +777,15 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
         field("success"), None, stem("compute_curves"), x=steps, optimum=optimum, colors=colors,
         xscale="log", smooth_window=smooth, xlabel="env steps, real + simulated (log scale)",
         title=f"{prefix}success rate against compute (real + simulated env steps)")
+  with_regret = {k: np.cumsum(np.asarray(r.regret, np.float64), 1) * lay.log_every
+                 for k, (r, lay) in series.items() if r.regret is not None}
+  if with_regret and names.get("regret_curves"):
+    stem_name = names["regret_curves"]
+    figures[stem_name] = plots.learning_curves(
+        with_regret, None, x={k: windows[k] for k in with_regret}, xscale=xscale,
+        colors=colors, path=os.path.join(done.out, stem_name),
+        ylabel="cumulative exact regret (success probability)",
+        title=f"{prefix}cumulative exact regret, V*(s0) - V^pi_k(s0) summed over episodes")
   if names.get("greedy_curves"):
     figures[names["greedy_curves"]] = plots.greedy_success_curves(
         field("greedy_success"), {k: lay.eval_episodes() for k, (_, lay) in series.items()},

@@ -86,7 +86,7 @@ def program_fingerprint(agent: Agent, env: env_lib.FrozenLake, regret: bool = Fa
 # Options, checked before anything compiles.
 
 
-def _chunk_evals(layout: RunLayout, chunk_episodes) -> int:
+def chunk_evals_of(layout: RunLayout, chunk_episodes) -> int:
   """Evaluation periods per chunk: `chunk_episodes // eval_every`, default about 10 chunks."""
   if chunk_episodes is None:
     per = layout.num_evals
@@ -187,7 +187,8 @@ def _empty_progress(num_runs: int, layout: RunLayout, regret: bool = False) -> P
       chunks_done=0, run_s=0.0)
 
 
-def _restore(path: str, identity: dict, states_like, layout: RunLayout, regret: bool = False):
+def restore_checkpoint(path: str, identity: dict, states_like, layout: RunLayout,
+                       regret: bool = False):
   """`(host states, Progress)` from the checkpoint at `path`; `ValueError` saying what to do
   when it belongs to another run or cannot be read."""
   try:
@@ -214,7 +215,9 @@ def _restore(path: str, identity: dict, states_like, layout: RunLayout, regret: 
   return states, progress._replace(chunks_done=chunks_done, run_s=run_s)
 
 
-def _save(path: str, identity: dict, host_states, progress: Progress, num_chunks: int) -> None:
+def save_checkpoint(path: str, identity: dict, host_states, progress: Progress,
+                    num_chunks: int) -> None:
+  """Writes the carry after a chunk, atomically (process 0 only: see `writes_files`)."""
   arrays = checkpoint.tree_to_arrays(host_states, "state")
   arrays.update({f"metrics/{k}": v for k, v in progress.metrics.items()})
   checkpoint.save_arrays(path, arrays, {
@@ -267,25 +270,14 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   regret = bool(regret)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   agent = for_run(agent, layout.num_episodes)
-  if maps is None:
-    seed_keys = layout_lib.as_raw_keys(keys)
-  else:
-    try:
-      seed_keys = layout_lib.as_raw_keys(keys, batch_ndim=2)
-    except ValueError:
-      seed_keys = None
-    if seed_keys is None or seed_keys.shape[0] != maps:
-      raise ValueError(f"env is batched over {maps} maps, so keys must be [maps={maps}, seeds, 2] "
-                       f"uint32, got shape {getattr(keys, 'shape', type(keys).__name__)}")
   one_env = env if maps is None else jax.tree.map(lambda x: x[0], env)
+  seed_keys = _seed_keys(keys, maps)
   sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
   if sweep and maps is not None:
     raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")
-  if maps is not None:
-    seed_keys = seed_keys.reshape(-1, 2)  # (map, seed) pairs, map-major: one run each
   keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
   num_runs = keys.shape[0]
-  chunk_evals = _chunk_evals(layout, chunk_episodes)
+  chunk_evals = chunk_evals_of(layout, chunk_episodes)
   num_chunks = layout.num_evals // chunk_evals
   _check_options(checkpoint_path, resume, config, devices)
   memory.check_memory(agent, one_env, num_runs, layout, max_memory_bytes, regret)
@@ -294,18 +286,8 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
   padded = jax.device_put(_pad_keys(keys, mesh.size), sharding)
   overrides = sweep_lib.sweep_overrides(sweep, seed_keys.shape[0], mesh.size)
-  if maps is None:
-    init_fn = jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
-                      out_shardings=sharding)
-  else:
-    # Every run carries its own map in its state; the step loop reads it from there.
-    run_envs = jax.tree.map(lambda x: jnp.repeat(x, num_runs // maps, axis=0), env)
-    run_envs = jax.tree.map(lambda x: jnp.concatenate(
-        [x, jnp.repeat(x[-1:], padded.shape[0] - num_runs, axis=0)]), run_envs)
-    init_fn = jax.jit(lambda k, o: jax.vmap(runner.init_seed, in_axes=(None, 0, 0))(
-        agent, run_envs, k), out_shardings=sharding)
-  states = init_fn(padded, overrides)
-  identity = {
+  states = _initial_states(agent, env, maps, num_runs, padded, overrides, sharding)
+  identity = json.loads(json.dumps({
       "agent": agent.name,
       "env": env_config(env) if maps is None else {"maps": maps, "arrays": fingerprint(env)},
       "layout": layout._asdict(), "num_seeds": num_runs, "keys": fingerprint(keys),
@@ -313,15 +295,15 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       "program": program_fingerprint(agent, one_env, regret),
       "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
       "config": config or {},
-  }
-  if regret:  # absent when off, so that the identities of earlier runs are unchanged
-    identity["regret"] = True
-  identity = json.loads(json.dumps(identity))
+      # Absent when off, so that the identities of earlier runs are unchanged.
+      **({"regret": True} if regret else {}),
+  }))
 
   done = _empty_progress(num_runs, layout, regret)
   if resume and os.path.exists(checkpoint_path):
     like = jax.eval_shape(lambda: jax.tree.map(lambda x: x[:num_runs], states))
-    restored, done = _restore(os.fspath(checkpoint_path), identity, like, layout, regret)
+    restored, done = restore_checkpoint(os.fspath(checkpoint_path), identity, like, layout,
+                                        regret)
     # Padding runs repeat the last run (same key, same params), so their state is its state.
     pad = padded.shape[0] - num_runs
     restored = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]),
@@ -335,31 +317,12 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     compiled = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret).lower(
         padded, states).compile()
     compile_s = time.perf_counter() - t0
-
-  episodes_per_chunk = chunk_evals * layout.eval_every
-  windows_per_chunk = chunk_evals * layout.windows_per_eval
-  bar = tqdm.tqdm(total=num_episodes, initial=done.chunks_done * episodes_per_chunk, unit="ep",
-                  desc=description or agent.name, disable=not progress, dynamic_ncols=True,
-                  mininterval=1.0)
-  try:
-    for chunk in range(done.chunks_done, num_chunks):
-      t1 = time.perf_counter()
-      states, metrics = compiled(padded, states)
-      metrics = to_host(metrics)
-      elapsed = time.perf_counter() - t1
-      w0, e0 = chunk * windows_per_chunk, chunk * chunk_evals
-      for name in metric_names(regret):
-        span = chunk_evals if name == "greedy_success" else windows_per_chunk
-        start = e0 if name == "greedy_success" else w0
-        done.metrics[name][:, start:start + span] = getattr(metrics, name)[:num_runs]
-      done = done._replace(chunks_done=chunk + 1, run_s=done.run_s + elapsed)
-      if checkpoint_path is not None:
-        host_states = jax.tree.map(lambda x: x[:num_runs], to_host(states))
-        if writes_files():
-          _save(os.fspath(checkpoint_path), identity, host_states, done, num_chunks)
-      bar.update(episodes_per_chunk)
-  finally:
-    bar.close()
+    bar = tqdm.tqdm(total=num_episodes, initial=done.chunks_done * chunk_evals * layout.eval_every,
+                    unit="ep", desc=description or agent.name, disable=not progress,
+                    dynamic_ncols=True, mininterval=1.0)
+    with bar:
+      states, done = _run_chunks(compiled, padded, states, done, layout, chunk_evals, num_chunks,
+                                 num_runs, regret, checkpoint_path, identity, bar)
   final = jax.tree.map(lambda x: x[:num_runs], to_host(states))
   result = TrainResult(**done.metrics, env_steps=np.asarray(final.stats.steps),
                        agent_state=final)
@@ -367,6 +330,57 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     lead = num_values if sweep else maps
     result = jax.tree.map(lambda x: np.reshape(x, (lead, -1) + np.shape(x)[1:]), result)
   return result, Timing(compile_s=compile_s, run_s=done.run_s)
+
+
+def _run_chunks(compiled, padded, states, done: Progress, layout: RunLayout, chunk_evals: int,
+                num_chunks: int, num_runs: int, regret: bool, checkpoint_path, identity: dict,
+                bar):
+  """Runs the chunks not done yet, saving after each; returns `(states, Progress)`."""
+  windows_per_chunk = chunk_evals * layout.windows_per_eval
+  for chunk in range(done.chunks_done, num_chunks):
+    t1 = time.perf_counter()
+    states, metrics = compiled(padded, states)
+    metrics = to_host(metrics)
+    elapsed = time.perf_counter() - t1
+    for name in metric_names(regret):
+      span = chunk_evals if name == "greedy_success" else windows_per_chunk
+      done.metrics[name][:, chunk * span:(chunk + 1) * span] = getattr(metrics, name)[:num_runs]
+    done = done._replace(chunks_done=chunk + 1, run_s=done.run_s + elapsed)
+    if checkpoint_path is not None:
+      host_states = jax.tree.map(lambda x: x[:num_runs], to_host(states))
+      if writes_files():
+        save_checkpoint(os.fspath(checkpoint_path), identity, host_states, done, num_chunks)
+    bar.update(chunk_evals * layout.eval_every)
+  return states, done
+
+
+def _seed_keys(keys, maps: int | None) -> jax.Array:
+  """`[runs, 2]` raw keys: `[seeds, 2]` for one env, `[maps, seeds, 2]` flattened map-major."""
+  if maps is None:
+    return layout_lib.as_raw_keys(keys)
+  try:
+    seed_keys = layout_lib.as_raw_keys(keys, batch_ndim=2)
+  except ValueError:
+    seed_keys = None
+  if seed_keys is None or seed_keys.shape[0] != maps:
+    raise ValueError(f"env is batched over {maps} maps, so keys must be [maps={maps}, seeds, 2] "
+                     f"uint32, got shape {getattr(keys, 'shape', type(keys).__name__)}")
+  return seed_keys.reshape(-1, 2)  # (map, seed) pairs, map-major: one run each
+
+
+def _initial_states(agent: Agent, env, maps: int | None, num_runs: int, padded: jax.Array,
+                    overrides: dict, sharding):
+  """The runs' initial agent states (`padded` rows beyond `num_runs` repeat the last run),
+  sharded, with the sweep's values applied."""
+  if maps is None:
+    return jax.jit(lambda k, o: sweep_lib.with_params(runner.init_states(agent, env, k), o),
+                   out_shardings=sharding)(padded, overrides)
+  # Every run carries its own map in its state; the step loop reads it from there.
+  run_envs = jax.tree.map(lambda x: jnp.repeat(x, num_runs // maps, axis=0), env)
+  run_envs = jax.tree.map(lambda x: jnp.concatenate(
+      [x, jnp.repeat(x[-1:], padded.shape[0] - num_runs, axis=0)]), run_envs)
+  return jax.jit(lambda k: jax.vmap(runner.init_seed, in_axes=(None, 0, 0))(agent, run_envs, k),
+                 out_shardings=sharding)(padded)
 
 
 def _check_agent_env_or_maps(agent: Agent, env) -> int | None:

@@ -234,7 +234,7 @@ def check_study(study: Study) -> None:
       raise ValueError(f"arm {arm.name!r}: budget.num_seeds must be an int >= 1, got {b.num_seeds!r}")
     try:
       layout = layout_lib.make_layout(b.num_episodes, b.log_every, b.eval_every)
-      experiment._chunk_evals(layout, b.chunk_episodes)  # pylint: disable=protected-access
+      experiment.chunk_evals_of(layout, b.chunk_episodes)
     except ValueError as e:
       raise ValueError(f"arm {arm.name!r}: budget: {e}") from None
     if arm.num_maps is not None and arm.sweep:

@@ -152,7 +152,7 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
   _, _, reference = finished
   out = str(tmp_path)
   saves = []
-  real_save = experiment._save  # pylint: disable=protected-access
+  real_save = experiment.save_checkpoint
 
   def save_then_interrupt(*args):
     real_save(*args)
@@ -160,14 +160,14 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
     if len(saves) == 3:  # the q arm's third of six chunks is on disk
       raise KeyboardInterrupt
 
-  monkeypatch.setattr(experiment, "_save", save_then_interrupt)
+  monkeypatch.setattr(experiment, "save_checkpoint", save_then_interrupt)
   make = lambda: _study_worker.make_study(_study_worker.WorkerConfig(out=out))
   with pytest.raises(KeyboardInterrupt):
     study.run_study(make(), out, progress=False)
   _, meta = checkpoint.load_arrays(saves[-1])
   partial = meta["run_s"]
   assert meta["chunks_done"] == 3 and partial > 0
-  monkeypatch.setattr(experiment, "_save", real_save)
+  monkeypatch.setattr(experiment, "save_checkpoint", real_save)
   done = study.run_study(make(), out, progress=False)
   _assert_same_curves(out, reference)
   _, meta = checkpoint.load_arrays(saves[-1])

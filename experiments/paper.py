@@ -19,14 +19,12 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
 from lakejax import experiment  # noqa: E402
 from lakejax import plain_loops  # noqa: E402
-from lakejax import stats  # noqa: E402
 from lakejax import study  # noqa: E402
 
 ALGORITHMS = ("q_learning", "optimized_mcts", "mcts_with_policy")
@@ -105,6 +103,7 @@ def make_study(config: PaperConfig) -> study.Study:
                   "learning_curves": "fig3_success_rate", "greedy_curves": "fig4_greedy_success",
                   "execution_time": None,  # fig5 below, beside the paper's and the plain loop's
                   "final_success_distribution": "fig7_final_success_distribution",
+                  "policy_maps": "fig6_policy_maps",
                   "compute_curves": "fig8_success_vs_env_steps"}
   return study.Study(
       "paper", tuple(arms[a] for a in ALGORITHMS if a in config.algorithms), seed=config.seed,
@@ -200,7 +199,6 @@ def plain_loop_seconds(done: study.StudyResult, config: PaperConfig) -> dict:
 
 
 def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
-  env = done.study.arms[0].env
   optimum = float(next(iter(done.arms.values())).optimum)
   with lakejax.solve.enable_x64():
     env64 = lakejax.make("FrozenLake-v1", map_name=config.map_name, is_slippery=True)
@@ -235,19 +233,6 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
          "lakejax, per seed": {LABELS[n]: b["time_per_seed_s"] for n, b in blocks.items()},
          "plain loop (extrapolated)": {LABELS[n]: plain[n]["extrapolated_seconds"] for n in blocks}},
         os.path.join(out, "fig5_execution_time"))}
-    policies, values, notes = {}, {}, {}
-    for name, a in done.arms.items():
-      greedy = np.asarray(jax.vmap(a.arm.agent.greedy_policy)(
-          jax.tree.map(jax.numpy.asarray, a.result.agent_state)))
-      modal, agreement = stats.modal_policy(greedy)
-      evaluation = lakejax.evaluate_policy(env, jax.numpy.asarray(modal))
-      policies[LABELS[name]], values[LABELS[name]] = modal, np.asarray(evaluation.success_by_state)
-      notes[LABELS[name]] = (f"success {float(evaluation.success):.3f}, "
-                             f"{100 * float(np.mean(agreement)):.0f}% agree")
-    figs["fig6_policy_maps"] = plots.policy_maps(
-        np.asarray(env.tiles), policies, values, os.path.join(out, "fig6_policy_maps"),
-        value_label="exact success from state", annotations=notes, vmin=0.0, vmax=1.0,
-        title="Most common greedy policy across seeds")
     return figs
 
   return study.Extra(summary={"optimal_success": optimum, "best_stationary_success": stationary,

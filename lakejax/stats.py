@@ -529,7 +529,7 @@ def episodes_to_threshold(curves, threshold, episodes_per_window: int | None = N
       when its value is `>= threshold`.
     episodes_per_window: episodes per window; window `w` ends after `(w + 1) * episodes_per_window`
       episodes.
-    episodes: alternatively `[windows]`, the episode count at each column (e.g. checkpoint
+    episodes: alternatively `[windows]`, the episode count at each column (e.g. evaluation
       episodes of the greedy success); exactly one of the two must be given.
     level, num_resamples, key: the median's bootstrap interval, as in `mean_ci`.
 

@@ -140,7 +140,8 @@ class Study:
     intro: markdown placed under the title.
     figure_names: standard figure -> file stem, to rename them (keys: `learning_curves`,
       `average_reward`, `steps_per_episode`, `compute_curves`, `regret_curves`, `greedy_curves`,
-      `final_success_distribution`, `execution_time`; a stem of None leaves that figure out).
+      `final_success_distribution`, `policy_maps` (when the unswept arms share one map),
+      `execution_time`; a stem of None leaves that figure out).
     smooth_windows: trailing mean, in windows, of the learning curves and of the plateau rule.
   """
 
@@ -717,12 +718,17 @@ def standard_figures(done: StudyResult) -> dict:
            "steps_per_episode": "steps_per_episode", "compute_curves": "success_vs_env_steps",
            "regret_curves": "cumulative_regret", "greedy_curves": "greedy_curves",
            "final_success_distribution": "final_success_distribution",
-           "execution_time": "execution_time"}
+           "policy_maps": "policy_maps", "execution_time": "execution_time"}
   names.update(done.study.figure_names)
   figures = {}
   plain = [a for a in done.arms.values() if not a.arm.sweep]
   if plain:
     figures.update(_curve_figures(done, plain, names, plots))
+  one_map = plain and all(a.arm.num_maps is None and np.array_equal(
+      np.asarray(a.arm.env.tiles), np.asarray(plain[0].arm.env.tiles)) for a in plain)
+  if one_map and names.get("policy_maps"):
+    figures[names["policy_maps"]] = _policy_maps(plain, os.path.join(done.out, names["policy_maps"]),
+                                                 plots)
   for a in done.arms.values():
     if a.arm.sweep:
       own = {"learning_curves": f"learning_curves_{a.arm.name}",
@@ -736,6 +742,25 @@ def standard_figures(done: StudyResult) -> dict:
         os.path.join(done.out, names["execution_time"]), paper=None,
         subtitle="each arm's wall time, compile excluded")
   return figures
+
+
+def _policy_maps(arms: list[ArmResult], path: str, plots):
+  """Each arm's most common final greedy policy across seeds on the shared map, with the exact
+  success from every state and how many seeds agree."""
+  env = arms[0].arm.env
+  policies, values, notes = {}, {}, {}
+  for a in arms:
+    greedy = np.asarray(jax.vmap(a.arm.agent.greedy_policy)(
+        jax.tree.map(jax.numpy.asarray, a.result.agent_state)))
+    modal, agreement = stats.modal_policy(greedy)
+    evaluation = solve.evaluate_policy(env, jax.numpy.asarray(modal))
+    policies[a.arm.display] = modal
+    values[a.arm.display] = np.asarray(evaluation.success_by_state)
+    notes[a.arm.display] = (f"success {float(evaluation.success):.3f}, "
+                            f"{100 * float(np.mean(agreement)):.0f}% agree")
+  return plots.policy_maps(np.asarray(env.tiles), policies, values, path,
+                           value_label="exact success from state", annotations=notes, vmin=0.0,
+                           vmax=1.0, title="Most common greedy policy across seeds")
 
 
 def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots, colors=None,
@@ -762,7 +787,8 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
   if names.get("learning_curves"):
     figures[names["learning_curves"]] = plots.success_curves(
         field("success"), None, stem("learning_curves"), optimum=optimum,
-        title=f"{prefix}success rate while learning", **common)
+        title=f"{prefix}success rate while learning".capitalize() if not prefix else
+        f"{prefix}success rate while learning", **common)
   if names.get("average_reward"):
     figures[names["average_reward"]] = plots.reward_curves(
         field("episode_return"), None, stem("average_reward"), optimum=optimum, **common)
@@ -776,7 +802,7 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
     figures[names["compute_curves"]] = plots.success_curves(
         field("success"), None, stem("compute_curves"), x=steps, optimum=optimum, colors=colors,
         xscale="log", smooth_window=smooth, xlabel="env steps, real + simulated (log scale)",
-        title=f"{prefix}success rate against compute (real + simulated env steps)")
+        title=f"{prefix}success rate per env step (real + simulated)")
   with_regret = {k: np.cumsum(np.asarray(r.regret, np.float64), 1) * lay.log_every
                  for k, (r, lay) in series.items() if r.regret is not None}
   if with_regret and names.get("regret_curves"):
@@ -785,7 +811,7 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
         with_regret, None, x={k: windows[k] for k in with_regret}, xscale=xscale,
         colors=colors, path=os.path.join(done.out, stem_name),
         ylabel="cumulative exact regret (success probability)",
-        title=f"{prefix}cumulative exact regret, V*(s0) - V^pi_k(s0) summed over episodes")
+        title=f"{prefix}cumulative exact regret, sum of V*(s0) - V^pi_k(s0)")
   if names.get("greedy_curves"):
     figures[names["greedy_curves"]] = plots.greedy_success_curves(
         field("greedy_success"), {k: lay.eval_episodes() for k, (_, lay) in series.items()},

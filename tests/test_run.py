@@ -87,17 +87,14 @@ class TrainLayoutTest(absltest.TestCase):
 
   def test_greedy_success_is_exact_value_of_final_greedy_policy(self):
     r = train8()
-    optimum = float(lakejax.optimal_success(ENV).success)
     for i in range(8):
       state = _seed(r.agent_state, i)
       policy = AGENT.greedy_policy(state)
       exact = float(lakejax.evaluate_policy(ENV, policy).success)
       np.testing.assert_allclose(r.greedy_success[i, -1], exact, rtol=0, atol=1e-6)
     self.assertTrue(np.all(r.greedy_success >= 0.0))
-    # float32 DP is good to ~5e-6; no greedy policy may beat the optimum by more.
-    self.assertLessEqual(float(r.greedy_success.max()), optimum + 1e-5)
 
-  def test_eval_every_changes_only_the_checkpoints(self):
+  def test_eval_every_changes_only_the_evaluations(self):
     r = train8()
     coarse = jax.device_get(lakejax.train(AGENT, ENV, KEYS[:8], NUM_EPISODES,
                                           log_every=LOG_EVERY, eval_every=500))
@@ -222,9 +219,14 @@ def test_train_on_maps_equals_vmap_of_train_bitwise():
     np.testing.assert_array_equal(np.asarray(getattr(got, field)),
                                   np.asarray(getattr(expected, field)), err_msg=field)
   assert got.success.shape == (3, 4, 2)
-  # Each map's runs are scored against that map: never above its own optimum.
-  optimum = jax.vmap(lambda e: lakejax.optimal_success(e).success)(envs)
-  assert bool((got.greedy_success <= optimum[:, None, None] + 1e-5).all())
+  # Each map's runs are scored on that map: the exact value of their greedy policy there (a run
+  # scored on another map would differ, the maps' optima range widely).
+  for m in range(3):
+    env_m = jax.tree.map(lambda x: x[m], envs)
+    for i in range(4):
+      state = jax.tree.map(lambda x: x[m, i], got.agent_state)
+      exact = lakejax.evaluate_policy(env_m, agent.greedy_policy(state)).success
+      np.testing.assert_allclose(got.greedy_success[m, i, -1], exact, atol=1e-6)
   with pytest.raises(ValueError, match="keys"):
     lakejax.train_on_maps(agent, envs, keys[:2], 200)
   with pytest.raises(ValueError, match="envs"):

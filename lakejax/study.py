@@ -787,8 +787,8 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
   if names.get("learning_curves"):
     figures[names["learning_curves"]] = plots.success_curves(
         field("success"), None, stem("learning_curves"), optimum=optimum,
-        title=f"{prefix}success rate while learning".capitalize() if not prefix else
-        f"{prefix}success rate while learning", **common)
+        title=f"{prefix}success rate while learning" if prefix else "Success rate while learning",
+        **common)
   if names.get("average_reward"):
     figures[names["average_reward"]] = plots.reward_curves(
         field("episode_return"), None, stem("average_reward"), optimum=optimum, **common)

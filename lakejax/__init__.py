@@ -25,6 +25,8 @@ from lakejax.run import run_experiment
 from lakejax.run import train
 from lakejax.run import train_on_maps
 from lakejax.run import train_timed
+from lakejax.solve import ChanceModel
+from lakejax.solve import chance_model
 from lakejax.solve import evaluate_policy
 from lakejax.solve import optimal_success
 from lakejax.solve import value_iteration
@@ -34,6 +36,7 @@ __version__ = "0.1.0"
 # `lakejax.plots` (matplotlib) is imported on demand: `from lakejax import plots`.
 
 __all__ = (
+    "ChanceModel",
     "EnvState",
     "FrozenLake",
     "MAPS",
@@ -41,6 +44,7 @@ __all__ = (
     "TrainResult",
     "Transitions",
     "agents",
+    "chance_model",
     "evaluate_policy",
     "generate_random_map",
     "make",

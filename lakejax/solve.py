@@ -13,7 +13,12 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from lakejax import env as env_lib
+from lakejax import maps
 from lakejax.env import FrozenLake, transitions
+
+# Slip outcomes per (s, a): gymnasium's order, the directions `(a - 1) % 4, a, (a + 1) % 4`.
+NUM_OUTCOMES = 3
 
 
 def enable_x64():
@@ -36,11 +41,85 @@ class OptimalSolution:
       start distribution.
     success_by_state: `[S]`, the same from each state with the full time limit left.
     policy: `[T, S] int32`, the optimal action at step `t` (0-based, `T - t` steps left).
+    values: `[T + 1, S]`, the optimal success probability from each state with `t` steps
+      elapsed (`T - t` left): `values[0] == success_by_state`, `values[T] == 0`, and 0 at
+      terminal states (the episode is over).
+    q_values: `[T, S, A]`, the same after taking action `a` at elapsed time `t` and acting
+      optimally after; 0 at terminal states. `values[t] == q_values[t].max(-1)` and
+      `policy[t] == argmax q_values[t]` (ties to the lowest action).
   """
 
   success: jax.Array
   success_by_state: jax.Array
   policy: jax.Array
+  values: jax.Array
+  q_values: jax.Array
+
+
+@chex.dataclass(frozen=True)
+class ChanceModel:
+  """The exact model per slip outcome, for planners with chance nodes.
+
+  `C = NUM_OUTCOMES = 3` outcomes per `(s, a)`, in gymnasium's order: the directions
+  `(a - 1) % 4, a, (a + 1) % 4`. Summed over outcomes (duplicate landings added) this is exactly
+  `lakejax.transitions(env)`.
+
+  Attributes:
+    next_state: `[S, A, C] int32`, the landing state of each outcome.
+    prob: `[S, A, C]`, its probability: `((1 - success_rate) / 2, success_rate,
+      (1 - success_rate) / 2)` on a slippery lake, `(0, 1, 0)` on a non-slippery one. In the
+      dtype of `lakejax.transitions` (float32, or float64 with x64).
+    reward: `[S, A, C]`, the reward for that landing (0 from a terminal state).
+    terminal: `[S, A, C] bool`, whether the landing ends the episode (a hole or a goal; always
+      True from a terminal state, as gymnasium lists it). The time limit is not in the model.
+  """
+
+  next_state: jax.Array
+  prob: jax.Array
+  reward: jax.Array
+  terminal: jax.Array
+
+
+def chance_model(env: FrozenLake) -> ChanceModel:
+  """The exact per-outcome model of `env` (jittable, vmappable over envs), `[S, A, C]` fields.
+
+  Where gymnasium lists fewer than three outcomes this pads with probability-0 outcomes, so the
+  listed one keeps index 1 (the intended direction):
+
+  * non-slippery lake: gymnasium lists one outcome `(1.0, s', r, done)` per `(s, a)`; here it
+    is outcome 1, and outcomes 0 and 2 are the perpendicular moves with probability 0 (their
+    landing, reward and flag are what the move would give).
+  * terminal states (holes, goals): gymnasium (1.4) lists one outcome `(1.0, s, 0, True)` per
+    `(s, a)`, a self-loop; here all three outcomes are that self-loop, reward 0, terminal True,
+    with probabilities `(0, 1, 0)`.
+
+  Args:
+    env: a `FrozenLake` (unbatched; vmap for many).
+
+  Returns:
+    A `ChanceModel`.
+  """
+  num_states = env.num_states
+  dtype = jnp.result_type(env.success_rate, jnp.float32)
+  fail = ((1.0 - env.success_rate) / 2.0).astype(dtype)
+  rate = env.success_rate.astype(dtype)
+  slippery = jnp.stack([fail, rate, fail])
+  exact = jnp.array([0.0, 1.0, 0.0], dtype)
+  offset_probs = jnp.where(env.is_slippery, slippery, exact)  # [C]
+  states = jnp.arange(num_states)
+  actions = jnp.arange(env_lib.NUM_ACTIONS)
+  directions = (actions[:, None] + jnp.arange(-1, 2)[None, :]) % env_lib.NUM_ACTIONS  # [A, C]
+  landing = env_lib._move(env, states[:, None, None], directions[None, :, :])  # [S, A, C]
+  flat = env.tiles.reshape(-1)
+  from_terminal = env_lib.terminal_mask(env)[:, None, None]
+  shape = landing.shape
+  next_state = jnp.where(from_terminal, states[:, None, None], landing).astype(jnp.int32)
+  tile = flat[landing]
+  lands_terminal = (tile == maps.HOLE) | (tile == maps.GOAL)
+  reward = jnp.where(from_terminal, 0.0, env_lib._tile_reward(env, tile)).astype(dtype)
+  prob = jnp.where(from_terminal, exact, jnp.broadcast_to(offset_probs, shape))
+  return ChanceModel(next_state=next_state, prob=prob.astype(dtype), reward=reward,
+                     terminal=jnp.broadcast_to(from_terminal | lands_terminal, shape))
 
 
 @chex.dataclass(frozen=True)
@@ -71,6 +150,9 @@ def optimal_success(env: FrozenLake) -> OptimalSolution:
   Backward induction: with `k` steps left, `W_k(s) = max_a [P(goal | s, a) +
   sum_{s' non-terminal} P(s' | s, a) W_{k-1}(s')]` and `W_0 = 0`; terminal states have value 0
   (the episode is already over). Ties between actions go to the lowest action index.
+
+  Besides the start-distribution optimum it returns the whole time-indexed solution: `values[t]
+  = W_{T - t}` and `q_values[t]`, the exact ceiling of any state at any elapsed time `t`.
   """
   model = transitions(env)
   goal_now = _goal_landing(model)
@@ -79,13 +161,15 @@ def optimal_success(env: FrozenLake) -> OptimalSolution:
   def backup(w_next, _):
     q = goal_now + jnp.einsum("sat,t->sa", model.probs, live * w_next)
     q = jnp.where(model.terminal[:, None], 0.0, q)
-    return q.max(axis=1), jnp.argmax(q, axis=1).astype(jnp.int32)
+    w = q.max(axis=1)
+    return w, (w, q, jnp.argmax(q, axis=1).astype(jnp.int32))
 
   w0 = jnp.zeros(env.num_states, model.probs.dtype)
-  w, policies = jax.lax.scan(backup, w0, None, length=env.max_episode_steps)
+  w, (ws, qs, policies) = jax.lax.scan(backup, w0, None, length=env.max_episode_steps)
   # scan produces k = 1..T steps left; time step t has T - t left.
-  policy = policies[::-1]
-  return OptimalSolution(success=model.start @ w, success_by_state=w, policy=policy)
+  values = jnp.concatenate([ws[::-1], w0[None]], axis=0)
+  return OptimalSolution(success=model.start @ w, success_by_state=w, policy=policies[::-1],
+                         values=values, q_values=qs[::-1])
 
 
 def _as_action_probs(policy: jax.Array, num_actions: int, dtype) -> jax.Array:

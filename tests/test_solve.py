@@ -7,6 +7,7 @@ import contextlib
 
 import chex
 import gymnasium as gym
+from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -230,3 +231,149 @@ def test_value_iteration_equals_reference(gym_ref):
 def test_value_iteration_bad_gamma(gamma):
   with pytest.raises(ValueError, match="gamma"):
     lakejax.value_iteration(lakejax.make(), gamma)
+
+
+# ----------------------------------------------------------------------------------------------
+# The per-outcome model and the time-indexed optimum.
+
+CHANCE_DESCS = {
+    "4x4": maps.MAPS["4x4"],
+    "8x8": maps.MAPS["8x8"],
+    "multi_s": ("SFFS", "FHFH", "SFFH", "HFFG"),
+    "rect_2g": ("SFHFG", "FSFFH", "GFHFS"),
+    "one_row": ("SFHG",),
+}
+CHANCE_RATES = (0.0, 0.25, 1.0 / 3.0, 0.9, 1.0)
+_chance_model = jax.jit(solve.chance_model)
+
+
+def _summed_over_outcomes(model: solve.ChanceModel, num_states: int):
+  """`(probs [S, A, S'], rewards [S, A, S'])` from the outcomes: probabilities added per landing,
+  the reward of any outcome with that landing (NaN where none lands)."""
+  probs = np.zeros(model.prob.shape[:2] + (num_states,), np.asarray(model.prob).dtype)
+  rewards = np.full(probs.shape, np.nan)
+  next_state, prob, reward = (np.asarray(x) for x in (model.next_state, model.prob, model.reward))
+  for s in range(probs.shape[0]):
+    for a in range(probs.shape[1]):
+      for c in range(solve.NUM_OUTCOMES):
+        probs[s, a, next_state[s, a, c]] += prob[s, a, c]
+        rewards[s, a, next_state[s, a, c]] = reward[s, a, c]
+  return probs, rewards
+
+
+def _assert_chance_model_equals_gymnasium(env, gym_env):
+  model = _chance_model(env)
+  num_states = env.num_states
+  chex.assert_shape([model.next_state, model.prob, model.reward, model.terminal],
+                    (num_states, 4, 3))
+  assert model.next_state.dtype == jnp.int32 and model.terminal.dtype == jnp.bool_
+  # Summed over outcomes: lakejax.transitions bit for bit.
+  exact = lakejax.transitions(env)
+  probs, rewards = _summed_over_outcomes(model, num_states)
+  np.testing.assert_array_equal(probs, np.asarray(exact.probs))
+  landed = ~np.isnan(rewards)
+  np.testing.assert_array_equal(rewards[landed], np.asarray(exact.rewards)[landed])
+  # Per outcome, element by element against gymnasium's lists: three entries in the order
+  # (a - 1) % 4, a, (a + 1) % 4 on a slippery lake; one entry (index 1 here) otherwise.
+  u = gym_env.unwrapped
+  flat = u.desc.ravel()
+  for s in range(num_states):
+    for a in range(4):
+      listed = u.P[s][a]
+      got = [(float(model.prob[s, a, c]), int(model.next_state[s, a, c]),
+              float(model.reward[s, a, c]), bool(model.terminal[s, a, c])) for c in range(3)]
+      if len(listed) == 3:
+        indices = range(3)
+      else:
+        assert len(listed) == 1
+        indices = [1]
+        for c in (0, 2):  # the padding outcomes: probability 0
+          assert got[c][0] == 0.0, (s, a, c, got)
+          if flat[s] in b"GH":  # gymnasium's self-loop, repeated
+            assert got[c][1:] == (s, 0.0, True), (s, a, c, got)
+      for c, (p, s_next, r, done) in zip(indices, listed):
+        assert abs(got[c][0] - p) < 1e-6, (s, a, c, got, listed)
+        assert got[c][1:] == (s_next, pytest.approx(r, abs=1e-6), done), (s, a, c, got, listed)
+
+
+@pytest.mark.parametrize("desc_name", sorted(CHANCE_DESCS))
+@pytest.mark.parametrize("is_slippery", [True, False])
+@pytest.mark.parametrize("success_rate", CHANCE_RATES)
+def test_chance_model_equals_transitions_and_gymnasium(desc_name, is_slippery, success_rate):
+  kwargs = dict(desc=list(CHANCE_DESCS[desc_name]), is_slippery=is_slippery,
+                success_rate=success_rate, reward_schedule=(2.5, -3.0, 0.5))
+  _assert_chance_model_equals_gymnasium(lakejax.make(**kwargs),
+                                        gym.make("FrozenLake-v1", **kwargs))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_chance_model_random_maps(seed):
+  rng = np.random.default_rng(100 + seed)
+  size = int(rng.integers(2, 9))
+  desc = gym_frozen_lake.generate_random_map(size=size, p=float(rng.uniform(0.6, 0.95)), seed=seed)
+  kwargs = dict(desc=desc, is_slippery=bool(seed % 4 != 0), success_rate=float(rng.uniform()),
+                reward_schedule=tuple(float(x) for x in rng.normal(size=3)))
+  _assert_chance_model_equals_gymnasium(lakejax.make(**kwargs),
+                                        gym.make("FrozenLake-v1", **kwargs))
+
+
+def test_chance_model_vmaps_over_envs():
+  envs = [lakejax.make(success_rate=r, is_slippery=r < 1.0) for r in (0.1, 1.0 / 3.0, 1.0)]
+  batch = jax.tree.map(lambda *x: jnp.stack(x), *envs)
+  out = jax.jit(jax.vmap(solve.chance_model))(batch)
+  chex.assert_shape(out.prob, (3, 16, 4, 3))
+  for i, env in enumerate(envs):
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[i], out), solve.chance_model(env))
+  # Non-slippery: (0, 1, 0) everywhere.
+  np.testing.assert_array_equal(out.prob[2], np.broadcast_to([0.0, 1.0, 0.0], (16, 4, 3)))
+
+
+def _numpy_time_indexed_optimum(model, horizon):
+  """`(values [T + 1, S], q [T, S, A])` by backward induction on gymnasium's dense P."""
+  goal_now = model.probs @ model.goal.astype(float)
+  live = (~model.terminal).astype(float)
+  values = np.zeros((horizon + 1, model.probs.shape[0]))
+  q_values = np.zeros((horizon,) + model.probs.shape[:2])
+  for t in range(horizon - 1, -1, -1):
+    q = goal_now + model.probs @ (live * values[t + 1])
+    q[model.terminal] = 0.0
+    q_values[t] = q
+    values[t] = q.max(axis=1)
+  return values, q_values
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"env_id": "FrozenLake-v1"},
+    {"env_id": "FrozenLake8x8-v1"},
+    {"env_id": "FrozenLake-v1", "success_rate": 0.8, "max_episode_steps": 9},
+    {"env_id": "FrozenLake-v1", "desc": ["SFHFG", "FSFFH", "GFHFS"], "max_episode_steps": 6},
+])
+def test_time_indexed_values_equal_numpy_backward_induction(gym_ref, kwargs):
+  kwargs = dict(kwargs)
+  env_id = kwargs.pop("env_id")
+  with enable_x64():
+    env = lakejax.make(env_id, **kwargs)
+    solution = jax.tree.map(np.asarray, jax.jit(lakejax.optimal_success)(env))
+  assert solution.values.dtype == np.float64
+  horizon = env.max_episode_steps
+  chex.assert_shape(solution.values, (horizon + 1, env.num_states))
+  chex.assert_shape(solution.q_values, (horizon, env.num_states, 4))
+  gym_kwargs = {k: v for k, v in kwargs.items() if k != "max_episode_steps"}
+  model = gym_ref.model_of(gym.make(env_id, **gym_kwargs))
+  values, q_values = _numpy_time_indexed_optimum(model, horizon)
+  np.testing.assert_allclose(solution.values, values, atol=1e-12, rtol=0)
+  np.testing.assert_allclose(solution.q_values, q_values, atol=1e-12, rtol=0)
+  # The existing fields are the t = 0 slice and the argmax of each slice.
+  np.testing.assert_array_equal(solution.values[0], solution.success_by_state)
+  np.testing.assert_array_equal(solution.values[horizon], 0.0)
+  np.testing.assert_array_equal(solution.policy, np.argmax(solution.q_values, axis=-1))
+  np.testing.assert_array_equal(solution.values[:-1], np.max(solution.q_values, axis=-1))
+  # Not constant in t (the time limit matters): a state far from the goal loses value.
+  if horizon < 50:
+    assert float(solution.values[horizon - 1].max()) < float(solution.values[0].max())
+
+
+def test_time_indexed_values_float32_default():
+  solution = lakejax.optimal_success(lakejax.make())
+  assert solution.values.dtype == jnp.float32
+  np.testing.assert_array_equal(solution.values[0], solution.success_by_state)

@@ -3,6 +3,8 @@
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
 from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
+from lakejax.agents.mctx_planner import MctxPlannerState
+from lakejax.agents.mctx_planner import mctx_planner
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import OptimizedMCTSState
 from lakejax.agents.optimized_mcts import optimized_mcts
@@ -14,10 +16,12 @@ __all__ = (
     "Agent",
     "EpisodeStats",
     "MCTSWithPolicyState",
+    "MctxPlannerState",
     "OptimizedMCTSState",
     "QLearningState",
     "default_epsilon_schedule",
     "mcts_with_policy",
+    "mctx_planner",
     "optimized_mcts",
     "q_learning",
 )

@@ -1,0 +1,358 @@
+"""Tests of `lakejax.agents.mctx_planner`: mctx's searches on the exact model.
+
+Compiles dominate the runtime, so each test compiles one or two programs and reuses them.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import lakejax
+from lakejax import env as env_lib
+from lakejax import rng
+from lakejax.agents import base
+
+mp = importlib.import_module("lakejax.agents.mctx_planner")
+
+NUM_SE = 3.5  # statistical bounds: this many standard errors
+
+
+def _make(search, leaf_value, num_simulations, **knobs):
+  names = mp.params_read(search, leaf_value)
+  values = {n: knobs.get(n, mp.DEFAULTS[n]) for n in names}
+  return mp._make(search, leaf_value, num_simulations, None, 16, values)
+
+
+def _keys(seed, n):
+  return jax.random.split(jax.random.key(seed), n)
+
+
+def _se(p, n):
+  return math.sqrt(p * (1 - p) / n)
+
+
+def _episode_loop(update_fn, state, num_episodes):
+  """`update_fn(state, t)` until `num_episodes` episodes ended: `(successes, steps, state)`."""
+
+  def body(carry):
+    st, t, succ = carry
+    st = update_fn(st, t)
+    return st, t + 1, succ + (st.stats.done & st.stats.last_success).astype(jnp.int32)
+
+  st, t, succ = jax.lax.while_loop(lambda c: c[0].stats.episodes < num_episodes, body,
+                                   (state, jnp.int32(0), jnp.int32(0)))
+  return succ, t, st
+
+
+# ----------------------------------------------------------------------------------------------
+# Arguments.
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"search": "alphazero"}, "search"), ({"search": 1}, "search"),
+    ({"leaf_value": "network"}, "leaf_value"),
+    ({"num_simulations": 0}, "num_simulations"), ({"num_simulations": 2.0}, "num_simulations"),
+    ({"num_simulations": True}, "num_simulations"), ({"max_depth": 0}, "max_depth"),
+    ({"pb_c_init": -1.0}, "pb_c_init"), ({"pb_c_init": float("nan")}, "pb_c_init"),
+    ({"pb_c_base": 0.0}, "pb_c_base"), ({"pb_c_base": "1"}, "pb_c_base"),
+    ({"dirichlet_fraction": 1.5}, "dirichlet_fraction"),
+    ({"dirichlet_alpha": 0.0}, "dirichlet_alpha"),
+    ({"expand_root_first": 1}, "expand_root_first"),
+    # Knobs the configuration does not read.
+    ({"gumbel_scale": 1.0}, "gumbel_scale"),
+    ({"value_step_size": 0.1}, "value_step_size"),
+    ({"search": "gumbel_muzero", "pb_c_init": 1.0}, "pb_c_init"),
+    ({"search": "gumbel_muzero", "gumbel_scale": -0.5}, "gumbel_scale"),
+    ({"search": "gumbel_muzero", "max_num_considered_actions": 0}, "max_num_considered_actions"),
+    ({"search": "muzero", "max_num_considered_actions": 2}, "max_num_considered_actions"),
+    ({"leaf_value": "learned", "value_step_size": 0.0}, "value_step_size"),
+    ({"leaf_value": "learned", "value_step_size": 1.5}, "value_step_size"),
+    ({"leaf_value": "learned", "prior_step_size": -0.1}, "prior_step_size"),
+])
+def test_factory_rejects_invalid_arguments(kwargs, field):
+  with pytest.raises(ValueError, match=f"^{field} "):
+    lakejax.agents.mctx_planner(**kwargs)
+
+
+def test_params_hold_only_what_the_configuration_reads_and_sweeps_over_others_are_refused():
+  env = lakejax.make()
+  for search in mp.SEARCHES:
+    for leaf in mp.LEAF_VALUES:
+      agent = lakejax.agents.mctx_planner(search, leaf, num_simulations=4)
+      params = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), env)).params
+      assert tuple(params.keys()) == mp.params_read(search, leaf)
+  agent = lakejax.agents.mctx_planner("gumbel_muzero", "rollout", num_simulations=4)
+  keys = jax.random.split(jax.random.PRNGKey(0), 2)
+  # Refused before anything compiles.
+  with pytest.raises(ValueError, match="'pb_c_init' is not a field"):
+    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"pb_c_init": [1.0, 2.0]}, progress=False)
+  with pytest.raises(ValueError, match="'value_step_size' is not a field"):
+    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"value_step_size": [0.1]}, progress=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# The recurrent functions.
+
+
+def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
+  # mctx evaluates both recurrent functions of the stochastic search on every expansion, the
+  # decision one with `action_or_chance` and the chance one with `action_or_chance - 4`: each
+  # sees out-of-range indices in the branch mctx then discards.
+  env = lakejax.make()
+  horizon = env.max_episode_steps
+  decision_fn, chance_fn = mp._make_fns("rollout")[3:5]
+  agent, _ = _make("stochastic_muzero", "rollout", 4)
+  state = agent.init(jax.random.PRNGKey(0), env)
+  m = mp._Model(env=env, chance=lakejax.chance_model(env), prior_logits=state.prior_logits,
+                value=state.value, optimal_values=state.optimal_values, root_time=jnp.int32(0))
+  false = jnp.asarray(False)
+
+  @jax.jit
+  def calls(key):
+    node = mp.NodeState(pos=jnp.int32(0), time=jnp.int32(0), done=false, steps=jnp.int32(0))
+    after = lambda pos, time, action: mp.AfterState(
+        pos=jnp.int32(pos), time=jnp.int32(time), action=jnp.int32(action), done=false,
+        steps=jnp.int32(0))
+    return {
+        # chance outcomes seen as actions, actions seen as outcomes: discarded
+        "decision_discarded": [decision_fn(None, key, jnp.int32(a), node, m) for a in (4, 6)],
+        "chance_discarded": [chance_fn(None, key, jnp.int32(c), after(0, 0, 2), m)
+                             for c in (-4, -1)],
+        "decision_used": decision_fn(None, key, jnp.int32(2), node, m),
+        "chance_frozen": chance_fn(None, key, jnp.int32(1), after(0, 0, 2), m),  # 0 -> 1
+        "chance_hole": chance_fn(None, key, jnp.int32(1), after(1, 0, 1), m),  # 1 -> 5, a hole
+        "chance_last_step": chance_fn(None, key, jnp.int32(1), after(0, horizon - 1, 2), m),
+    }
+
+  out = calls(jax.random.PRNGKey(1))
+  for (_, value), a in out["decision_discarded"]:
+    assert np.isfinite(value) and int(a.steps) == 0 and 0 <= int(a.action) < 4
+  for (_, value, reward, _), n in out["chance_discarded"]:
+    assert np.isfinite(value) and np.isfinite(reward) and int(n.steps) == 0
+  # The used branches do work (a rollout of at least one step) and end episodes where the env
+  # does: discount 0 on landing in a hole and on the step that reaches the time limit.
+  assert int(out["decision_used"][1].steps) >= 1
+  (_, _, _, discount), n = out["chance_frozen"]
+  assert float(discount) == 1.0 and int(n.pos) == 1 and int(n.steps) >= 1 and not bool(n.done)
+  (_, value, _, discount), n = out["chance_hole"]
+  assert float(discount) == 0.0 and int(n.pos) == 5 and bool(n.done) and float(value) == 0.0
+  (_, value, _, discount), n = out["chance_last_step"]
+  assert float(discount) == 0.0 and int(n.time) == horizon and bool(n.done)
+  assert float(value) == 0.0 and int(n.steps) == 1  # no rollout past the limit
+
+
+@pytest.mark.parametrize("search", ["muzero"])
+def test_time_limit_inside_the_search(search):
+  # At elapsed time T - 1 every root edge ends the episode. Stochastic search, 4 simulations:
+  # each afterstate's value is its exact Q*[T - 1, s, a], the probability of landing on the goal
+  # now. muzero: the root edges have discount 0 and Q is the sampled step's own reward.
+  env = lakejax.make()
+  opt = lakejax.optimal_success(env)
+  agent, run_search = _make(search, "optimal", 4)
+  state = agent.init(jax.random.PRNGKey(0), env)
+  horizon = env.max_episode_steps
+  state = state.replace(env_state=env_lib.EnvState(pos=jnp.int32(14), time=jnp.int32(horizon - 1)))
+  action, _, _, _, out = jax.jit(run_search)(state, jax.random.PRNGKey(3))
+  tree = jax.tree.map(lambda x: np.asarray(x[0]), out.search_tree)
+  root = out.search_tree.ROOT_INDEX
+  np.testing.assert_array_equal(tree.children_visits[root], 1)
+  q = tree.children_rewards[root] + tree.children_discounts[root] * tree.children_values[root]
+  if search == "stochastic_muzero":
+    np.testing.assert_allclose(q, opt.q_values[horizon - 1, 14], atol=1e-6)
+    assert int(action) == int(np.argmax(opt.q_values[horizon - 1, 14]))
+  else:
+    np.testing.assert_array_equal(tree.children_discounts[root], 0.0)
+    np.testing.assert_array_equal(q, tree.children_rewards[root])
+    assert set(np.unique(q)) <= {0.0, 1.0}
+
+
+# ----------------------------------------------------------------------------------------------
+# Exact leaves: the plumbing.
+
+
+@functools.lru_cache(maxsize=None)
+def _decisions(num_simulations):
+  """`(pos [N], time [N], keys [N], expand_root_first) -> actions [N]`: one stochastic search
+  with exact leaves from each real state."""
+  agent, run_search = _make("stochastic_muzero", "optimal", num_simulations)
+  env = lakejax.make()
+  state = agent.init(jax.random.PRNGKey(0), env)
+
+  def one(pos, time, key, expand_root_first):
+    st = state.replace(env_state=env_lib.EnvState(pos=pos, time=time),
+                       params=state.params.replace(expand_root_first=expand_root_first))
+    return run_search(st, key)[0]
+
+  return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None)))
+
+
+def _live_grid(env, times):
+  terminal = np.asarray(env_lib.terminal_mask(env))
+  pos = np.array([s for s in range(env.num_states) if not terminal[s] for _ in times], np.int32)
+  time = np.array([t for s in range(env.num_states) if not terminal[s] for t in times], np.int32)
+  return pos, time
+
+
+def test_optimal_leaves_with_the_root_rule_choose_dp_optimal_actions():
+  # Deterministic: with 4 simulations the root rule expands each root action once, and its
+  # exact value Q*[t, s, a] decides. Every live state at every elapsed time of 4x4.
+  env = lakejax.make()
+  opt = lakejax.optimal_success(env)
+  pos, time = _live_grid(env, range(env.max_episode_steps))
+  actions = np.asarray(_decisions(4)(pos, time, _keys(0, pos.size), True))
+  q = np.asarray(opt.q_values)[time, pos]
+  gap = q.max(-1) - q[np.arange(pos.size), actions]
+  assert gap.max() <= 1e-6, (gap.max(), int((gap > 1e-6).sum()))
+  # Without the rule, PUCT with a uniform prior expands few root actions and often misses the
+  # best one: the check above can fail.
+  actions = np.asarray(_decisions(4)(pos, time, _keys(0, pos.size), False))
+  gap = q.max(-1) - q[np.arange(pos.size), actions]
+  assert (gap > 1e-6).mean() > 0.2
+
+
+@functools.lru_cache(maxsize=None)
+def _public_runner(search, leaf_value, num_simulations):
+  agent = lakejax.agents.mctx_planner(search, leaf_value, num_simulations=num_simulations)
+
+  def one(key, env, num_episodes):
+    init_key, step_key = jax.random.split(key)
+    state = agent.init(init_key, env)
+    return _episode_loop(lambda s, t: agent.update(s, jax.random.fold_in(step_key, t)), state,
+                         num_episodes)
+
+  return jax.jit(jax.vmap(one, in_axes=(0, None, None)), static_argnums=2)
+
+
+def test_optimal_leaves_success_equals_the_optimum():
+  # Exactly optimal decisions make the successes Binomial(optimum): two-sided bound.
+  env = lakejax.make()
+  optimum = float(lakejax.optimal_success(env).success)
+  num_seeds, num_episodes = 200, 5
+  succ, _, _ = _public_runner("stochastic_muzero", "optimal", 4)(_keys(1, num_seeds), env,
+                                                                 num_episodes)
+  n = num_seeds * num_episodes
+  rate = float(succ.sum()) / n
+  assert abs(rate - optimum) <= NUM_SE * _se(optimum, n), (rate, optimum)
+
+
+# ----------------------------------------------------------------------------------------------
+# Honesty: the search never sees the real env's random numbers.
+
+
+def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
+  # muzero with exact leaves and 4 simulations, the root rule on: each root edge samples one
+  # slip outcome. Given the real env's own future slip words (what a deepcopy of a gymnasium env
+  # amounts to), the sampled outcome of every root action is the one the real step will produce,
+  # so the planner steers a lake that no longer slips and beats the optimum by far; given
+  # independent words (the control) it cannot.
+  env = lakejax.make()
+  optimum = float(lakejax.optimal_success(env).success)
+  agent, run_search = _make("muzero", "optimal", 4)
+  horizon = env.max_episode_steps
+
+  @jax.jit
+  @jax.vmap
+  def run(key):
+    init_key, real_key, slip_key = jax.random.split(key, 3)
+
+    def real_bits(k):
+      return jax.random.bits(jax.random.fold_in(real_key, k), (2,), jnp.uint32)
+
+    def episodes(cheat):
+      def update(st, k):
+        future = jax.vmap(lambda d: real_bits(k + d)[0])(jnp.arange(horizon))
+        own = jax.random.bits(jax.random.fold_in(slip_key, k), (horizon,), jnp.uint32)
+        action, *_ = run_search(st, jax.random.fold_in(init_key, k),
+                                slip_bits=future if cheat else own)
+        step = base.real_step(env, st.env_state, st.stats, action, real_bits(k))
+        return st.replace(env_state=step.next_env_state, stats=step.stats)
+
+      return _episode_loop(update, agent.init(init_key, env), 1)[0]
+
+    return episodes(False), episodes(True)
+
+  n = 256
+  control, cheat = run(_keys(4, n))
+  bound = optimum + NUM_SE * _se(optimum, n)
+  assert float(control.mean()) <= bound, float(control.mean())
+  assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
+
+
+@pytest.mark.parametrize("search, leaf_value", [
+    ("stochastic_muzero", "rollout"), ("muzero", "optimal"), ("gumbel_muzero", "learned"),
+])
+def test_no_configuration_beats_the_optimum(search, leaf_value):
+  env = lakejax.make()
+  optimum = float(lakejax.optimal_success(env).success)
+  num_seeds, num_episodes = 64, 4
+  succ, _, _ = _public_runner(search, leaf_value, 8)(_keys(5, num_seeds), env, num_episodes)
+  n = num_seeds * num_episodes
+  rate = float(succ.sum()) / n
+  assert rate <= optimum + NUM_SE * _se(optimum, n), (search, leaf_value, rate)
+
+
+# ----------------------------------------------------------------------------------------------
+# The runner and the learned tables.
+
+
+def test_seed_alone_equals_seed_in_a_batch():
+  # Rollouts are while loops of different lengths per seed, run under the runner's vmap.
+  env = lakejax.make()
+  agent = lakejax.agents.mctx_planner("gumbel_muzero", "rollout", num_simulations=6)
+  keys = jax.random.split(jax.random.PRNGKey(7), 5)
+  together = lakejax.train(agent, env, keys, 3, log_every=3)
+  alone = lakejax.train(agent, env, keys[2:3], 3, log_every=3)
+  chex.assert_trees_all_equal(jax.tree.map(lambda x: x[2:3], together), alone)
+
+
+def test_update_is_a_search_on_one_key_half_then_the_real_step_and_table_updates():
+  # `update(state, key)` is exactly: search with `split(key)[1]`, then the real step (slip, next
+  # start) with the bits of `split(key)[0]`, an independent key, so the search never shares a
+  # random word with the real env; then the learned tables' documented SGD steps.
+  env = lakejax.make()
+  agent, run_search = _make("gumbel_muzero", "learned", 8, prior_step_size=0.5,
+                            value_step_size=0.25)
+  num = 8
+  states = jax.vmap(agent.init, in_axes=(0, None))(_keys(2, num), env)
+  states = states.replace(prior_logits=states.prior_logits.at[:, :, 3].set(1.0),
+                          value=jnp.broadcast_to(jnp.linspace(0.0, 0.5, env.num_states),
+                                                 states.value.shape))
+
+  @jax.jit
+  @jax.vmap
+  def both(state, key):
+    real_key, plan_key = jax.random.split(key)
+    action, weights, root_value, steps, _ = run_search(state, plan_key)
+    bits = jax.random.bits(real_key, (2,), jnp.uint32)
+    step = base.real_step(env, state.env_state, state.stats, action, bits)
+    by_hand = (action, weights, root_value, state.model_steps + steps, step.next_env_state,
+               step.stats)
+    return by_hand, agent.update(state, key)
+
+  (action, weights, root_value, model_steps, env_state, stats), after = both(states, _keys(3, num))
+  chex.assert_trees_all_equal((after.model_steps, after.env_state, after.stats),
+                              (model_steps, env_state, stats))
+  rows = jnp.arange(num)
+  s = states.env_state.pos
+  np.testing.assert_array_equal(after.last_action[rows, s], action)
+  # One sampled model step per expansion (8 simulations, none from a finished node here).
+  np.testing.assert_array_equal(model_steps, 8)
+  logits = states.prior_logits[rows, s]
+  np.testing.assert_allclose(after.prior_logits[rows, s],
+                             logits + 0.5 * (weights - jax.nn.softmax(logits)), rtol=1e-6)
+  v = states.value[rows, s]
+  np.testing.assert_allclose(after.value[rows, s], v + 0.25 * (root_value - v), rtol=1e-6)
+  changed = np.zeros((num, env.num_states), bool)
+  changed[np.arange(num), np.asarray(s)] = True
+  np.testing.assert_array_equal(np.asarray(after.prior_logits)[~changed],
+                                np.asarray(states.prior_logits)[~changed])
+  np.testing.assert_array_equal(jax.vmap(agent.greedy_policy)(after),
+                                np.argmax(after.prior_logits, -1))

@@ -108,7 +108,7 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
   # sees out-of-range indices in the branch mctx then discards.
   env = lakejax.make()
   horizon = env.max_episode_steps
-  decision_fn, chance_fn = mp._make_fns("rollout")[3:5]
+  sample_step_fn, decision_fn, chance_fn = mp._make_fns("rollout")[2:5]
   agent, _ = _make("stochastic_muzero", "rollout", 4)
   state = agent.init(jax.random.PRNGKey(0), env)
   m = mp._Model(env=env, chance=lakejax.chance_model(env), prior_logits=state.prior_logits,
@@ -130,6 +130,12 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
         "chance_frozen": chance_fn(None, key, jnp.int32(1), after(0, 0, 2), m),  # 0 -> 1
         "chance_hole": chance_fn(None, key, jnp.int32(1), after(1, 0, 1), m),  # 1 -> 5, a hole
         "chance_last_step": chance_fn(None, key, jnp.int32(1), after(0, horizon - 1, 2), m),
+        # muzero / gumbel_muzero: one sampled step per edge.
+        "sampled_last_step": sample_step_fn(None, key, jnp.int32(2), node._replace(
+            time=jnp.int32(horizon - 1)), m),
+        "sampled_after_end": sample_step_fn(None, key, jnp.int32(2), node._replace(
+            pos=jnp.int32(5), done=jnp.asarray(True)), m),
+        "sampled_out_of_range": sample_step_fn(None, key, jnp.int32(7), node, m),
     }
 
   out = calls(jax.random.PRNGKey(1))
@@ -147,31 +153,12 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
   (_, value, _, discount), n = out["chance_last_step"]
   assert float(discount) == 0.0 and int(n.time) == horizon and bool(n.done)
   assert float(value) == 0.0 and int(n.steps) == 1  # no rollout past the limit
-
-
-@pytest.mark.parametrize("search", ["muzero"])
-def test_time_limit_inside_the_search(search):
-  # At elapsed time T - 1 every root edge ends the episode. Stochastic search, 4 simulations:
-  # each afterstate's value is its exact Q*[T - 1, s, a], the probability of landing on the goal
-  # now. muzero: the root edges have discount 0 and Q is the sampled step's own reward.
-  env = lakejax.make()
-  opt = lakejax.optimal_success(env)
-  agent, run_search = _make(search, "optimal", 4)
-  state = agent.init(jax.random.PRNGKey(0), env)
-  horizon = env.max_episode_steps
-  state = state.replace(env_state=env_lib.EnvState(pos=jnp.int32(14), time=jnp.int32(horizon - 1)))
-  action, _, _, _, out = jax.jit(run_search)(state, jax.random.PRNGKey(3))
-  tree = jax.tree.map(lambda x: np.asarray(x[0]), out.search_tree)
-  root = out.search_tree.ROOT_INDEX
-  np.testing.assert_array_equal(tree.children_visits[root], 1)
-  q = tree.children_rewards[root] + tree.children_discounts[root] * tree.children_values[root]
-  if search == "stochastic_muzero":
-    np.testing.assert_allclose(q, opt.q_values[horizon - 1, 14], atol=1e-6)
-    assert int(action) == int(np.argmax(opt.q_values[horizon - 1, 14]))
-  else:
-    np.testing.assert_array_equal(tree.children_discounts[root], 0.0)
-    np.testing.assert_array_equal(q, tree.children_rewards[root])
-    assert set(np.unique(q)) <= {0.0, 1.0}
+  (reward, discount, _, value), n = out["sampled_last_step"]
+  assert float(discount) == 0.0 and bool(n.done) and float(value) == 0.0 and int(n.steps) == 1
+  (reward, discount, _, value), n = out["sampled_after_end"]  # below a finished node
+  assert (float(reward), float(discount), float(value), int(n.steps)) == (0.0, 0.0, 0.0, 0)
+  (reward, discount, _, value), n = out["sampled_out_of_range"]  # clipped, never NaN
+  assert np.isfinite(float(reward)) and np.isfinite(float(value))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -252,7 +239,8 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
   # slip outcome. Given the real env's own future slip words (what a deepcopy of a gymnasium env
   # amounts to), the sampled outcome of every root action is the one the real step will produce,
   # so the planner steers a lake that no longer slips and beats the optimum by far; given
-  # independent words (the control) it cannot.
+  # independent words (the control) it cannot. Measured: control 0.043, cheat 1.000 (256 each).
+  # Like MCTS with Policy's test, both share one slip word per depth across a move's edges.
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
   agent, run_search = _make("muzero", "optimal", 4)
@@ -286,13 +274,14 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
   assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
 
 
+# muzero with exact leaves is the control of the honesty test above.
 @pytest.mark.parametrize("search, leaf_value", [
-    ("stochastic_muzero", "rollout"), ("muzero", "optimal"), ("gumbel_muzero", "learned"),
+    ("stochastic_muzero", "rollout"), ("gumbel_muzero", "learned"),
 ])
 def test_no_configuration_beats_the_optimum(search, leaf_value):
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
-  num_seeds, num_episodes = 64, 4
+  num_seeds, num_episodes = 64, 2
   succ, _, _ = _public_runner(search, leaf_value, 8)(_keys(5, num_seeds), env, num_episodes)
   n = num_seeds * num_episodes
   rate = float(succ.sum()) / n

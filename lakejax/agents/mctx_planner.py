@@ -57,7 +57,14 @@ What lakejax implements (issue 12):
   root Q value and then by the lowest index (mctx's own `action` samples the visit distribution);
   for Gumbel, mctx's `action` (the best of the most visited by `gumbel + logits + sigma(Q)`).
   With `leaf_value="optimal"`, the stochastic search and the root rule, 4 simulations expand the
-  four root actions with their exact `Q*[t, s, a]`, so the move is optimal.
+  four root actions with their exact `Q*[t, s, a]`, so the move is optimal (tested at every live
+  state and elapsed time of 4x4). More simulations do not keep it exact: mctx's chance node
+  value is the running mean of the outcomes visited so far (the deterministic chance selection
+  `argmax p / (N + 1)` visits them in proportion only at some counts) and a decision node's value
+  the mean over PUCT's choices below it, so the root's Q values become noisy, downward-biased
+  estimates. Measured on 4x4 at 110 (state, time) pairs: 0 suboptimal moves at 4 simulations,
+  24 at 8, 13 at 16, 7 at 64. muzero and gumbel_muzero sample one outcome per root edge, so
+  even with exact leaves their move is noisy (73 and 75 of 110 suboptimal at 4 simulations).
 * Greedy policy `[S]` (what `lakejax.train` scores exactly): the real move last chosen at each
   state (0 = left where the agent never was); for `leaf_value="learned"`, `argmax prior_logits`
   (ties to the lowest index).

@@ -1,0 +1,155 @@
+"""Planner throughput: mctx's searches (`agents.mctx_planner`) vs MCTS with Policy, one device.
+
+    python benchmarks/planner_throughput.py                    # 1000 seeds, 32 simulations per move
+    python benchmarks/planner_throughput.py --simulations 8 --episodes 2
+    python benchmarks/planner_throughput.py --profile-only     # only the time-per-search table
+
+Part 1, side by side at the same simulations per move: each agent runs `--seeds` seeds x
+`--episodes` episodes of 4x4 through `lakejax.run_experiment` (compile time excluded and printed
+apart), and the table gives simulated (model) steps per second, real moves per second and model
+steps per real move. MCTS with Policy counts every simulated step (tree and rollout);
+mctx_planner counts each expansion's sampled step and every rollout step (see its docstring).
+
+Part 2, where the time goes: one search from `--seeds` states (`jit(vmap(search))`, the states
+mid-episode), timed per call for each search at several simulation counts, with exact leaves
+(tree work only) and with rollout leaves. mctx allocates `[B, num_simulations + 1, A]` tree
+arrays per search and walks the tree from the root in every simulation, so its cost per
+simulation grows with the simulation count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def parse_args(argv=None):
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--seeds", type=int, default=1000)
+  parser.add_argument("--episodes", type=int, default=1, help="episodes per seed")
+  parser.add_argument("--simulations", type=int, default=32, help="simulations per real move")
+  parser.add_argument("--leaf-value", default="rollout", choices=["rollout", "optimal", "learned"])
+  parser.add_argument("--profile-simulations", type=int, nargs="+", default=[8, 32, 128])
+  parser.add_argument("--profile-repeats", type=int, default=3)
+  parser.add_argument("--profile-only", action="store_true")
+  parser.add_argument("--no-profile", action="store_true")
+  parser.add_argument("--no-pin", action="store_true",
+                      help="do not pin the process to one core (see benchmarks/_pin.py)")
+  args = parser.parse_args(argv)
+  for name in ("seeds", "episodes", "simulations", "profile_repeats"):
+    if getattr(args, name) < 1:
+      parser.error(f"--{name.replace('_', '-')} must be >= 1")
+  if min(args.profile_simulations) < 1:
+    parser.error("--profile-simulations must be >= 1")
+  return args
+
+
+def throughput_rows(args, env):
+  import jax
+  import numpy as np
+
+  import lakejax
+  from lakejax import agents
+
+  keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
+  arms = [("mcts_with_policy", agents.mcts_with_policy(num_simulations=args.simulations))]
+  arms += [(f"mctx {search}", agents.mctx_planner(search, args.leaf_value,
+                                                   num_simulations=args.simulations))
+           for search in ("stochastic_muzero", "muzero", "gumbel_muzero")]
+  rows = []
+  for name, agent in arms:
+    result, timing = lakejax.run_experiment(agent, env, keys, args.episodes,
+                                            log_every=args.episodes,
+                                            chunk_episodes=args.episodes, progress=False)
+    moves = float(np.asarray(result.env_steps, np.float64).sum())
+    model = float(np.asarray(result.agent_state.model_steps, np.float64).sum())
+    row = {"agent": name, "compile_s": timing.compile_s, "run_s": timing.run_s,
+           "model_steps_per_s": model / timing.run_s, "moves_per_s": moves / timing.run_s,
+           "model_steps_per_move": model / moves,
+           "success": float(np.mean(result.success))}
+    rows.append(row)
+    print(f"{name:24s} {row['model_steps_per_s']:10.3g} sim-steps/s {row['moves_per_s']:9.3g} "
+          f"moves/s {row['model_steps_per_move']:7.1f} sim-steps/move  success "
+          f"{row['success']:.3f}  (compile {timing.compile_s:.1f} s, run {timing.run_s:.1f} s)",
+          flush=True)
+  return rows
+
+
+def profile_rows(args, env):
+  import importlib
+
+  import jax
+  import jax.numpy as jnp
+  import numpy as np
+
+  from lakejax import env as env_lib
+
+  mp = importlib.import_module("lakejax.agents.mctx_planner")
+  # Start states spread over the live tiles and elapsed times, as mid-episode.
+  terminal = np.asarray(env_lib.terminal_mask(env))
+  live = np.flatnonzero(~terminal)
+  rng = np.random.default_rng(0)
+  pos = jnp.asarray(rng.choice(live, args.seeds), jnp.int32)
+  elapsed = jnp.asarray(rng.integers(0, env.max_episode_steps // 2, args.seeds), jnp.int32)
+  keys = jax.random.split(jax.random.PRNGKey(1), args.seeds)
+  rows = []
+  for leaf in ("optimal", "rollout"):
+    for search in ("stochastic_muzero", "muzero", "gumbel_muzero"):
+      for sims in args.profile_simulations:
+        names = mp.params_read(search, leaf)
+        agent, run_search = mp._make(search, leaf, sims, None, 16,
+                                     {n: mp.DEFAULTS[n] for n in names})
+        state = agent.init(jax.random.PRNGKey(0), env)
+
+        def one(p, t, k, state=state, run_search=run_search):
+          st = state.replace(env_state=env_lib.EnvState(pos=p, time=t))
+          _, _, _, steps, _ = run_search(st, k)
+          return steps
+
+        fn = jax.jit(jax.vmap(one))
+        jax.block_until_ready(fn(pos, elapsed, keys))  # compile and warm up
+        best = float("inf")
+        for _ in range(args.profile_repeats):
+          t0 = time.perf_counter()
+          steps = jax.block_until_ready(fn(pos, elapsed, keys))
+          best = min(best, time.perf_counter() - t0)
+        per_sim_ns = best / (args.seeds * sims) * 1e9
+        model = float(np.asarray(steps, np.float64).sum())
+        row = {"search": search, "leaf_value": leaf, "simulations": sims, "search_s": best,
+               "ns_per_simulation_per_seed": per_sim_ns, "model_steps_per_search": model / args.seeds}
+        rows.append(row)
+        print(f"  {leaf:8s} {search:18s} {sims:4d} sims: {best * 1e3:8.1f} ms per search of "
+              f"{args.seeds} seeds, {per_sim_ns:7.0f} ns per simulation per seed, "
+              f"{row['model_steps_per_search']:7.1f} model steps per search", flush=True)
+  return rows
+
+
+def main(argv=None):
+  args = parse_args(argv)
+  cores = None
+  if not args.no_pin:
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _pin import pin_to_cores
+    cores = pin_to_cores(1)
+  import jax
+
+  import lakejax
+
+  env = lakejax.make("FrozenLake-v1")
+  print(f"devices: {jax.devices()}; pinned to cores {cores}" if cores else
+        f"devices: {jax.devices()}; not pinned")
+  out = {}
+  if not args.profile_only:
+    print(f"{args.seeds} seeds x {args.episodes} episodes, {args.simulations} simulations per "
+          f"move, mctx leaf_value={args.leaf_value!r}:")
+    out["throughput"] = throughput_rows(args, env)
+  if not args.no_profile:
+    print(f"time per search ({args.seeds} seeds at once, best of {args.profile_repeats}):")
+    out["profile"] = profile_rows(args, env)
+  return out
+
+
+if __name__ == "__main__":
+  main()

@@ -5,6 +5,7 @@ optimum and for any policy, and agents that run thousands of seeds in one `jit`.
 """
 
 from lakejax import agents
+from lakejax import gymnasium_adapter
 from lakejax import solve
 from lakejax import stats
 from lakejax.env import EnvState
@@ -19,12 +20,14 @@ from lakejax.env import transitions
 from lakejax.maps import MAPS
 from lakejax.maps import generate_random_map
 from lakejax.maps import random_map
-from lakejax.run import TrainResult
-from lakejax.run import Timing
-from lakejax.run import run_experiment
-from lakejax.run import train
-from lakejax.run import train_on_maps
-from lakejax.run import train_timed
+from lakejax.experiment import run_experiment
+from lakejax.layout import RunLayout
+from lakejax.layout import make_layout
+from lakejax.runner import Timing
+from lakejax.runner import TrainResult
+from lakejax.runner import train
+from lakejax.runner import train_on_maps
+from lakejax.runner import train_timed
 from lakejax.solve import ChanceModel
 from lakejax.solve import chance_model
 from lakejax.solve import evaluate_policy
@@ -33,13 +36,28 @@ from lakejax.solve import value_iteration
 
 __version__ = "0.1.0"
 
-# `lakejax.plots` (matplotlib) is imported on demand: `from lakejax import plots`.
+# lakejax/FrozenLake-v1, lakejax/FrozenLake8x8-v1 for gymnasium.make; idempotent (no re-register).
+gymnasium_adapter.register()
+
+
+def gymnax_env(env: FrozenLake):
+  """`(environment, params)`: `env` behind gymnax's `Environment` API (needs `lakejax[gymnax]`).
+
+  Imports `lakejax.gymnax_adapter` (and with it gymnax) on call; see that module.
+  """
+  from lakejax import gymnax_adapter  # pylint: disable=g-import-not-at-top
+
+  return gymnax_adapter.gymnax_env(env)
+
+# `lakejax.plots` (matplotlib) and `lakejax.gymnax_adapter` (gymnax) are imported on demand:
+# `from lakejax import plots`, `lakejax.gymnax_env(env)`.
 
 __all__ = (
     "ChanceModel",
     "EnvState",
     "FrozenLake",
     "MAPS",
+    "RunLayout",
     "Timing",
     "TrainResult",
     "Transitions",
@@ -47,7 +65,10 @@ __all__ = (
     "chance_model",
     "evaluate_policy",
     "generate_random_map",
+    "gymnasium_adapter",
+    "gymnax_env",
     "make",
+    "make_layout",
     "optimal_success",
     "random_map",
     "reset",

@@ -18,6 +18,7 @@ import time
 
 import jax
 import numpy as np
+import optax
 from absl.testing import absltest
 from absl.testing import parameterized
 
@@ -25,6 +26,7 @@ import _run_worker
 import lakejax
 from lakejax import checkpoint
 from lakejax.agents import q_learning
+from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
 POOL = jax.random.split(jax.random.PRNGKey(0), 64)  # the worker's keys: POOL[:seeds]
@@ -147,14 +149,6 @@ def _small_run(path, agent=None, env=ENV, keys=POOL[:2], resume=False, **overrid
                                 resume=resume, progress=False, **kwargs)
 
 
-def _optimized_mcts(**kwargs):
-  try:
-    from lakejax.agents.optimized_mcts import optimized_mcts
-  except ImportError:
-    return None
-  return optimized_mcts(**kwargs)
-
-
 class ConfigMismatchTest(parameterized.TestCase):
 
   @classmethod
@@ -162,7 +156,7 @@ class ConfigMismatchTest(parameterized.TestCase):
     super().setUpClass()
     cls._tmp = tempfile.TemporaryDirectory()
     cls.path = os.path.join(cls._tmp.name, "small.npz")
-    cls.result, _ = _small_run(cls.path)
+    cls.result, cls.timing = _small_run(cls.path)
 
   @classmethod
   def tearDownClass(cls):
@@ -172,7 +166,9 @@ class ConfigMismatchTest(parameterized.TestCase):
   def test_same_config_resumes_without_running(self):
     result, timing = _small_run(self.path, resume=True)
     self.assertEqual(timing.compile_s, 0.0)  # every chunk was done: nothing compiled or run
-    self.assertEqual(timing.run_s, 0.0)
+    # The run time reported is the run's whole cost, spent by the process that ran it.
+    self.assertGreater(self.timing.run_s, 0.0)
+    self.assertEqual(timing.run_s, self.timing.run_s)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b, strict=True), result,
                  self.result)
     _, meta = checkpoint.load_arrays(self.path)
@@ -181,32 +177,29 @@ class ConfigMismatchTest(parameterized.TestCase):
   @parameterized.named_parameters(
       ("alpha", dict(agent=q_learning(alpha=0.2, num_episodes=400)), "initial_state"),
       ("gamma", dict(agent=q_learning(gamma=0.9, num_episodes=400)), "initial_state"),
-      # Only the closed-over default epsilon schedule differs (it spans num_episodes=1000).
-      ("epsilon_schedule", dict(agent=q_learning(alpha=0.1, num_episodes=1000)), "program"),
+      # Only the closed-over epsilon schedule differs.
+      ("epsilon_schedule", dict(agent=q_learning(
+          alpha=0.1, epsilon=optax.linear_schedule(1.0, 0.01, 300))), "program"),
       ("other_keys", dict(keys=POOL[2:4]), "keys"),
       ("more_seeds", dict(keys=POOL[:3]), "num_seeds"),
-      ("more_episodes", dict(num_episodes=600), "schedule"),
-      ("log_every", dict(log_every=200, chunk_episodes=400), "schedule"),
+      ("more_episodes", dict(num_episodes=600), "layout"),
+      ("log_every", dict(log_every=200, chunk_episodes=400), "layout"),
       ("map", dict(env=lakejax.make(desc=["SFFF", "FHFH", "FFFF", "HFFG"])), "env"),
       ("not_slippery", dict(env=lakejax.make(is_slippery=False)), "env"),
       ("time_limit", dict(env=lakejax.make(max_episode_steps=50)), "env"),
       ("config", dict(config={"note": "other"}), "config"),
-      ("agent", dict(agent=_optimized_mcts()), "agent"),
+      ("agent", dict(agent=optimized_mcts()), "agent"),
   )
   def test_other_config_is_refused(self, overrides, field):
-    if "agent" in overrides and overrides["agent"] is None:
-      self.skipTest("optimized_mcts is not available")
     with self.assertRaisesRegex(ValueError, f"another run.*{field}"):
       _small_run(self.path, resume=True, **overrides)
 
   def test_static_agent_flag_is_refused(self):
-    if _optimized_mcts() is None:
-      self.skipTest("optimized_mcts is not available")
     with tempfile.TemporaryDirectory() as tmp:
       path = os.path.join(tmp, "mcts.npz")
-      _small_run(path, agent=_optimized_mcts(first_visit=False))
+      _small_run(path, agent=optimized_mcts(first_visit=False))
       with self.assertRaisesRegex(ValueError, "another run.*program"):
-        _small_run(path, agent=_optimized_mcts(first_visit=True), resume=True)
+        _small_run(path, agent=optimized_mcts(first_visit=True), resume=True)
 
   def test_resume_needs_a_path(self):
     with self.assertRaisesRegex(ValueError, "checkpoint_path"):

@@ -5,8 +5,6 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-import pathlib
-import sys
 
 import chex
 import jax
@@ -18,12 +16,12 @@ import lakejax
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
+from lakejax.agents import uct
 
 # The module itself: `lakejax.agents.mcts_with_policy` is the re-exported factory.
 mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
 
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import reference_mcts_with_policy as reference  # noqa: E402
+from lakejax import plain_loops as reference
 
 OPTIMUM_4X4 = 0.744190  # optimal_success of 4x4 slippery, 100 steps (checked below)
 
@@ -193,15 +191,16 @@ def test_uct_scores_formula():
   c = jnp.float32(1.4)
   expected = [0.5 + 1.4 * math.sqrt(math.log(10) / 2), 1.4 * math.sqrt(math.log(10) / 1),
               0.25 + 1.4 * math.sqrt(math.log(10) / 4), 1.0 + 1.4 * math.sqrt(math.log(10) / 3)]
-  np.testing.assert_allclose(mwp.uct_scores(q_mean, n, c), expected, rtol=1e-6)
+  np.testing.assert_allclose(uct.uct_scores(q_mean, n, c), expected, rtol=1e-6)
   # c = 0 is pure greedy; N = 0 stays finite (UCT never chooses among untried actions anyway).
-  np.testing.assert_allclose(mwp.uct_scores(q_mean, n, jnp.float32(0.0)), q_mean)
-  assert np.isfinite(mwp.uct_scores(q_mean, jnp.zeros(4, jnp.int32), c)).all()
+  np.testing.assert_allclose(uct.uct_scores(q_mean, n, jnp.float32(0.0)), q_mean)
+  assert np.isfinite(uct.uct_scores(q_mean, jnp.zeros(4, jnp.int32), c)).all()
 
 
 def test_select_action_untried_first_then_uct_with_random_ties():
   bits = jax.random.bits(jax.random.key(0), (4000,), jnp.uint32)
-  select = jax.jit(jax.vmap(mwp.select_action, in_axes=(None, None, None, 0)))
+  select = jax.jit(jax.vmap(lambda q, n, c, b: uct.select_action(b, q, n, c),
+                            in_axes=(None, None, None, 0)))
   c = jnp.float32(1.4)
   # Untried actions (1 and 3) first, uniformly, whatever the values of the tried ones.
   actions = np.asarray(select(jnp.array([9.0, 0.0, 9.0, 0.0]), jnp.array([5, 0, 1, 0]), c, bits))
@@ -279,7 +278,7 @@ def _sequential_plan(q_mean, n, c, env, root, key, num_simulations):
       state, in_tree, _, depth, total, states, actions, prefix, num_tree = c_
       s = state.pos
       bits = stream[offset + depth]
-      tree_action = mwp.select_action(q_mean[s], n[s], c, bits[1])
+      tree_action = uct.select_action(bits[1], q_mean[s], n[s], c)
       action = jnp.where(in_tree, tree_action, (bits[1] >> 30).astype(jnp.int32))
       _, state_next, reward, term, trunc = env_lib.step_from_bits(bits[0], state, action, env)
       return (state_next, in_tree & (n[s] > 0).all(), term | trunc, depth + 1, total + reward,
@@ -518,6 +517,12 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
     succ, *_ = _run_public(num_sims, _keys(7, 64), env, persistent, 1)
     rate = float(succ.mean())
     assert rate <= optimum + 3.5 * se_at_optimum(64), (persistent, rate)
+    if persistent:
+      # And not below what a working planner reaches: in its first episode (tables from zero)
+      # it succeeds about 0.32 of the time (0.31 on these 64 seeds, 0.34 on 256 others); 0.15 is
+      # 3 s.e. (0.058 at n = 64) below 0.32. A uniform random policy succeeds 0.014 of the time;
+      # the same planner without its UCT bonus (c = 0) 0.08 on these seeds.
+      assert rate >= 0.15, rate
   # The same planner with the slip bits of its model given explicitly (classic variant): the
   # control, independent of the real env, stays below; the cheat, the real env's future slips,
   # beats the optimum by far.

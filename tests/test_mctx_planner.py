@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import lakejax
+import lakejax.sweep
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
@@ -82,20 +83,26 @@ def test_factory_rejects_invalid_arguments(kwargs, field):
     lakejax.agents.mctx_planner(**kwargs)
 
 
-def test_params_hold_only_what_the_configuration_reads_and_sweeps_over_others_are_refused():
+def test_params_left_unread_are_none_and_sweeps_over_them_are_refused():
   env = lakejax.make()
   for search in mp.SEARCHES:
     for leaf in mp.LEAF_VALUES:
       agent = lakejax.agents.mctx_planner(search, leaf, num_simulations=4)
       params = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), env)).params
-      assert tuple(params.keys()) == mp.params_read(search, leaf)
+      read = tuple(k for k, v in params.items() if v is not None)
+      assert set(read) == set(mp.params_read(search, leaf)), (search, leaf, read)
   agent = lakejax.agents.mctx_planner("gumbel_muzero", "rollout", num_simulations=4)
   keys = jax.random.split(jax.random.PRNGKey(0), 2)
   # Refused before anything compiles.
-  with pytest.raises(ValueError, match="'pb_c_init' is not a field"):
-    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"pb_c_init": [1.0, 2.0]}, progress=False)
-  with pytest.raises(ValueError, match="'value_step_size' is not a field"):
-    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"value_step_size": [0.1]}, progress=False)
+  with pytest.raises(ValueError, match="'pb_c_init' is not read"):
+    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"pb_c_init": [1.0, 2.0]},
+                           progress=False)
+  with pytest.raises(ValueError, match="'value_step_size' is not read"):
+    lakejax.run_experiment(agent, env, keys, 1, log_every=1, sweep={"value_step_size": [0.1]},
+                           progress=False)
+  # A knob it reads is sweepable.
+  values, size = lakejax.sweep.check_sweep(agent, env, {"gumbel_scale": [0.0, 1.0]})
+  assert size == 2 and list(values) == ["gumbel_scale"]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -23,17 +23,12 @@ import numpy as np
 from absl.testing import absltest
 
 import lakejax
-from lakejax import run
+from lakejax import layout as layout_lib
+from lakejax import memory
 from lakejax.agents import q_learning
 
-try:
-  from lakejax.agents.optimized_mcts import optimized_mcts
-except ImportError:  # not written yet
-  optimized_mcts = None
-try:
-  from lakejax.agents.mcts_with_policy import mcts_with_policy
-except ImportError:
-  mcts_with_policy = None
+from lakejax.agents.mcts_with_policy import mcts_with_policy
+from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
 KEYS = np.asarray(jax.random.split(jax.random.PRNGKey(0), 1000))  # host: slicing compiles nothing
@@ -215,7 +210,7 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(st.integers(-5, 5), st.floats(), NOT_A_NUMBER))
   def test_q_learning_num_episodes(self, value):
-    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+    if value is None or isinstance(value, int) and not isinstance(value, bool) and value >= 1:
       q_learning(num_episodes=value)
     else:
       _assert_rejected(self, "num_episodes", q_learning, num_episodes=value)
@@ -223,10 +218,7 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(NUMBER, st.lists(st.floats(0, 2), max_size=2)))
   def test_mcts_c(self, c):
-    factories = [f for f in (optimized_mcts, mcts_with_policy) if f is not None]
-    if not factories:
-      self.skipTest("no MCTS agent available")
-    for factory in factories:
+    for factory in (optimized_mcts, mcts_with_policy):
       if _is_number(c) and np.isfinite(c) and c >= 0:
         factory(c=c)
       else:
@@ -235,8 +227,6 @@ class AgentFuzzTest(absltest.TestCase):
   @FUZZ
   @hypothesis.given(st.one_of(st.integers(-3, 10**4), st.floats(), st.booleans(), st.none()))
   def test_num_simulations(self, value):
-    if mcts_with_policy is None:
-      self.skipTest("mcts_with_policy is not available")
     if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
       mcts_with_policy(num_simulations=value)
     else:
@@ -244,10 +234,8 @@ class AgentFuzzTest(absltest.TestCase):
 
   def test_flags_must_be_bools(self):
     for value in (None, 1, "yes", 0.0):
-      if optimized_mcts is not None:
-        _assert_rejected(self, "first_visit", optimized_mcts, first_visit=value)
-      if mcts_with_policy is not None:
-        _assert_rejected(self, "persistent", mcts_with_policy, persistent=value)
+      _assert_rejected(self, "first_visit", optimized_mcts, first_visit=value)
+      _assert_rejected(self, "persistent", mcts_with_policy, persistent=value)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -397,9 +385,6 @@ class EdgeCaseTest(absltest.TestCase):
     np.testing.assert_array_equal(out.env_steps, 200)
 
   def test_mcts_extremes_are_finite(self):
-    if optimized_mcts is None:
-      self.skipTest("optimized_mcts is not available")
-
     def run_one(c):
       return lakejax.train(optimized_mcts(c=c), ENV, KEYS[:4], 400, log_every=100)
 
@@ -418,52 +403,49 @@ def _compiled_bytes(agent, env, num_seeds, num_episodes, log_every=100):
   fn = jax.jit(lambda k: lakejax.train(agent, env, k, num_episodes, log_every=log_every))
   compiled = fn.lower(jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)).compile()
   stats = compiled.memory_analysis()
-  if stats is None:
-    raise absltest.SkipTest("this backend gives no memory analysis")
+  # XLA:CPU (and GPU) report it; a None would leave the memory claims unchecked, so it fails.
+  assert stats is not None, "this backend gives no memory analysis"
   return stats.argument_size_in_bytes + stats.output_size_in_bytes + stats.temp_size_in_bytes
 
 
 class MemoryTest(absltest.TestCase):
 
   def _agents(self):
-    agents = [q_learning(num_episodes=100_000)]
-    if optimized_mcts is not None:
-      agents.append(optimized_mcts())
-    return agents
+    return [q_learning(num_episodes=100_000), optimized_mcts()]
 
   def test_estimate_for_1000_seeds_100k_episodes_is_under_2gb(self):
-    schedule = run.make_schedule(100_000, 100)
+    schedule = layout_lib.make_layout(100_000, 100)
     for agent in self._agents():
-      need = run.estimate_memory(agent, ENV, 1000, schedule)
+      need = memory.estimate_memory(agent, ENV, 1000, schedule)
       self.assertLess(need["total"], TWO_GB, agent.name)
       # The metrics alone: 1000 seeds x (3 x 1000 windows + 100 checkpoints) float32.
       self.assertEqual(need["metrics"], 1000 * (3 * 1000 + 100) * 4)
 
   def test_compiled_memory_is_bounded_and_grows_with_windows_only(self):
-    agent = q_learning(num_episodes=100_000)
+    agent = q_learning()  # its epsilon decay follows each run
     small = _compiled_bytes(agent, ENV, 1000, 1_000)
     large = _compiled_bytes(agent, ENV, 1000, 100_000)
     self.assertLess(large, TWO_GB)
     # 100x the episodes (and env steps) adds only the longer learning curves.
-    metrics = lambda n: run.estimate_memory(agent, ENV, 1000, run.make_schedule(n, 100))["metrics"]
+    metrics = lambda n: memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(n, 100))["metrics"]
     self.assertLess(large - small, 2 * (metrics(100_000) - metrics(1_000)))
     # The estimate covers what XLA allocates (within 10%).
-    need = run.estimate_memory(agent, ENV, 1000, run.make_schedule(100_000, 100))["total"]
+    need = memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(100_000, 100))["total"]
     self.assertLessEqual(large, 1.1 * need)
 
   def test_estimate_covers_compiled_memory_on_8x8(self):
     env = lakejax.make("FrozenLake8x8-v1")
     agent = q_learning(num_episodes=1000)
     compiled = _compiled_bytes(agent, env, 64, 1000)
-    need = run.estimate_memory(agent, env, 64, run.make_schedule(1000, 100))["total"]
+    need = memory.estimate_memory(agent, env, 64, layout_lib.make_layout(1000, 100))["total"]
     self.assertLessEqual(compiled, 1.1 * need)
 
   def test_run_that_does_not_fit_is_refused_before_compiling(self):
     agent = q_learning(num_episodes=100_000)
-    schedule = run.make_schedule(100_000, 100)
-    need = run.estimate_memory(agent, ENV, 1000, schedule)
-    estimate = lambda seeds, episodes, eval_every=None: run.estimate_memory(
-        agent, ENV, seeds, run.make_schedule(episodes, 100, eval_every))["total"]
+    schedule = layout_lib.make_layout(100_000, 100)
+    need = memory.estimate_memory(agent, ENV, 1000, schedule)
+    estimate = lambda seeds, episodes, eval_every=None: memory.estimate_memory(
+        agent, ENV, seeds, layout_lib.make_layout(episodes, 100, eval_every))["total"]
     # A tiny limit: nothing fits.
     _assert_rejected(self, "needs about", _run, agent=agent, keys=KEYS, num_episodes=100_000,
                      log_every=100, max_memory_bytes=1000)

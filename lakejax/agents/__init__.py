@@ -2,6 +2,7 @@
 
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
+from lakejax.agents.base import for_run
 from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
 from lakejax.agents.mctx_planner import MctxPlannerState
 from lakejax.agents.mctx_planner import mctx_planner
@@ -20,6 +21,7 @@ __all__ = (
     "OptimizedMCTSState",
     "QLearningState",
     "default_epsilon_schedule",
+    "for_run",
     "mcts_with_policy",
     "mctx_planner",
     "optimized_mcts",

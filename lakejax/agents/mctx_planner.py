@@ -92,7 +92,6 @@ move.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import chex
@@ -121,9 +120,9 @@ DEFAULTS = {"pb_c_init": 1.25, "pb_c_base": 19652.0, "dirichlet_fraction": 0.0,
 
 
 def params_read(search: str, leaf_value: str) -> tuple[str, ...]:
-  """The params fields a configuration reads (and the only fields its state's `params` has).
+  """The `MctxPlannerParams` fields a configuration reads; the others are None in its state.
 
-  A sweep over any other name is refused by `run_experiment` (it is not a field of the params).
+  `run_experiment` refuses a sweep over a None field (lakejax's mechanism for ignored leaves).
   """
   names = _PUCT_PARAMS if search in PUCT_SEARCHES else _GUMBEL_PARAMS
   if leaf_value == "learned":
@@ -131,14 +130,30 @@ def params_read(search: str, leaf_value: str) -> tuple[str, ...]:
   return names
 
 
-@functools.lru_cache(maxsize=None)
-def _params_class(names: tuple[str, ...]):
-  """A frozen chex dataclass with exactly the fields `names` (one class per field set)."""
-  doc = ("Sweepable hyperparameters (pytree leaves) read by this configuration: "
-         f"{', '.join(names)}. Each `[]` float32 (`expand_root_first`: `[]` bool).")
-  cls = type("MctxPlannerParams", (), {"__annotations__": {n: jax.Array for n in names},
-                                        "__doc__": doc, "__module__": __name__})
-  return chex.dataclass(cls, frozen=True)
+@chex.dataclass(frozen=True)
+class MctxPlannerParams:
+  """Sweepable hyperparameters (pytree leaves). A field the configuration does not read is None
+  (see `params_read`), so a sweep over it is refused.
+
+  Attributes:
+    pb_c_init: `[] float32`, PUCT's c_1 (PUCT searches).
+    pb_c_base: `[] float32`, PUCT's c_2 (PUCT searches).
+    dirichlet_fraction: `[] float32`, root Dirichlet noise weight (PUCT searches).
+    dirichlet_alpha: `[] float32`, its concentration (PUCT searches).
+    expand_root_first: `[] bool`, the root rule (PUCT searches).
+    gumbel_scale: `[] float32`, Gumbel noise scale (`gumbel_muzero`).
+    prior_step_size: `[] float32`, the learned prior's SGD step (`leaf_value="learned"`).
+    value_step_size: `[] float32`, the learned value's step (`leaf_value="learned"`).
+  """
+
+  pb_c_init: jax.Array | None = None
+  pb_c_base: jax.Array | None = None
+  dirichlet_fraction: jax.Array | None = None
+  dirichlet_alpha: jax.Array | None = None
+  expand_root_first: jax.Array | None = None
+  gumbel_scale: jax.Array | None = None
+  prior_step_size: jax.Array | None = None
+  value_step_size: jax.Array | None = None
 
 
 class NodeState(NamedTuple):
@@ -177,7 +192,7 @@ class MctxPlannerState:
       2^31 - 1.
     env_state: the real environment's state.
     stats: episode bookkeeping.
-    params: the hyperparameters this configuration reads (`params_read`).
+    params: `MctxPlannerParams`, None where this configuration does not read a field.
     env: the environment.
   """
 
@@ -188,7 +203,7 @@ class MctxPlannerState:
   model_steps: jax.Array
   env_state: env_lib.EnvState
   stats: base.EpisodeStats
-  params: chex.ArrayTree
+  params: MctxPlannerParams
   env: env_lib.FrozenLake
 
 
@@ -425,9 +440,9 @@ def mctx_planner(search: str = "stochastic_muzero", leaf_value: str = "rollout",
     prior_step_size, value_step_size: the learned tables' step sizes (`leaf_value="learned"`),
       >= 0 and in (0, 1]; default 0.1 each.
 
-  A knob the configuration does not read must be left None (ValueError otherwise), and the
-  state's `params` holds only the knobs it reads (`params_read(search, leaf_value)`), so a sweep
-  over any other name is refused by `run_experiment`. The sweepable knobs may be traced.
+  A knob the configuration does not read must be left None (ValueError otherwise); in the
+  state's `MctxPlannerParams` it is None (`params_read(search, leaf_value)` lists the others),
+  so `run_experiment` refuses a sweep over it. The sweepable knobs may be traced.
 
   Returns:
     An `Agent` named "mctx_planner"; its state is a `MctxPlannerState`.
@@ -471,14 +486,12 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
   except ImportError as e:  # pragma: no cover
     raise ImportError("lakejax.agents.mctx_planner needs mctx: pip install 'lakejax[planners]'"
                       ) from e
-  names = tuple(values)
-  params_cls = _params_class(names)
   state_value, prior, sample_step_fn, decision_fn, chance_fn = _make_fns(leaf_value)
   batch1 = lambda x: jax.tree.map(lambda y: y[None], x)
 
   def make_params():
-    return params_cls(**{n: jnp.asarray(v, bool if n == "expand_root_first" else jnp.float32)
-                         for n, v in values.items()})
+    return MctxPlannerParams(**{n: jnp.asarray(v, bool if n == "expand_root_first" else jnp.float32)
+                                for n, v in values.items()})
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> MctxPlannerState:
     _, env_state = env_lib.reset(key, env)

@@ -184,10 +184,11 @@ class AfterState(NamedTuple):
 class MctxPlannerState:
   """Attributes:
     last_action: `[S] int32`, the real move last chosen at each state (0 where never).
-    prior_logits: `[S, A] float32`, the learned prior (`leaf_value="learned"`; else `[0, A]`).
-    value: `[S] float32`, the learned value (`leaf_value="learned"`; else `[0]`).
-    optimal_values: `[T + 1, S]`, `optimal_success(env).values` (`leaf_value="optimal"`; else
-      `[0, S]`).
+    prior_logits: `[S, A] float32`, the learned prior (`leaf_value="learned"`; else a `[1, A]`
+      placeholder of zeros, read by nothing: zero-size leaves break sharding over devices).
+    value: `[S] float32`, the learned value (`leaf_value="learned"`; else a `[1]` placeholder).
+    optimal_values: `[T + 1, S]`, `optimal_success(env).values` (`leaf_value="optimal"`; else a
+      `[1, S]` placeholder).
     model_steps: `[] int32`, simulated env steps so far (see the module docstring); wraps past
       2^31 - 1.
     env_state: the real environment's state.
@@ -294,9 +295,9 @@ class _Model(NamedTuple):
 
   env: env_lib.FrozenLake
   chance: solve.ChanceModel
-  prior_logits: jax.Array  # [S, A] or [0, A]
-  value: jax.Array  # [S] or [0]
-  optimal_values: jax.Array  # [T + 1, S] or [0, S]
+  prior_logits: jax.Array  # [S, A] or a [1, A] placeholder
+  value: jax.Array  # [S] or a [1] placeholder
+  optimal_values: jax.Array  # [T + 1, S] or a [1, S] placeholder
   root_time: jax.Array  # [] int32, the real state's elapsed time
   # Tests only: `[T] uint32` slip words by depth below the root, replacing the sampled edges'
   # own bits (muzero / gumbel_muzero). The real env's future slip words here make the cheating,
@@ -498,11 +499,11 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
     num_states, num_actions = env.num_states, env.num_actions
     learned = leaf_value == "learned"
     optimal = (solve.optimal_success(env).values if leaf_value == "optimal"
-               else jnp.zeros((0, num_states), jnp.result_type(float)))
+               else jnp.zeros((1, num_states), jnp.result_type(float)))
     return MctxPlannerState(
         last_action=jnp.zeros((num_states,), jnp.int32),
-        prior_logits=jnp.zeros((num_states if learned else 0, num_actions), jnp.float32),
-        value=jnp.zeros((num_states if learned else 0,), jnp.float32),
+        prior_logits=jnp.zeros((num_states if learned else 1, num_actions), jnp.float32),
+        value=jnp.zeros((num_states if learned else 1,), jnp.float32),
         optimal_values=optimal,
         model_steps=jnp.zeros((), jnp.int32),
         env_state=env_state,

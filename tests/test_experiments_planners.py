@@ -41,6 +41,7 @@ def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   assert not (tmp_path / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_quick_end_to_end_with_one_mctx_arm(tmp_path):
   out = str(tmp_path)
   planners.main(["--quick", "--no-progress", "--out", out, "--searches", "gumbel_muzero",

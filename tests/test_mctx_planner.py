@@ -311,7 +311,7 @@ def test_seed_alone_equals_seed_in_a_batch():
 
 def test_update_is_a_search_on_one_key_half_then_the_real_step_and_table_updates():
   # `update(state, key)` is exactly: search with `split(key)[1]`, then the real step (slip, next
-  # start) with the bits of `split(key)[0]`, an independent key, so the search never shares a
+  # start; gumbel_muzero takes mctx's move, no tie word) with the bits of `split(key)[0]`, an independent key, so the search never shares a
   # random word with the real env; then the learned tables' documented SGD steps.
   env = lakejax.make()
   agent, run_search = _make("gumbel_muzero", "learned", 8, prior_step_size=0.5,
@@ -327,8 +327,8 @@ def test_update_is_a_search_on_one_key_half_then_the_real_step_and_table_updates
   def both(state, key):
     real_key, plan_key = jax.random.split(key)
     action, weights, root_value, steps, _ = run_search(state, plan_key)
-    bits = jax.random.bits(real_key, (2,), jnp.uint32)
-    step = base.real_step(env, state.env_state, state.stats, action, bits)
+    bits = jax.random.bits(real_key, (3,), jnp.uint32)  # slip, next start, move tie
+    step = base.real_step(env, state.env_state, state.stats, action, bits[:2])
     by_hand = (action, weights, root_value, state.model_steps + steps, step.next_env_state,
                step.stats)
     return by_hand, agent.update(state, key)

@@ -54,8 +54,11 @@ What lakejax implements (issue 12):
   expand each root action once (in index order), then PUCT takes over. It is a wrapper around
   mctx's `qtransform_by_parent_and_siblings`, used at the root only.
 * The real move: for the PUCT searches the most visited root action, ties broken by the larger
-  root Q value and then by the lowest index (mctx's own `action` samples the visit distribution);
-  for Gumbel, mctx's `action` (the best of the most visited by `gumbel + logits + sigma(Q)`).
+  root Q value and then uniformly at random with a word of the real step's half of the key (as
+  MCTS with Policy breaks its root ties; a search that learned nothing, e.g. learned leaves
+  still at 0, then walks at random instead of always moving left); mctx's own `action` would
+  sample the visit distribution. For Gumbel, mctx's `action` (the best of the most visited by
+  `gumbel + logits + sigma(Q)`, ties to the lowest index).
   With `leaf_value="optimal"`, the stochastic search and the root rule, 4 simulations expand the
   four root actions with their exact `Q*[t, s, a]`, so the move is optimal (tested at every live
   state and elapsed time of 4x4). More simulations do not keep it exact: mctx's chance node
@@ -79,8 +82,8 @@ expansion. The recurrent function gets one key per simulation for the whole batc
 here, so that is one key per expansion). mctx has no rollout phase (the rollouts above are inside
 the recurrent function) and no tree reuse: every move builds a fresh tree.
 
-Randomness: `update(state, key)` splits `key` in two: the real step (slip, next start) draws
-from the first half, the search from the second, so a simulation never shares a random word with
+Randomness: `update(state, key)` splits `key` in two: the real step (slip, next start, the
+move's tie-break) draws from the first half, the search from the second, so a simulation never shares a random word with
 the real environment (tested the way MCTS with Policy's honesty is).
 
 Cost: `model_steps` counts simulated env steps: each expansion's sampled step (none for a
@@ -512,8 +515,9 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
         env=env,
     )
 
-  def run_search(state: MctxPlannerState, key: jax.Array, slip_bits=None):
-    """One search from the real state (see `_make`)."""
+  def run_search(state: MctxPlannerState, key: jax.Array, slip_bits=None, tie_bits=None):
+    """One search from the real state (see `_make`). `tie_bits`: `[] uint32`, the word that
+    breaks exact ties of the PUCT searches' move uniformly (None: the lowest index)."""
     env, p = state.env, state.params
     m = _Model(env=env, chance=solve.chance_model(env), prior_logits=state.prior_logits,
                value=state.value, optimal_values=state.optimal_values,
@@ -576,15 +580,18 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
       visits = tree.children_visits[0, tree.ROOT_INDEX]
       q = (tree.children_rewards[0, tree.ROOT_INDEX]
            + tree.children_discounts[0, tree.ROOT_INDEX] * tree.children_values[0, tree.ROOT_INDEX])
-      action = jnp.argmax(jnp.where(visits == visits.max(), q, -jnp.inf)).astype(jnp.int32)
+      score = jnp.where(visits == visits.max(), q, -jnp.inf)
+      best = score == score.max()
+      action = (jnp.argmax(best) if tie_bits is None
+                else env_lib.choose_index(tie_bits, best)).astype(jnp.int32)
     return (action.astype(jnp.int32), out.action_weights[0], tree.node_values[0, tree.ROOT_INDEX],
             steps.astype(jnp.int32), out)
 
   def update(state: MctxPlannerState, key: jax.Array) -> MctxPlannerState:
     # Two independent halves: the real env never shares a bit with the search.
     real_key, plan_key = jax.random.split(key)
-    real_bits = jax.random.bits(real_key, (2,), jnp.uint32)  # slip, next start
-    action, weights, root_value, steps, _ = run_search(state, plan_key)
+    real_bits = jax.random.bits(real_key, (3,), jnp.uint32)  # slip, next start, move tie
+    action, weights, root_value, steps, _ = run_search(state, plan_key, tie_bits=real_bits[2])
     s = state.env_state.pos
     changes = {}
     if leaf_value == "learned":
@@ -594,7 +601,7 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
       v = state.value[s] + p.value_step_size * (root_value - state.value[s])
       changes = dict(prior_logits=state.prior_logits.at[s].set(logits),
                      value=state.value.at[s].set(v))
-    step = base.real_step(state.env, state.env_state, state.stats, action, real_bits)
+    step = base.real_step(state.env, state.env_state, state.stats, action, real_bits[:2])
     return state.replace(last_action=state.last_action.at[s].set(action),
                          model_steps=state.model_steps + steps, env_state=step.next_env_state,
                          stats=step.stats, **changes)

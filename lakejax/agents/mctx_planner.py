@@ -78,7 +78,8 @@ decision function `action + 0` and the chance function `action - num_actions` wh
 type, so each function receives out-of-range indices in the branch mctx then discards; both
 clip their index (lakejax's NaN-reward path for out-of-range actions never fires) and skip their
 rollout when their index is out of range (the branch is discarded), so a rollout runs once per
-expansion. The recurrent function gets one key per simulation for the whole batch (batch size 1
+expansion. (mctx also calls the decision function once at the root with action 0 to shape a
+dummy afterstate; with rollout leaves that call rolls out too, and `model_steps` counts it.) The recurrent function gets one key per simulation for the whole batch (batch size 1
 here, so that is one key per expansion). mctx has no rollout phase (the rollouts above are inside
 the recurrent function) and no tree reuse: every move builds a fresh tree.
 

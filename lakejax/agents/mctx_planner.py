@@ -483,8 +483,8 @@ def mctx_planner(search: str = "stochastic_muzero", leaf_value: str = "rollout",
 
 
 def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_actions, values):
-  """`(agent, run_search)` for validated arguments. `run_search(state, key, slip_bits=None)`
-  returns `(action [], action_weights [A], root_value [], model_steps [], PolicyOutput)` of
+  """`(agent, run_search)` for validated arguments. `run_search(state, key, slip_bits=None,
+  tie_bits=None)` returns `(action [], action_weights [A], root_value [], model_steps [], PolicyOutput)` of
   one search from `state.env_state` (unbatched). Private: tests build on it."""
   try:
     import mctx  # pylint: disable=g-import-not-at-top

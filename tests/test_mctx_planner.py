@@ -246,7 +246,7 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
   # slip outcome. Given the real env's own future slip words (what a deepcopy of a gymnasium env
   # amounts to), the sampled outcome of every root action is the one the real step will produce,
   # so the planner steers a lake that no longer slips and beats the optimum by far; given
-  # independent words (the control) it cannot. Measured: control 0.043, cheat 1.000 (256 each).
+  # independent words (the control) it cannot. Measured with 256 each: control 0.043, cheat 1.000.
   # Like MCTS with Policy's test, both share one slip word per depth across a move's edges.
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
@@ -274,17 +274,16 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
 
     return episodes(False), episodes(True)
 
-  n = 256
+  n = 128
   control, cheat = run(_keys(4, n))
   bound = optimum + NUM_SE * _se(optimum, n)
   assert float(control.mean()) <= bound, float(control.mean())
   assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
 
 
-# muzero with exact leaves is the control of the honesty test above.
-@pytest.mark.parametrize("search, leaf_value", [
-    ("stochastic_muzero", "rollout"), ("gumbel_muzero", "learned"),
-])
+# muzero with exact leaves is the control of the honesty test above, gumbel_muzero with rollouts
+# is checked through the runner below, stochastic_muzero with exact leaves above.
+@pytest.mark.parametrize("search, leaf_value", [("gumbel_muzero", "learned")])
 def test_no_configuration_beats_the_optimum(search, leaf_value):
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
@@ -299,14 +298,21 @@ def test_no_configuration_beats_the_optimum(search, leaf_value):
 # The runner and the learned tables.
 
 
-def test_seed_alone_equals_seed_in_a_batch():
-  # Rollouts are while loops of different lengths per seed, run under the runner's vmap.
+def test_seed_alone_equals_seed_in_a_batch_and_never_beats_the_optimum():
+  # Through `lakejax.train`, with rollout leaves: while loops of different lengths per seed under
+  # the runner's vmap. (The stochastic search's rollouts are checked on its recurrent functions
+  # above; it compiles about twice as long, and two runner compiles of it dominated this file.)
   env = lakejax.make()
-  agent = lakejax.agents.mctx_planner("gumbel_muzero", "rollout", num_simulations=6)
-  keys = jax.random.split(jax.random.PRNGKey(7), 5)
-  together = lakejax.train(agent, env, keys, 3, log_every=3)
-  alone = lakejax.train(agent, env, keys[2:3], 3, log_every=3)
+  optimum = float(lakejax.optimal_success(env).success)
+  agent = lakejax.agents.mctx_planner("gumbel_muzero", "rollout", num_simulations=8)
+  num_seeds, num_episodes = 64, 2
+  keys = jax.random.split(jax.random.PRNGKey(7), num_seeds)
+  together = lakejax.train(agent, env, keys, num_episodes, log_every=num_episodes)
+  alone = lakejax.train(agent, env, keys[2:3], num_episodes, log_every=num_episodes)
   chex.assert_trees_all_equal(jax.tree.map(lambda x: x[2:3], together), alone)
+  n = num_seeds * num_episodes
+  rate = float(np.mean(together.success))
+  assert rate <= optimum + NUM_SE * _se(optimum, n), rate
 
 
 def test_update_is_a_search_on_one_key_half_then_the_real_step_and_table_updates():

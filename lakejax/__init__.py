@@ -28,6 +28,8 @@ from lakejax.runner import TrainResult
 from lakejax.runner import train
 from lakejax.runner import train_on_maps
 from lakejax.runner import train_timed
+from lakejax.solve import ChanceModel
+from lakejax.solve import chance_model
 from lakejax.solve import evaluate_policy
 from lakejax.solve import optimal_success
 from lakejax.solve import value_iteration
@@ -51,6 +53,7 @@ def gymnax_env(env: FrozenLake):
 # `from lakejax import plots`, `lakejax.gymnax_env(env)`.
 
 __all__ = (
+    "ChanceModel",
     "EnvState",
     "FrozenLake",
     "MAPS",
@@ -59,6 +62,7 @@ __all__ = (
     "TrainResult",
     "Transitions",
     "agents",
+    "chance_model",
     "evaluate_policy",
     "generate_random_map",
     "gymnasium_adapter",

@@ -4,6 +4,8 @@ from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
 from lakejax.agents.base import for_run
 from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
+from lakejax.agents.mctx_planner import MctxPlannerState
+from lakejax.agents.mctx_planner import mctx_planner
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import OptimizedMCTSState
 from lakejax.agents.optimized_mcts import optimized_mcts
@@ -21,6 +23,7 @@ __all__ = (
     "Agent",
     "EpisodeStats",
     "MCTSWithPolicyState",
+    "MctxPlannerState",
     "OptimizedMCTSState",
     "PSRLState",
     "QLearningState",
@@ -29,6 +32,7 @@ __all__ = (
     "default_epsilon_schedule",
     "for_run",
     "mcts_with_policy",
+    "mctx_planner",
     "optimized_mcts",
     "psrl",
     "q_learning",

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import gymnax  # noqa: F401  (in lakejax[test]: an import error here fails, never skips)
 import pytest
-
-gymnax = pytest.importorskip("gymnax")  # the only skip: gymnax is an optional extra
 
 import chex  # pylint: disable=g-import-not-at-top,wrong-import-position
 from gymnax.environments import spaces  # pylint: disable=g-import-not-at-top

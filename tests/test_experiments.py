@@ -23,6 +23,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import ablate_c  # noqa: E402
 import ablate_simulations  # noqa: E402
 import epsilon_schedules  # noqa: E402
+import exploration  # noqa: E402
 import paper  # noqa: E402
 import random_maps  # noqa: E402
 
@@ -224,3 +225,39 @@ def test_epsilon_schedules_end_to_end(tmp_path):
   assert summary["arms"]["linear_0.1"]["optimal_success"] == pytest.approx(0.913220, abs=1e-6)
   assert curves["exponential/success"].shape == (4, 2)
   assert "linear over 10%" in report
+
+
+def test_exploration_end_to_end(tmp_path):
+  out = str(tmp_path)
+  with pytest.raises(SystemExit, match="multiple of log_every"):  # refused before anything runs
+    exploration.main(["--out", out, "--episodes-4x4", "45", "--log-every", "10", "--no-progress"])
+  assert not (tmp_path / "summary.json").exists()
+  exploration.main(["--out", out, "--maps", "4x4", "--seeds-4x4", "4", "--episodes-4x4", "40",
+                    "--log-every", "10", "--mcts-c", "1.4", "4", "--ucb-q-c", "1e-4",
+                    "--no-progress"])
+  summary, report, curves = _outputs(out, [
+      "cumulative_regret_4x4", "greedy_curves_4x4", "learning_curves",
+      "cumulative_regret_4x4_optimized_mcts"])
+  names = {f"4x4_{a}" for a in exploration.ALGORITHMS}
+  assert set(summary["arms"]) == names
+  assert curves["4x4_psrl/regret"].shape == (4, 4)  # [seeds, windows]
+  assert curves["4x4_optimized_mcts/regret"].shape == (2, 4, 4)  # [c values, seeds, windows]
+  optimum = summary["arms"]["4x4_psrl"]["optimal_success"]
+  for name in names:  # exact regret: never below 0, never above the optimum
+    regret = curves[f"{name}/regret"]
+    assert regret.min() >= -1e-5 and regret.max() <= optimum + 1e-5, name
+  result = summary["exploration"]["4x4"]
+  random_rate = result["random_policy_regret_per_episode"]
+  assert 0.7 < random_rate < optimum  # the random policy almost never reaches the goal
+  psrl = summary["arms"]["4x4_psrl"]["cumulative_regret"]
+  np.testing.assert_allclose(psrl["mean"], curves["4x4_psrl/regret"].sum(1).mean() * 10, rtol=1e-5)
+  # PSRL learns the 4x4 lake within tens of episodes: far below the random policy's regret.
+  assert psrl["ci_high"] < 0.7 * random_rate * 40
+  rows = {r["label"]: r for r in result["series"]}
+  assert len(rows) == 6 and rows["PSRL 4x4"]["cumulative_regret"]["mean"] == pytest.approx(psrl["mean"])
+  assert [row["episodes"] for row in result["leaders"]] == [10, 20, 40]
+  assert result["mcts_vs_principled"]["principled"].split()[0] in ("UCB", "PSRL", "UCBVI")
+  for r in rows.values():
+    _interval_ok(r["cumulative_regret"])
+    _interval_ok(r["greedy_success"])
+  assert "## Answer" in report and "4x4: the paper's Optimized MCTS" in report

@@ -13,13 +13,14 @@ P(X > Y), with CIs).
 
 Why the default is not 1000 seeds x 1000 episodes on both maps: recording regret evaluates a
 time-dependent policy exactly once per episode, and the model-based agents plan by DP once per
-episode. Measured on this project's 2-core CPU (shared, so these are upper bounds), one
-seed-episode costs with regret on about 0.02 ms (Q-learning), 0.035 ms (Optimized MCTS, per c),
-0.35 ms (UCB Q-learning, per c), 0.45 ms (PSRL) and 0.18 ms (UCBVI) on 4x4, and 10 to 30 times
-that on 8x8 (64 states, 200 steps: 0.7, 1.3, ~11, 5.9 and 3.9 ms). 1000 seeds x 1000 episodes
-on 4x4 alone would take about half an hour. The default keeps the 4x4 budget long enough for
-the best explorers to reach near-zero regret (1000 episodes) with 256 seeds, and runs 8x8 with
-32 seeds x 200 episodes: enough for PSRL to learn the 8x8 lake, while the others still explore.
+episode. Measured in the default run on this project's 2-core CPU (shared with other work, load
+about 6), one seed-episode cost about 0.018 ms (Q-learning), 0.024 ms (Optimized MCTS, per c),
+0.54 ms (UCB Q-learning, per c), 0.35 ms (PSRL) and 0.12 ms (UCBVI) on 4x4, and on 8x8 (64
+states, 200 steps) 0.9, 0.7, 6.3, 5.5 and 3.0 ms. The 4x4 arms took 549 s for 256 seeds, so 1000
+seeds x 1000 episodes on 4x4 alone would take about 36 minutes. The default keeps the 4x4 budget
+long enough for the best explorers to reach near-zero regret (1000 episodes) with 256 seeds, and
+runs 8x8 with 32 seeds x 200 episodes: enough for PSRL to learn the 8x8 lake, while the others
+have not left the random policy's regret yet. The whole default run took 14 min 9 s.
 Raise `--seeds-4x4`, `--seeds-8x8` or the episodes where more time is available.
 
 Examples:
@@ -233,6 +234,23 @@ def _episodes_text(t: dict) -> str:
   return f"{t['median']:,.0f} [{t['ci_low']:,.0f}, {high}] ({t['fraction_reached']:.0%} reached)"
 
 
+def _final_text(s: dict) -> str:
+  """Whether another series learns to lower per-episode regret at the end of the budget."""
+  low = s["lowest_final_regret"]
+  if low["winner_minus_it"] is None:
+    return " It also has the lowest final regret (last 10% of episodes)."
+  c = low["winner_minus_it"]
+  rows = {r["label"]: r for r in s["series"]}
+  gap = rows[low["label"]]["cumulative_regret"]["mean"] - rows[s["winner"]]["cumulative_regret"]["mean"]
+  text = (f" But {low['label']} has the lowest final regret (last 10% of episodes; the winner's "
+          f"minus it: {_signed(c['difference'])}, P(winner's > its) {_poi(c['poi'])}).")
+  if c["difference"]["ci_low"] > 0:
+    text += (f" At that gap per episode it would make up its {gap:.1f} more cumulative regret in "
+             f"about {gap / c['difference']['estimate']:,.0f} more episodes (an extrapolation, "
+             "not measured): at a longer budget it may win.")
+  return text
+
+
 def analyse(done: study.StudyResult) -> study.Extra:
   """Per-map tables, the leader at each budget, Optimized MCTS against the best principled
   explorer, and the per-map figures `cumulative_regret_<map>` and `greedy_curves_<map>`."""
@@ -258,10 +276,15 @@ def analyse(done: study.StudyResult) -> study.Extra:
     greedy_cmp = study.compare(principled["greedy"], mcts["greedy"])
     competitive = regret_cmp["difference"]["ci_low"] <= 0.0
     final = leaders[-1]
+    lowest_final = min(series, key=lambda s: s["final_regret"].mean())
+    winner = next(s for s in series if s["label"] == final["leader"])
+    final_cmp = study.compare(winner["final_regret"], lowest_final["final_regret"])
     summary[map_name] = {
         "optimal_success": optimum, "random_policy_regret_per_episode": random_rate,
         "series": rows, "leaders": leaders, "winner": final["leader"],
         "winner_leads_from_episode": _lead_since(series),
+        "lowest_final_regret": {"label": lowest_final["label"],
+                                "winner_minus_it": final_cmp if lowest_final is not winner else None},
         "mcts_vs_principled": {"mcts": mcts["label"], "principled": principled["label"],
                                "cumulative_regret": regret_cmp, "greedy_success": greedy_cmp,
                                "competitive": bool(competitive)}}
@@ -320,7 +343,7 @@ def analyse(done: study.StudyResult) -> study.Extra:
         f"{last['episodes']:,} episodes ({_fmt(last['leader_regret'], 1)} against "
         f"{_fmt(last['runner_up_regret'], 1)} for {last['runner_up']}; P(runner-up has more "
         f"regret) {_poi(last['poi'])}) and leads on the mean curve from episode "
-        f"{s['winner_leads_from_episode']:,} on. The paper's Optimized MCTS (best: {m['mcts']}) is "
+        f"{s['winner_leads_from_episode']:,} on.{_final_text(s)} The paper's Optimized MCTS (best: {m['mcts']}) is "
         f"{'competitive' if m['competitive'] else 'not competitive'} with {m['principled']}: "
         f"cumulative regret difference {_signed(m['cumulative_regret']['difference'], 1)}.")
   report = "\n".join(answer + lines) + "\n"
@@ -336,8 +359,8 @@ def analyse(done: study.StudyResult) -> study.Extra:
       figs[stem] = plots.learning_curves(
           {s["label"]: s["cumulative"] for s in series}, None,
           x={s["label"]: s["layout"].window_episodes() for s in series}, colors=colors, path=stem,
-          ylabel="cumulative exact regret (success probability)",
-          title=f"FrozenLake {map_name}: cumulative exact regret, sum of V*(s0) - V^pi_k(s0)")
+          ylabel="cumulative exact regret",
+          title=f"FrozenLake {map_name}: cumulative exact regret")
       stem = os.path.join(out, f"greedy_curves_{map_name}")
       figs[stem] = plots.greedy_success_curves(
           {s["label"]: s["greedy_curve"] for s in series},

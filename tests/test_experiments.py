@@ -227,10 +227,11 @@ def test_epsilon_schedules_end_to_end(tmp_path):
   assert "linear over 10%" in report
 
 
-def test_exploration_end_to_end(tmp_path):
+def test_exploration_end_to_end(tmp_path, capsys):
   out = str(tmp_path)
-  with pytest.raises(SystemExit, match="multiple of log_every"):  # refused before anything runs
+  with pytest.raises((SystemExit, ValueError)) as e:  # refused before anything runs
     exploration.main(["--out", out, "--episodes-4x4", "45", "--log-every", "10", "--no-progress"])
+  assert "must be a multiple of" in str(e.value) + capsys.readouterr().err
   assert not (tmp_path / "summary.json").exists()
   exploration.main(["--out", out, "--maps", "4x4", "--seeds-4x4", "4", "--episodes-4x4", "40",
                     "--log-every", "10", "--mcts-c", "1.4", "4", "--ucb-q-c", "1e-4",

@@ -270,8 +270,9 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   regret = bool(regret)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   agent = for_run(agent, layout.num_episodes)
-  one_env = env if maps is None else jax.tree.map(lambda x: x[0], env)
   seed_keys = _seed_keys(keys, maps)
+  # The first map stands for all in the shape-only checks (host indexing: no compile).
+  one_env = env if maps is None else jax.tree.map(lambda x: jnp.asarray(np.asarray(x)[0]), env)
   sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
   if sweep and maps is not None:
     raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")

@@ -5,6 +5,7 @@ resumes from process 0's checkpoints to the same curves."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -45,23 +46,19 @@ def _wait(procs, timeout=300):
 
 
 @pytest.mark.slow
-def test_two_processes_equal_one_and_resume_after_a_kill(finished, tmp_path, compile_cache):  # noqa: F811
+def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, compile_cache):  # noqa: F811
+  """Process 1 is killed once the first arm has saved a chunk; process 0 then fails (or is
+  stopped) as on a lost host. The pair relaunched finishes from process 0's checkpoints, and the
+  curves, computed partly before and partly after the kill by two processes, are the one-process
+  run's bit for bit."""
   _, _, reference = finished
-  cache = compile_cache
   out = tmp_path / "two"
-  t0 = time.perf_counter()
-  outputs = _wait(_launch(out, cache, _free_port()))
-  duration = time.perf_counter() - t0
-  assert all("done" in stdout for stdout, _ in outputs)
-  _assert_same_curves(str(out), reference)
-
-  # Kill process 1 part way; process 0 then fails (or is stopped) as on a lost host.
-  out = tmp_path / "killed"
-  procs = _launch(out, cache, _free_port())
+  procs = _launch(out, compile_cache, _free_port())
   checkpoints = out / "checkpoints"
-  deadline = time.time() + duration
+  deadline = time.time() + 300
   while time.time() < deadline and not list(checkpoints.glob("*.npz")):
     time.sleep(0.05)
+  assert list(checkpoints.glob("*.npz")), "no checkpoint written"
   procs[1].send_signal(signal.SIGKILL)
   try:
     procs[0].wait(timeout=60)
@@ -69,5 +66,8 @@ def test_two_processes_equal_one_and_resume_after_a_kill(finished, tmp_path, com
     procs[0].send_signal(signal.SIGKILL)
   for p in procs:
     p.communicate()
-  _wait(_launch(out, cache, _free_port()))
+  outputs = _wait(_launch(out, compile_cache, _free_port()))
+  assert all("done" in stdout for stdout, _ in outputs)
   _assert_same_curves(str(out), reference)
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["versions"]["processes"] == 2

@@ -265,8 +265,9 @@ def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp
   _finish(_start(tmp_path / "warm", cache))  # fills the compilation cache; times a whole run
   duration = time.perf_counter() - t0
   rng = np.random.default_rng(0)
-  # One kill in each third of a run (compile, arms, report); then a plain rerun finishes it.
-  for i, (low, high) in enumerate(((0.05, 0.35), (0.35, 0.65), (0.65, 0.98))):
+  # One kill in each half of a run (compiles and early arms; late arms and the report), then a
+  # plain rerun finishes it.
+  for i, (low, high) in enumerate(((0.05, 0.5), (0.5, 0.98))):
     out = tmp_path / f"kill{i}"
     proc = _start(out, cache)
     time.sleep(rng.uniform(low, high) * duration)

@@ -11,6 +11,8 @@ from lakejax import agents
 
 ENV = lakejax.make("FrozenLake-v1")
 KEYS = jax.random.split(jax.random.PRNGKey(3), 4)
+# Compile counts are per process: an odd seed count keeps other tests' programs out of the cache.
+SWEEP_KEYS = jax.random.split(jax.random.PRNGKey(3), 7)
 
 
 def counting(agent):
@@ -42,8 +44,8 @@ def test_a_grid_compiles_once(make_agent):
   def counts(grid):
     compiles.clear()
     agent, counter = counting(make_agent())
-    result, _ = lakejax.run_experiment(agent, ENV, KEYS, 4, log_every=2, sweep={"c": grid},
-                                       progress=False)
+    result, _ = lakejax.run_experiment(agent, ENV, SWEEP_KEYS, 4, log_every=2,
+                                       sweep={"c": grid}, progress=False)
     return result, counter["traces"], len(compiles)
 
   jax.monitoring.register_event_duration_secs_listener(listener)
@@ -55,7 +57,7 @@ def test_a_grid_compiles_once(make_agent):
     jax.monitoring.unregister_event_duration_listener(listener)
   assert traces_one >= 1 and traces_four == traces_one
   assert compiles_four == compiles_one
-  assert np.asarray(four.success).shape == (4, 4, 2)
+  assert np.asarray(four.success).shape == (4, 7, 2)
   # Common random numbers: the c = 1.4 row of the sweep is the single-value run.
   for a, b in zip(jax.tree.leaves(four), jax.tree.leaves(one)):
     np.testing.assert_array_equal(np.asarray(a)[2], np.asarray(b)[0])

@@ -8,6 +8,7 @@ from lakejax import agents
 from lakejax import gymnasium_adapter
 from lakejax import solve
 from lakejax import stats
+from lakejax import study
 from lakejax.env import EnvState
 from lakejax.env import FrozenLake
 from lakejax.env import Transitions
@@ -75,6 +76,7 @@ __all__ = (
     "run_experiment",
     "solve",
     "stats",
+    "study",
     "step",
     "step_auto_reset",
     "to_desc",

@@ -9,6 +9,9 @@ import lakejax
 
 
 def count_update_traces(agent):
+  """`(agent, counter)`: `counter["traces"]` counts the Python traces of the stepping functions
+  the runner uses (`update`, `step_in_episode`, `partial_update`): a compiled program traces
+  them a fixed number of times however many seeds or sweep values it batches."""
   counter = {"traces": 0}
 
   def counted(fn):
@@ -18,8 +21,9 @@ def count_update_traces(agent):
     return traced
 
   fields = {"update": counted(agent.update)}
-  if agent.step_in_episode is not None:
-    fields["step_in_episode"] = counted(agent.step_in_episode)
+  for name in ("step_in_episode", "partial_update"):
+    if getattr(agent, name) is not None:
+      fields[name] = counted(getattr(agent, name))
   return agent._replace(**fields), counter
 
 

@@ -9,25 +9,12 @@ import pytest
 import lakejax
 from lakejax import agents
 
+from agent_checks import count_update_traces
+
 ENV = lakejax.make("FrozenLake-v1")
 KEYS = jax.random.split(jax.random.PRNGKey(3), 4)
 # Compile counts are per process: an odd seed count keeps other tests' programs out of the cache.
 SWEEP_KEYS = jax.random.split(jax.random.PRNGKey(3), 7)
-
-
-def counting(agent):
-  """`agent` whose stepping function (`partial_update` where it has one, as the runner steps with
-  it, else `update`) counts its Python traces."""
-  counter = {"traces": 0}
-
-  def counted(fn):
-    def traced(state, key):
-      counter["traces"] += 1
-      return fn(state, key)
-    return traced
-
-  field = "partial_update" if agent.partial_update is not None else "update"
-  return agent._replace(**{field: counted(getattr(agent, field))}), counter
 
 
 @pytest.mark.parametrize("make_agent", [agents.optimized_mcts,
@@ -43,7 +30,7 @@ def test_a_grid_compiles_once(make_agent):
 
   def counts(grid):
     compiles.clear()
-    agent, counter = counting(make_agent())
+    agent, counter = count_update_traces(make_agent())
     result, _ = lakejax.run_experiment(agent, ENV, SWEEP_KEYS, 4, log_every=2,
                                        sweep={"c": grid}, progress=False)
     return result, counter["traces"], len(compiles)

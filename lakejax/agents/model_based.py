@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from lakejax import env as env_lib
+from lakejax import rng
+from lakejax.agents import base
 
 # Slip outcomes per (s, a): the intended move and the two perpendicular ones.
 NUM_OUTCOMES = 3
@@ -114,3 +116,31 @@ def one_hot_policy(policy: jax.Array, num_actions: int) -> jax.Array:
   """`[T, S, A] float32` probabilities of a deterministic `[T, S]` policy."""
   return jax.nn.one_hot(policy, num_actions, dtype=jnp.float32)
 
+
+
+# ------------------------------------------------------------------------------------------------
+# The episode loop both planners share: states with `counts`, `policy [T, S]`, `plan_for`.
+
+
+def follow_plan(state, key: jax.Array):
+  """One real step under the episode's plan `state.policy[t, s]`, its transition counted.
+
+  `key`'s words: slip, then the next episode's start (a plan's sample uses `fold_in(key, 1)`).
+  """
+  bits = rng.random_words(key, 2)
+  s, t = state.env_state.pos, state.env_state.time
+  action = state.policy[t, s]
+  step = base.real_step(state.env, state.env_state, state.stats, action, bits)
+  k = slot_of(neighbours(state.env), s, action, step.obs)
+  counts = state.counts.at[s, action, k].add(1)
+  return state.replace(counts=counts, env_state=step.next_env_state, stats=step.stats)
+
+
+def plan_then_step(begin_episode):
+  """`update(state, key)`: `begin_episode` when the episode has no plan yet, then `follow_plan`
+  (bit for bit `follow_plan(begin_episode(state, key), key)` at an episode start)."""
+  def update(state, key: jax.Array):
+    begun = state.plan_for == state.stats.episodes
+    state = jax.lax.cond(begun, lambda x: x, lambda x: begin_episode(x, key), state)
+    return follow_plan(state, key)
+  return update

@@ -126,20 +126,8 @@ def psrl(prior=1.0) -> base.Agent:
                                  state.env.max_episode_steps)
     return state.replace(policy=policy, plan_for=state.stats.episodes)
 
-  def step_in_episode(state: PSRLState, key: jax.Array) -> PSRLState:
-    bits = rng.random_words(key, 2)  # slip, reset (the sample uses fold_in(key, 1))
-    s, t = state.env_state.pos, state.env_state.time
-    action = state.policy[t, s]
-    step = base.real_step(state.env, state.env_state, state.stats, action, bits)
-    nb = model_based.neighbours(state.env)
-    k = model_based.slot_of(nb, s, action, step.obs)
-    counts = state.counts.at[s, action, k].add(1)
-    return state.replace(counts=counts, env_state=step.next_env_state, stats=step.stats)
-
-  def update(state: PSRLState, key: jax.Array) -> PSRLState:
-    begun = state.plan_for == state.stats.episodes
-    state = jax.lax.cond(begun, lambda x: x, lambda x: begin_episode(x, key), state)
-    return step_in_episode(state, key)
+  step_in_episode = model_based.follow_plan
+  update = model_based.plan_then_step(begin_episode)
 
   def greedy_policy(state: PSRLState) -> jax.Array:
     nb = model_based.neighbours(state.env)

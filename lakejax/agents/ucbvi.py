@@ -39,7 +39,6 @@ import jax
 import jax.numpy as jnp
 
 from lakejax import env as env_lib
-from lakejax import rng
 from lakejax.agents import base
 from lakejax.agents import model_based
 
@@ -127,20 +126,8 @@ def ucbvi(c=0.003) -> base.Agent:
     policy, _ = model_based.plan(nb, probs, bonus, state.env.max_episode_steps)
     return state.replace(policy=policy, plan_for=state.stats.episodes)
 
-  def step_in_episode(state: UCBVIState, key: jax.Array) -> UCBVIState:
-    bits = rng.random_words(key, 2)  # slip, reset
-    s, t = state.env_state.pos, state.env_state.time
-    action = state.policy[t, s]
-    step = base.real_step(state.env, state.env_state, state.stats, action, bits)
-    nb = model_based.neighbours(state.env)
-    k = model_based.slot_of(nb, s, action, step.obs)
-    counts = state.counts.at[s, action, k].add(1)
-    return state.replace(counts=counts, env_state=step.next_env_state, stats=step.stats)
-
-  def update(state: UCBVIState, key: jax.Array) -> UCBVIState:
-    begun = state.plan_for == state.stats.episodes
-    state = jax.lax.cond(begun, lambda x: x, lambda x: begin_episode(x, key), state)
-    return step_in_episode(state, key)
+  step_in_episode = model_based.follow_plan
+  update = model_based.plan_then_step(begin_episode)
 
   def greedy_policy(state: UCBVIState) -> jax.Array:
     return state.policy[0]

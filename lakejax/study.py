@@ -816,7 +816,7 @@ def _curve_figures(done: StudyResult, arms: list[ArmResult], names: dict, plots,
     figures[names["greedy_curves"]] = plots.greedy_success_curves(
         field("greedy_success"), {k: lay.eval_episodes() for k, (_, lay) in series.items()},
         stem("greedy_curves"), optimum=optimum, colors=colors, xscale=xscale,
-        title=f"{prefix}greedy policy, exact success")
+        title=f"{prefix}greedy policy, exact success" if prefix else "Greedy policy, exact success")
   if names.get("final_success_distribution"):
     figures[names["final_success_distribution"]] = plots.final_success_distribution(
         {k: final_scores(r, "final_success") for k, (r, _) in series.items()},

@@ -13,7 +13,6 @@ from agent_checks import count_update_traces
 
 ENV = lakejax.make("FrozenLake-v1")
 KEYS = jax.random.split(jax.random.PRNGKey(3), 4)
-# Compile counts are per process: an odd seed count keeps other tests' programs out of the cache.
 SWEEP_KEYS = jax.random.split(jax.random.PRNGKey(3), 7)
 
 
@@ -29,6 +28,7 @@ def test_a_grid_compiles_once(make_agent):
       compiles.append(name)
 
   def counts(grid):
+    jax.clear_caches()  # count from a cold cache: other tests' programs must not be reused here
     compiles.clear()
     agent, counter = count_update_traces(make_agent())
     result, _ = lakejax.run_experiment(agent, ENV, SWEEP_KEYS, 4, log_every=2,
@@ -37,7 +37,6 @@ def test_a_grid_compiles_once(make_agent):
 
   jax.monitoring.register_event_duration_secs_listener(listener)
   try:
-    counts([0.5, 2.0])  # warm-up: compiles whatever does not depend on the batch size
     one, traces_one, compiles_one = counts([1.4])
     four, traces_four, compiles_four = counts([0.0, 0.5, 1.4, 8.0])
   finally:

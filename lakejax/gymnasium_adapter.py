@@ -30,7 +30,6 @@ from __future__ import annotations
 
 from contextlib import closing
 from io import StringIO
-from typing import Any
 
 import gymnasium as gym
 from gymnasium import spaces

@@ -187,9 +187,6 @@ class StudyResult:
   arms: dict[str, ArmResult]
   summary: dict
 
-  def series(self) -> dict[str, TrainResult]:
-    return {k: v for a in self.arms.values() for k, v in a.series().items()}
-
 
 @dataclasses.dataclass
 class Extra:

@@ -18,7 +18,6 @@ import pytest
 import lakejax
 import lakejax.sweep
 from lakejax import env as env_lib
-from lakejax import rng
 from lakejax.agents import base
 
 mp = importlib.import_module("lakejax.agents.mctx_planner")

@@ -7,13 +7,11 @@ import importlib
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import lakejax
 from lakejax import agents
-from lakejax import rng
 
 import agent_checks
 

@@ -189,15 +189,16 @@ def tie_probabilities(values: jax.Array, mask: jax.Array | None = None) -> jax.A
   return hit / hit.sum(axis=-1, keepdims=True)
 
 
-def check_exploration_constant(c, name: str = "c") -> None:
-  """`ValueError` unless `c` is a finite real number >= 0 (tracers pass: checked by the caller)."""
+def check_exploration_constant(c, name: str = "c", strict: bool = False) -> None:
+  """`ValueError` unless `c` is a finite real number >= 0 (> 0 with `strict`: e.g. PSRL's prior);
+  tracers pass (checked by the caller)."""
   if isinstance(c, jax.core.Tracer):
     return
-  message = f"{name} must be a finite real number >= 0, got {c!r}"
+  message = f"{name} must be a finite real number {'>' if strict else '>='} 0, got {c!r}"
   # Real numbers only: no strings, bools, complex numbers or other objects.
   kind = np.asarray(c).dtype.kind if not isinstance(c, (str, bytes)) else "U"
   if kind not in "iuf":
     raise ValueError(message)
   v = np.asarray(c, np.float64)
-  if not (v.ndim == 0 and np.isfinite(v) and v >= 0.0):
+  if not (v.ndim == 0 and np.isfinite(v) and (v > 0.0 if strict else v >= 0.0)):
     raise ValueError(message)

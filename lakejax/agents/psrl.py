@@ -31,7 +31,6 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from lakejax import env as env_lib
 from lakejax import rng
@@ -71,18 +70,6 @@ class PSRLState:
   env: env_lib.FrozenLake
 
 
-def _check_prior(prior) -> None:
-  if isinstance(prior, jax.core.Tracer):
-    return
-  message = f"prior must be a finite real number > 0, got {prior!r}"
-  kind = np.asarray(prior).dtype.kind if not isinstance(prior, (str, bytes)) else "U"
-  if kind not in "iuf":
-    raise ValueError(message)
-  v = np.asarray(prior, np.float64)
-  if not (v.ndim == 0 and np.isfinite(v) and v > 0.0):
-    raise ValueError(message)
-
-
 def sample_model(key: jax.Array, counts: jax.Array, prior: jax.Array,
                  nb: model_based.Neighbours) -> jax.Array:
   """`[S, A, 3]` support probabilities drawn from Dirichlet(`prior + counts`) per `(s, a)`."""
@@ -107,7 +94,7 @@ def psrl(prior=1.0) -> base.Agent:
     An `Agent` with `begin_episode`, `step_in_episode` and `episode_policy`; its state is a
     `PSRLState`.
   """
-  _check_prior(prior)
+  base.check_exploration_constant(prior, "prior", strict=True)
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> PSRLState:
     _, env_state = env_lib.reset(key, env)

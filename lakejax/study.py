@@ -303,6 +303,10 @@ def folder_lock(out: str):
 # Running.
 
 
+# One jitted DP for every arm (a fresh `jit` per call would compile again each time).
+_optimum_of_maps = jax.jit(jax.vmap(lambda e: solve.optimal_success(e).success))
+
+
 def exact_optimum(env: env_lib.FrozenLake):
   """The exact optimum in float64 (a float, or `[maps]` for a batch of maps). Each env is made
   again from its parameters under x64, so a slip rate of 1/3 is 1/3 to double precision."""
@@ -314,7 +318,7 @@ def exact_optimum(env: env_lib.FrozenLake):
                          reward_schedule=tuple(float(r) for r in np.asarray(e.reward_schedule)),
                          max_episode_steps=e.max_episode_steps) for e in one]
     env64 = jax.tree.map(lambda *x: np.stack(x), *made)
-    success = np.asarray(jax.jit(jax.vmap(lambda e: solve.optimal_success(e).success))(env64))
+    success = np.asarray(_optimum_of_maps(env64))
   return success if batched else float(success[0])
 
 

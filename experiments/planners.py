@@ -3,14 +3,23 @@
 On each map and at each simulation count, MCTS with Policy (persistent UCT tables, rollouts)
 against `agents.mctx_planner` with each mctx search (`stochastic_muzero` over the exact slip
 outcomes, `muzero` and `gumbel_muzero` with one sampled outcome per edge), each with uniform
-rollout leaves and with learned tabular leaves. Every arm of a map uses the same seed keys
-(common random numbers). The report gives success per episode, success against real plus
-simulated env steps (the compute curves), exact greedy success, wall time and model steps per
-real step; the comparisons are MCTS with Policy against each mctx arm at the same map and
-simulation count.
+rollout leaves and with learned tabular leaves. Beside them, the oracle check: the stochastic
+search with the exact leaf values `V*[t, s]`, with and without the root rule, at every count.
+Every arm of a map uses the same seed keys (common random numbers; a map's keys do not depend on
+which other maps run).
+
+The budgets are sized for 95% intervals of about +-0.02 on the final success (the last 10% of
+episodes, 5 per seed at 50 episodes): a rate p over n final episodes has a binomial half-width
+of 1.96 sqrt(p (1 - p) / n), and MCTS with Policy's seeds also differ from each other (on 4x4
+their spread makes the interval about 1.3 times the binomial one, measured at 64 seeds), so:
+MCTS with Policy 640 seeds on 4x4 (3200 final episodes), mctx arms 128 seeds (640: +-0.02 up
+to p = 0.07; they succeed about 3% of the time) and oracle arms 200 x 5 episodes (+-0.027 at
+p = 0.74). On 8x8 MCTS with Policy costs 60 ms per seed-episode at 32 simulations on one core
+and 128 simulations about five times that, so 8x8 runs 8 and 32 simulations with 320 seeds
+(about +-0.03 at p = 0.35), and the mctx arms, which succeed about 1% of the time there, 64.
 
 Examples:
-  python experiments/planners.py           # 4x4 and 8x8, 8 / 32 / 128 simulations
+  python experiments/planners.py           # the default above (about an hour on 2 cores)
   python experiments/planners.py --quick   # a smoke run
 """
 
@@ -23,13 +32,18 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
 
+import numpy as np  # noqa: E402
+
 import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
+from lakejax import plots  # noqa: E402
 from lakejax import study  # noqa: E402
 
 ENV_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}
+MAP_INDEX = {name: i for i, name in enumerate(ENV_IDS)}  # seed keys by map, not by position
 SEARCHES = ("stochastic_muzero", "muzero", "gumbel_muzero")
 LEAVES = ("rollout", "learned")
+POLICY = "MCTS with Policy"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,29 +53,46 @@ class PlannersConfig(study.Launch):
   out: str = "results/planners"
   maps: tuple[str, ...] = ("4x4", "8x8")
   """maps: 4x4 (FrozenLake-v1, 100 steps) and/or 8x8 (FrozenLake8x8-v1, 200 steps)"""
-  simulations: tuple[int, ...] = (8, 32, 128)
-  """simulations per real move (each count compiles once per arm)"""
+  simulations_4x4: tuple[int, ...] = (8, 32, 128)
+  """simulations per real move on 4x4 (each count compiles once per arm)"""
+  simulations_8x8: tuple[int, ...] = (8, 32)
+  """simulations per real move on 8x8"""
   searches: tuple[str, ...] = SEARCHES
   """mctx searches"""
   leaves: tuple[str, ...] = LEAVES
   """mctx leaf values (rollout, learned)"""
-  seeds: int = 16
-  """seeds per arm"""
-  episodes: int = 20
-  """episodes per seed"""
-  log_every: int = 1
+  policy_seeds_4x4: int = 640
+  """seeds of each MCTS with Policy arm on 4x4"""
+  policy_seeds_8x8: int = 320
+  """seeds of each MCTS with Policy arm on 8x8"""
+  seeds_4x4: int = 128
+  """seeds of each mctx arm on 4x4"""
+  seeds_8x8: int = 64
+  """seeds of each mctx arm on 8x8"""
+  episodes: int = 50
+  """episodes per seed (every comparison arm)"""
+  log_every: int = 5
   """episodes per window"""
+  oracle_simulations: tuple[int, ...] = (4, 8, 16, 32, 64, 128)
+  """simulations of the oracle arms (stochastic search, exact leaves); empty: none"""
+  oracle_seeds: int = 200
+  """seeds per oracle arm"""
+  oracle_episodes: int = 5
+  """episodes per oracle seed (one window: the oracle does not learn)"""
   seed: int = 0
   """root PRNG seed"""
 
   def __post_init__(self):
-    self.check_positive_ints("seeds", "episodes", "log_every")
+    self.check_positive_ints("policy_seeds_4x4", "policy_seeds_8x8", "seeds_4x4", "seeds_8x8",
+                             "episodes", "log_every", "oracle_seeds", "oracle_episodes")
     if not self.maps or not set(self.maps) <= set(ENV_IDS) or len(set(self.maps)) != len(self.maps):
       raise ValueError(f"maps must be distinct names of {sorted(ENV_IDS)}, got {list(self.maps)}")
-    if not self.simulations or any(not isinstance(s, int) or isinstance(s, bool) or s < 1
-                                   for s in self.simulations) \
-        or len(set(self.simulations)) != len(self.simulations):
-      raise ValueError(f"simulations must be distinct ints >= 1, got {list(self.simulations)}")
+    for name in ("simulations_4x4", "simulations_8x8", "oracle_simulations"):
+      counts = getattr(self, name)
+      if (name != "oracle_simulations" and not counts) or len(set(counts)) != len(counts) or any(
+          not isinstance(s, int) or isinstance(s, bool) or s < 1 for s in counts):
+        empty = "" if name != "oracle_simulations" else " (or none)"
+        raise ValueError(f"{name} must be distinct ints >= 1{empty}, got {list(counts)}")
     if not set(self.searches) <= set(SEARCHES) or len(set(self.searches)) != len(self.searches):
       raise ValueError(f"searches must be distinct names of {list(SEARCHES)}, got {list(self.searches)}")
     if not set(self.leaves) <= set(LEAVES) or len(set(self.leaves)) != len(self.leaves):
@@ -69,38 +100,295 @@ class PlannersConfig(study.Launch):
     if self.episodes % self.log_every:
       raise ValueError(f"log_every must divide episodes ({self.episodes}), got {self.log_every}")
 
+  def simulations(self, map_name: str) -> tuple[int, ...]:
+    return tuple(sorted(getattr(self, f"simulations_{map_name}")))
 
-QUICK = dict(maps=("4x4",), simulations=(4,), seeds=2, episodes=2)
+
+QUICK = dict(maps=("4x4",), simulations_4x4=(4,), policy_seeds_4x4=2, seeds_4x4=2, episodes=2,
+             log_every=1, oracle_simulations=(4,), oracle_seeds=2, oracle_episodes=2)
+
+
+def planner_label(search: str | None, leaf: str | None) -> str:
+  return POLICY if search is None else f"{search} ({leaf})"
 
 
 def make_study(config: PlannersConfig) -> study.Study:
   arms, comparisons = [], []
-  budget = study.Budget(config.seeds, config.episodes, config.log_every)
-  for m, map_name in enumerate(config.maps):
-    env = lakejax.make(ENV_IDS[map_name])
-    for sims in sorted(config.simulations):
+  for map_name in config.maps:
+    env, key_path = lakejax.make(ENV_IDS[map_name]), (MAP_INDEX[map_name],)
+    policy_budget = study.Budget(getattr(config, f"policy_seeds_{map_name}"), config.episodes,
+                                 config.log_every)
+    mctx_budget = study.Budget(getattr(config, f"seeds_{map_name}"), config.episodes,
+                               config.log_every)
+    for sims in config.simulations(map_name):
       base_name = f"{map_name}_mcts_with_policy_{sims}"
-      arms.append(study.Arm(base_name, agents.mcts_with_policy(num_simulations=sims), env, budget,
-                            label=f"{map_name} MCTS with Policy, {sims} sims", key_path=(m,)))
+      arms.append(study.Arm(base_name, agents.mcts_with_policy(num_simulations=sims), env,
+                            policy_budget, label=f"{map_name} {POLICY}, {sims} sims",
+                            key_path=key_path))
       for search in config.searches:
         for leaf in config.leaves:
           name = f"{map_name}_{search}_{leaf}_{sims}"
           arms.append(study.Arm(
-              name, agents.mctx_planner(search, leaf, num_simulations=sims), env, budget,
-              label=f"{map_name} {search} ({leaf}), {sims} sims", key_path=(m,)))
+              name, agents.mctx_planner(search, leaf, num_simulations=sims), env, mctx_budget,
+              label=f"{map_name} {planner_label(search, leaf)}, {sims} sims", key_path=key_path))
           comparisons.append((base_name, name))
+  for map_name in config.maps:
+    env, key_path = lakejax.make(ENV_IDS[map_name]), (MAP_INDEX[map_name],)
+    budget = study.Budget(config.oracle_seeds, config.oracle_episodes, config.oracle_episodes)
+    for sims in sorted(config.oracle_simulations):
+      for root_rule in (True, False):
+        rule = "root_rule" if root_rule else "puct_only"
+        arms.append(study.Arm(
+            f"{map_name}_oracle_{rule}_{sims}",
+            agents.mctx_planner("stochastic_muzero", "optimal", num_simulations=sims,
+                                expand_root_first=root_rule), env, budget,
+            label=f"{map_name} oracle ({'root rule' if root_rule else 'PUCT only'}), {sims} sims",
+            key_path=key_path))
+  counts = {m: list(config.simulations(m)) for m in config.maps}
   return study.Study(
       "planners", tuple(arms), comparisons=tuple(comparisons), seed=config.seed,
       title="Planners at equal simulations per move: MCTS with Policy vs mctx",
-      intro=(f"Maps {', '.join(config.maps)}; {config.seeds} seeds x {config.episodes} episodes "
-             "per arm; every arm of a map with the same seed keys. mctx builds a fresh tree per "
-             "move; MCTS with Policy keeps its tables across moves and episodes."))
+      intro=(f"Simulations per move: {counts}. {config.episodes} episodes per seed; seeds per "
+             f"arm: MCTS with Policy {config.policy_seeds_4x4} (4x4) / {config.policy_seeds_8x8} "
+             f"(8x8), mctx {config.seeds_4x4} / {config.seeds_8x8}; every arm of a map with the "
+             "same seed keys. mctx builds a fresh tree per move; MCTS with Policy keeps its "
+             "tables across moves and episodes. Oracle arms: the stochastic search with the exact "
+             f"leaf values, {config.oracle_seeds} seeds x {config.oracle_episodes} episodes."),
+      # Dozens of arms: the per-map figures below replace the all-arms standard ones.
+      figure_names={k: None for k in (
+          "learning_curves", "average_reward", "steps_per_episode", "compute_curves",
+          "regret_curves", "greedy_curves", "final_success_distribution", "policy_maps",
+          "execution_time")})
+
+
+# ------------------------------------------------------------------------------------------------
+# The analysis: per-map tables, the answer at each count, the oracle, the figures.
+
+
+def _parse(arm_name: str):
+  """`(map, planner label, sims)` of a comparison arm, or `(map, None, sims, rule)` of an oracle."""
+  parts = arm_name.split("_")
+  map_name, sims = parts[0], int(parts[-1])
+  rest = "_".join(parts[1:-1])
+  if rest.startswith("oracle_"):
+    return map_name, None, sims, rest[len("oracle_"):]
+  if rest == "mcts_with_policy":
+    return map_name, POLICY, sims, None
+  for search in SEARCHES:
+    if rest.startswith(search + "_"):
+      return map_name, planner_label(search, rest[len(search) + 1:]), sims, None
+  raise ValueError(f"not a planners arm: {arm_name!r}")
+
+
+def _fmt(d, digits=3):
+  return f"{d['mean']:.{digits}f} [{d['ci_low']:.{digits}f}, {d['ci_high']:.{digits}f}]"
+
+
+def _signed(d, digits=3):
+  return (f"{d['estimate']:+.{digits}f} [{d['ci_low']:+.{digits}f}, {d['ci_high']:+.{digits}f}]")
+
+
+def _collect(done: study.StudyResult):
+  """map -> {"rows": {planner: {sims: ArmResult}}, "oracle": {rule: {sims: ArmResult}}}."""
+  by_map = {}
+  for name, a in done.arms.items():
+    map_name, planner, sims, rule = _parse(name)
+    entry = by_map.setdefault(map_name, {"rows": {}, "oracle": {}})
+    if planner is None:
+      entry["oracle"].setdefault(rule, {})[sims] = a
+    else:
+      entry["rows"].setdefault(planner, {})[sims] = a
+  return by_map
+
+
+def analyse(done: study.StudyResult) -> study.Extra:
+  """Final and exact greedy success per planner and count, the best planner at each count with
+  its margin over the runner-up, the oracle's success at every count, and the per-map figures."""
+  summary, lines = {}, []
+  by_map = _collect(done)
+  for map_name, entry in by_map.items():
+    rows, oracle = entry["rows"], entry["oracle"]
+    any_arm = next(iter(next(iter(rows.values())).values())) if rows else \
+        next(iter(next(iter(oracle.values())).values()))
+    optimum = float(any_arm.optimum)
+    out = summary[map_name] = {"optimal_success": optimum}
+    if rows:
+      counts = sorted({s for r in rows.values() for s in r})
+      table = {p: {str(s): {
+          "final_success": a.block["final_success"], "greedy_success": a.block["greedy_success"],
+          "model_steps_per_env_step": a.block.get("model_steps_per_env_step"),
+          "num_seeds": a.block["num_seeds"], "wall_time_s": a.block["wall_time_s"]}
+          for s, a in r.items()} for p, r in rows.items()}
+      answers = []
+      for sims in counts:
+        at = {p: r[sims] for p, r in rows.items() if sims in r}
+        ranked = sorted(at, key=lambda p: -at[p].block["final_success"]["mean"])
+        best, second = ranked[0], ranked[1] if len(ranked) > 1 else None
+        row = {"simulations": sims, "best": best,
+               "best_final_success": at[best].block["final_success"]}
+        if second is not None:
+          row["runner_up"] = second
+          row["best_minus_runner_up"] = study.compare(
+              study.final_scores(at[best].result, "final_success"),
+              study.final_scores(at[second].result, "final_success"))
+        answers.append(row)
+      out.update(planners=table, best_at_each_count=answers)
+      # The cheapest MCTS with Policy arm against every mctx arm at every count.
+      if POLICY in rows and len(rows) > 1:
+        cheapest = min(rows[POLICY])
+        policy_scores = study.final_scores(rows[POLICY][cheapest].result, "final_success")
+        worst_margin = min(
+            ((study.compare(policy_scores, study.final_scores(a.result, "final_success")),
+              f"{p}, {s} sims") for p, r in rows.items() if p != POLICY for s, a in r.items()),
+            key=lambda t: t[0]["difference"]["ci_low"])
+        closest = next(a for p, r in rows.items() if p != POLICY for s, a in r.items()
+                       if f"{p}, {s} sims" == worst_margin[1])
+        per_step = lambda a: a.block.get("model_steps_per_env_step")
+        out["cheapest_policy_vs_every_mctx_arm"] = {
+            "policy_simulations": cheapest, "closest_mctx_arm": worst_margin[1],
+            "difference": worst_margin[0]["difference"],
+            "policy_model_steps_per_env_step": per_step(rows[POLICY][cheapest]),
+            "closest_model_steps_per_env_step": per_step(closest)}
+      lines += _map_tables(map_name, optimum, rows, counts, answers, out)
+    if oracle:
+      out["oracle"] = {rule: {str(s): a.block["final_success"] for s, a in sorted(r.items())}
+                       for rule, r in oracle.items()}
+      lines += _oracle_table(map_name, optimum, oracle)
+
+  def figures(out_dir):
+    made = {}
+    for map_name, entry in by_map.items():
+      made.update(_map_figures(out_dir, map_name, entry))
+    return made
+
+  return study.Extra(summary={"planners": summary}, report="\n".join(lines), figures=figures)
+
+
+def _map_tables(map_name, optimum, rows, counts, answers, out) -> list[str]:
+  head = " | ".join(f"{s} sims" for s in counts)
+  lines = ["", f"## {map_name}: final success per planner (exact optimum {optimum:.4f})", "",
+           "Final success: success rate over the last 10% of episodes, mean and 95% CI over "
+           "seeds; under it the exact greedy success (mean [95% CI]) and simulated env steps per "
+           "real step.", "", f"| planner | seeds | {head} |", "|---|---|" + "---|" * len(counts)]
+  for p, r in rows.items():
+    cells = []
+    for s in counts:
+      if s not in r:
+        cells.append("")
+        continue
+      b = r[s].block
+      ratio = b.get("model_steps_per_env_step")
+      cells.append(f"{_fmt(b['final_success'])}<br>greedy {_fmt(b['greedy_success'])}"
+                   f"<br>{ratio:.0f} sim steps / step" if ratio is not None else "")
+    seeds = next(iter(r.values())).block["num_seeds"]
+    lines.append(f"| {p} | {seeds} | " + " | ".join(cells) + " |")
+  widest = max(a.block["final_success"]["ci_high"] - a.block["final_success"]["ci_low"]
+               for r in rows.values() for a in r.values()) / 2
+  lines += ["", f"Widest 95% half-width of a final success here: {widest:.3f}.", "",
+            f"## {map_name}: the best planner at each count", "",
+            "| simulations | best | its final success | runner-up | best - runner-up [95% CI] | "
+            "P(best > runner-up) |", "|---|---|---|---|---|---|"]
+  for row in answers:
+    if "runner_up" in row:
+      d = row["best_minus_runner_up"]
+      poi = d["poi"]
+      lines.append(f"| {row['simulations']} | {row['best']} | {_fmt(row['best_final_success'])} "
+                   f"| {row['runner_up']} | {_signed(d['difference'])} | "
+                   f"{poi['estimate']:.2f} [{poi['ci_low']:.2f}, {poi['ci_high']:.2f}] |")
+  if "cheapest_policy_vs_every_mctx_arm" in out:
+    c = out["cheapest_policy_vs_every_mctx_arm"]
+    ratio = lambda v: "no" if v is None else f"{v:.0f}"
+    lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}, "
+              f"{ratio(c['policy_model_steps_per_env_step'])} simulated steps per real step) "
+              f"against the closest mctx arm at any count ({c['closest_mctx_arm']}, "
+              f"{ratio(c['closest_model_steps_per_env_step'])}): {_signed(c['difference'])} "
+              "final success (difference of means, 95% CI)."]
+  lines += ["", f"## {map_name}: wall time per arm (s, compile excluded)", "",
+            "| planner | " + " | ".join(f"{s} sims" for s in counts) + " |",
+            "|---|" + "---|" * len(counts)]
+  for p, r in rows.items():
+    lines.append(f"| {p} | " + " | ".join(
+        f"{r[s].block['wall_time_s']:.1f}" if s in r else "" for s in counts) + " |")
+  return lines
+
+
+def _oracle_table(map_name, optimum, oracle) -> list[str]:
+  counts = sorted({s for r in oracle.values() for s in r})
+  lines = ["", f"## {map_name}: the oracle (stochastic search, exact leaf values)", "",
+           f"Success per episode, mean and 95% CI over seeds; exact optimum {optimum:.4f}. With "
+           "the root rule, 4 simulations expand each root action once with its exact Q*; more "
+           "simulations mix in mctx's running means (see `agents.mctx_planner`).", "",
+           "| root | " + " | ".join(f"{s} sims" for s in counts) + " |",
+           "|---|" + "---|" * len(counts)]
+  for rule, r in oracle.items():
+    label = "root rule" if rule == "root_rule" else "PUCT only"
+    lines.append(f"| {label} | " + " | ".join(
+        _fmt(r[s].block["final_success"]) if s in r else "" for s in counts) + " |")
+  return lines
+
+
+def _map_figures(out_dir, map_name, entry) -> dict:
+  made = {}
+  rows, oracle = entry["rows"], entry["oracle"]
+  optimum = None
+  if rows:
+    some = next(iter(next(iter(rows.values())).values()))
+    optimum = float(some.optimum)
+    panels = {"final success (last 10% of episodes)": {}, "exact greedy success": {}}
+    compute = {}
+    for p, r in rows.items():
+      counts = sorted(r)
+      for panel, key in zip(panels, ("final_success", "greedy_success")):
+        panels[panel][p] = tuple(np.array(v) for v in zip(*[
+            (s, r[s].block[key]["mean"], r[s].block[key]["ci_low"], r[s].block[key]["ci_high"])
+            for s in counts]))
+      steps = [r[s].block.get("model_steps_per_env_step") or 0.0 for s in counts]
+      compute[p] = (np.maximum(np.array(steps), 1.0),) + panels[
+          "final success (last 10% of episodes)"][p][1:]
+    stem = f"success_vs_simulations_{map_name}"
+    made[stem] = plots.score_vs_param(
+        panels, os.path.join(out_dir, stem), xlabel="simulations per real move (log scale)",
+        xscale="log", optimum=optimum, title=f"{map_name}: planners at equal simulations")
+    stem = f"success_vs_compute_{map_name}"
+    made[stem] = plots.score_vs_param(
+        {"final success": compute}, os.path.join(out_dir, stem),
+        xlabel="simulated env steps per real step (log scale)", xscale="log", optimum=optimum,
+        title=f"{map_name}: final success against planning compute")
+    top = {p: r[max(r)] for p, r in rows.items()}
+    curves = {f"{p}, {max(rows[p])} sims": np.asarray(a.result.success) for p, a in top.items()}
+    log_every = next(iter(top.values())).arm.budget.log_every
+    stem = f"learning_curves_{map_name}"
+    made[stem] = plots.success_curves(curves, log_every, os.path.join(out_dir, stem),
+                                      optimum=optimum, title=f"{map_name}: success per episode "
+                                      "at the most simulations")
+    steps = {f"{p}, {max(rows[p])} sims": study.compute_x(a.result, log_every).mean(0)
+             for p, a in top.items()}
+    stem = f"success_vs_env_steps_{map_name}"
+    made[stem] = plots.success_curves(
+        curves, None, os.path.join(out_dir, stem), x=steps, xscale="log", optimum=optimum,
+        xlabel="env steps, real + simulated (log scale)",
+        title=f"{map_name}: success per env step at the most simulations")
+  if oracle:
+    some = next(iter(next(iter(oracle.values())).values()))
+    series = {}
+    for rule, r in oracle.items():
+      counts = sorted(r)
+      series["root rule" if rule == "root_rule" else "PUCT only"] = tuple(np.array(v) for v in zip(*[
+          (s, r[s].block["final_success"]["mean"], r[s].block["final_success"]["ci_low"],
+           r[s].block["final_success"]["ci_high"]) for s in counts]))
+    stem = f"oracle_{map_name}"
+    made[stem] = plots.score_vs_param(
+        {"success per episode": series}, os.path.join(out_dir, stem),
+        xlabel="simulations per real move (log scale)", xscale="log",
+        optimum=float(some.optimum),
+        title=f"{map_name}: stochastic search with exact leaf values")
+  return made
 
 
 def main(argv=None) -> study.StudyResult:
   config = study.cli(PlannersConfig, argv, presets={"quick": QUICK}, description=__doc__)
   return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         resume=config.resume, progress=config.progress)
+                         analyse=analyse, resume=config.resume, progress=config.progress)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,13 @@ import json
 import os
 import pathlib
 import sys
+import types
 
+import numpy as np
 import pytest
+
+import lakejax
+from lakejax import study
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -15,24 +20,57 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import planners  # noqa: E402
 
 
-def test_study_arms_and_comparisons():
-  config = planners.PlannersConfig(maps=("4x4", "8x8"), simulations=(8, 32), seeds=2, episodes=2)
-  study = planners.make_study(config)
-  names = [a.name for a in study.arms]
-  # Per map and simulation count: MCTS with Policy and 3 searches x 2 leaves.
-  assert len(names) == 2 * 2 * (1 + 3 * 2) and len(set(names)) == len(names)
-  assert "8x8_stochastic_muzero_learned_32" in names and "4x4_mcts_with_policy_8" in names
-  assert ("4x4_mcts_with_policy_32", "4x4_gumbel_muzero_rollout_32") in study.comparisons
-  assert len(study.comparisons) == 2 * 2 * 6
-  # Common random numbers within a map.
-  assert {a.key_path for a in study.arms if a.name.startswith("8x8")} == {(1,)}
-  assert {a.env.max_episode_steps for a in study.arms if a.name.startswith("8x8")} == {200}
+def _config(**kwargs):
+  base = dict(maps=("4x4", "8x8"), simulations_4x4=(8, 32), simulations_8x8=(8,),
+              policy_seeds_4x4=6, policy_seeds_8x8=5, seeds_4x4=4, seeds_8x8=3, episodes=10,
+              log_every=2, oracle_simulations=(4, 16), oracle_seeds=7, oracle_episodes=3)
+  base.update(kwargs)
+  return planners.PlannersConfig(**base)
+
+
+def test_study_arms_budgets_and_comparisons():
+  s = planners.make_study(_config())
+  arms = {a.name: a for a in s.arms}
+  # Per map and simulation count: MCTS with Policy and 3 searches x 2 leaves; then the oracle,
+  # root rule on and off, at every oracle count on each map.
+  assert len(arms) == len(s.arms) == (2 + 1) * (1 + 3 * 2) + 2 * 2 * 2
+  assert "8x8_stochastic_muzero_learned_8" in arms and "4x4_mcts_with_policy_32" in arms
+  assert "8x8_muzero_rollout_32" not in arms  # 8x8 has its own counts
+  assert ("4x4_mcts_with_policy_32", "4x4_gumbel_muzero_rollout_32") in s.comparisons
+  assert len(s.comparisons) == 3 * 6
+  # Budgets per family and map; every comparison arm runs the same episodes.
+  assert arms["4x4_mcts_with_policy_8"].budget == study.Budget(6, 10, 2)
+  assert arms["8x8_mcts_with_policy_8"].budget == study.Budget(5, 10, 2)
+  assert arms["4x4_muzero_learned_32"].budget == study.Budget(4, 10, 2)
+  assert arms["8x8_muzero_learned_8"].budget == study.Budget(3, 10, 2)
+  assert arms["8x8_oracle_puct_only_16"].budget == study.Budget(7, 3, 3)
+  # Common random numbers within a map, keyed by the map's name: 8x8 alone keeps its keys.
+  assert {a.key_path for a in s.arms if a.name.startswith("8x8")} == {(1,)}
+  alone = planners.make_study(_config(maps=("8x8",)))
+  assert {a.key_path for a in alone.arms} == {(1,)}
+  assert {a.env.max_episode_steps for a in s.arms if a.name.startswith("8x8")} == {200}
+  # Dozens of arms: the all-arms standard figures are replaced by per-map ones.
+  assert all(v is None for v in s.figure_names.values())
+
+
+def test_oracle_arms_are_the_stochastic_search_with_exact_leaves():
+  s = planners.make_study(_config(maps=("4x4",), oracle_simulations=(4,)))
+  arms = {a.name: a for a in s.arms}
+  env = lakejax.make()
+  import jax  # noqa: PLC0415
+  on = arms["4x4_oracle_root_rule_4"].agent.init(jax.random.PRNGKey(0), env)
+  off = arms["4x4_oracle_puct_only_4"].agent.init(jax.random.PRNGKey(0), env)
+  assert bool(on.params.expand_root_first) and not bool(off.params.expand_root_first)
+  np.testing.assert_allclose(on.optimal_values, lakejax.optimal_success(env).values)
 
 
 @pytest.mark.parametrize("argv, field", [
-    (["--maps", "5x5"], "maps"), (["--simulations", "0"], "simulations"),
+    (["--maps", "5x5"], "maps"), (["--simulations-4x4", "0"], "simulations_4x4"),
+    (["--simulations-8x8", "8", "8"], "simulations_8x8"),
+    (["--oracle-simulations", "0"], "oracle_simulations"),
     (["--searches", "alphazero"], "searches"), (["--leaves", "optimal"], "leaves"),
-    (["--seeds", "0"], "seeds"), (["--episodes", "3", "--log-every", "2"], "log_every"),
+    (["--seeds-4x4", "0"], "seeds_4x4"), (["--policy-seeds-8x8", "0"], "policy_seeds_8x8"),
+    (["--episodes", "3", "--log-every", "2"], "log_every"),
 ])
 def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   with pytest.raises((SystemExit, ValueError)) as e:
@@ -41,14 +79,66 @@ def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   assert not (tmp_path / "summary.json").exists()
 
 
+def _fake_result(rng, rate, num_seeds, num_windows, model_steps):
+  success = rng.binomial(10, rate, size=(num_seeds, num_windows)) / 10.0
+  length = np.full((num_seeds, num_windows), 20.0)
+  return lakejax.TrainResult(
+      success=success, episode_return=success, episode_length=length,
+      greedy_success=np.full((num_seeds, 1), rate), env_steps=np.full((num_seeds,), 200),
+      agent_state=types.SimpleNamespace(model_steps=np.full((num_seeds,), model_steps)))
+
+
+def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
+  # Planted rates: MCTS with Policy 0.5 at 8 sims and 0.7 at 32; gumbel (rollout) 0.3 at 32, the
+  # runner-up there; every other mctx arm 0.05. The analysis must rank by them.
+  config = _config(maps=("4x4",), oracle_simulations=(4,))
+  s = planners.make_study(config)
+  rng = np.random.default_rng(0)
+  rates = {"4x4_mcts_with_policy_8": 0.5, "4x4_mcts_with_policy_32": 0.7,
+           "4x4_gumbel_muzero_rollout_32": 0.3, "4x4_oracle_root_rule_4": 0.74,
+           "4x4_oracle_puct_only_4": 0.2}
+  arms = {}
+  for arm in s.arms:
+    b = arm.budget
+    result = _fake_result(rng, rates.get(arm.name, 0.05), 200, b.num_episodes // b.log_every,
+                          model_steps=2000)
+    a = study.ArmResult(arm, result, lakejax.Timing(1.0, 2.0), 0.7442, {})
+    a.block = study.arm_block(a, 10)
+    arms[arm.name] = a
+  done = study.StudyResult(s, str(tmp_path), {}, arms, {})
+  extra = planners.analyse(done)
+  out = extra.summary["planners"]["4x4"]
+  best = {row["simulations"]: row for row in out["best_at_each_count"]}
+  assert best[8]["best"] == best[32]["best"] == planners.POLICY
+  assert best[32]["runner_up"] == "gumbel_muzero (rollout)"
+  d = best[32]["best_minus_runner_up"]["difference"]
+  assert 0.35 < d["estimate"] < 0.45 and d["ci_low"] > 0.3
+  cheapest = out["cheapest_policy_vs_every_mctx_arm"]
+  assert cheapest["policy_simulations"] == 8
+  assert cheapest["closest_mctx_arm"] == "gumbel_muzero (rollout), 32 sims"
+  assert 0.15 < cheapest["difference"]["estimate"] < 0.25
+  assert abs(out["oracle"]["root_rule"]["4"]["mean"] - 0.74) < 0.03
+  assert out["planners"][planners.POLICY]["32"]["model_steps_per_env_step"] == 10.0
+  assert "## 4x4: the best planner at each count" in extra.report
+  assert "## 4x4: the oracle" in extra.report
+  figures = extra.figures(str(tmp_path))
+  for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "learning_curves_4x4",
+               "success_vs_env_steps_4x4", "oracle_4x4"):
+    assert stem in figures and (tmp_path / f"{stem}.png").is_file(), stem
+
+
 @pytest.mark.slow
 def test_quick_end_to_end_with_one_mctx_arm(tmp_path):
   out = str(tmp_path)
+  # No oracle arms (an empty list is allowed): their analysis is checked above on planted data.
   planners.main(["--quick", "--no-progress", "--out", out, "--searches", "gumbel_muzero",
-                 "--leaves", "learned"])
-  for name in ("summary.json", "curves.npz", "REPORT.md"):
+                 "--leaves", "learned", "--oracle-simulations"])
+  for name in ("summary.json", "curves.npz", "REPORT.md", "success_vs_simulations_4x4.png",
+               "learning_curves_4x4.png"):
     assert os.path.isfile(os.path.join(out, name)), name
   summary = json.load(open(os.path.join(out, "summary.json")))
   text = json.dumps(summary)
   assert "4x4_gumbel_muzero_learned_4" in text and "4x4_mcts_with_policy_4" in text
   assert "model_steps" in text  # both arms plan: simulated steps are reported
+  assert "oracle" not in summary["planners"]["4x4"]
+  assert summary["planners"]["4x4"]["best_at_each_count"][0]["simulations"] == 4

@@ -284,7 +284,18 @@ def _map_tables(map_name, optimum, rows, counts, answers, out) -> list[str]:
     lines.append(f"| {p} | {seeds} | " + " | ".join(cells) + " |")
   widest = max(a.block["final_success"]["ci_high"] - a.block["final_success"]["ci_low"]
                for r in rows.values() for a in r.values()) / 2
-  lines += ["", f"Widest 95% half-width of a final success here: {widest:.3f}.", "",
+  lines += ["", f"Widest 95% half-width of a final success here: {widest:.3f}."]
+  # A bootstrap over seeds that all scored 0 is the degenerate [0, 0]; the exact binomial
+  # bound over the pooled final episodes says how small the rate must be.
+  zero = [(f"{p}, {s} sims", r[s].block) for p, r in rows.items() for s in sorted(r)
+          if r[s].block["final_success"]["ci_high"] == 0.0]
+  if zero:
+    notes = [f"{label} ({b['num_seeds'] * b['final_episodes_per_seed']} episodes: below "
+             f"{1 - 0.025 ** (1 / (b['num_seeds'] * b['final_episodes_per_seed'])):.4f})"
+             for label, b in zero]
+    lines += ["", "No final episode succeeded in " + "; ".join(notes) + " (exact one-sided "
+              "binomial 97.5% bounds; the bootstrap interval over seeds is then [0, 0])."]
+  lines += ["",
             f"## {map_name}: the best planner at each count", "",
             "| simulations | best | its final success | runner-up | best - runner-up [95% CI] | "
             "P(best > runner-up) |", "|---|---|---|---|---|---|"]

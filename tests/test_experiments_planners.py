@@ -96,7 +96,7 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   rng = np.random.default_rng(0)
   rates = {"4x4_mcts_with_policy_8": 0.5, "4x4_mcts_with_policy_32": 0.7,
            "4x4_gumbel_muzero_rollout_32": 0.3, "4x4_oracle_root_rule_4": 0.74,
-           "4x4_oracle_puct_only_4": 0.2}
+           "4x4_oracle_puct_only_4": 0.2, "4x4_muzero_learned_8": 0.0}
   arms = {}
   for arm in s.arms:
     b = arm.budget
@@ -121,6 +121,9 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert out["planners"][planners.POLICY]["32"]["model_steps_per_env_step"] == 10.0
   assert "## 4x4: the best planner at each count" in extra.report
   assert "## 4x4: the oracle" in extra.report
+  # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
+  assert "No final episode succeeded in muzero (learned), 8 sims (400 episodes: below 0.0092)" \
+      in extra.report
   figures = extra.figures(str(tmp_path))
   for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "learning_curves_4x4",
                "success_vs_env_steps_4x4", "oracle_4x4"):

@@ -10,13 +10,14 @@ which other maps run).
 
 The budgets are sized for 95% intervals of about +-0.02 on the final success (the last 10% of
 episodes, 5 per seed at 50 episodes): a rate p over n final episodes has a binomial half-width
-of 1.96 sqrt(p (1 - p) / n), and MCTS with Policy's seeds also differ from each other (on 4x4
-their spread makes the interval about 1.3 times the binomial one, measured at 64 seeds), so:
-MCTS with Policy 640 seeds on 4x4 (3200 final episodes), mctx arms 128 seeds (640: +-0.02 up
-to p = 0.07; they succeed about 3% of the time) and oracle arms 200 x 5 episodes (+-0.027 at
-p = 0.74). On 8x8 MCTS with Policy costs 60 ms per seed-episode at 32 simulations on one core
-and 128 simulations about five times that, so 8x8 runs 8 and 32 simulations with 320 seeds
-(about +-0.03 at p = 0.35), and the mctx arms, which succeed about 1% of the time there, 64.
+of 1.96 sqrt(p (1 - p) / n), and a learning agent's seeds also differ from each other (MCTS with
+Policy's spread makes its interval about 1.3 times the binomial one), so every comparison arm
+runs 640 seeds (3200 final episodes: +-0.017 binomial at p = 0.5). Fewer seeds would do for the
+mctx arms that stay near 3% success, but not for `stochastic_muzero` with learned leaves, which
+learns (4x4, 128 simulations: 0.27 [0.23, 0.32] at 128 seeds; 8x8, 32 simulations: 0.12
+[0.06, 0.19] at 64). The oracle arms run 400 x 5 episodes (+-0.019 at p = 0.74). On 8x8 MCTS
+with Policy costs 60 ms per seed-episode at 32 simulations on one core and 128 simulations
+about five times that (about 2 hours more here), so 8x8 runs 8 and 32 simulations.
 
 Examples:
   python experiments/planners.py           # the default above (about an hour on 2 cores)
@@ -61,21 +62,15 @@ class PlannersConfig(study.Launch):
   """mctx searches"""
   leaves: tuple[str, ...] = LEAVES
   """mctx leaf values (rollout, learned)"""
-  policy_seeds_4x4: int = 640
-  """seeds of each MCTS with Policy arm on 4x4"""
-  policy_seeds_8x8: int = 320
-  """seeds of each MCTS with Policy arm on 8x8"""
-  seeds_4x4: int = 128
-  """seeds of each mctx arm on 4x4"""
-  seeds_8x8: int = 64
-  """seeds of each mctx arm on 8x8"""
+  seeds: int = 640
+  """seeds of every comparison arm"""
   episodes: int = 50
   """episodes per seed (every comparison arm)"""
   log_every: int = 5
   """episodes per window"""
   oracle_simulations: tuple[int, ...] = (4, 8, 16, 32, 64, 128)
   """simulations of the oracle arms (stochastic search, exact leaves); empty: none"""
-  oracle_seeds: int = 200
+  oracle_seeds: int = 400
   """seeds per oracle arm"""
   oracle_episodes: int = 5
   """episodes per oracle seed (one window: the oracle does not learn)"""
@@ -83,8 +78,7 @@ class PlannersConfig(study.Launch):
   """root PRNG seed"""
 
   def __post_init__(self):
-    self.check_positive_ints("policy_seeds_4x4", "policy_seeds_8x8", "seeds_4x4", "seeds_8x8",
-                             "episodes", "log_every", "oracle_seeds", "oracle_episodes")
+    self.check_positive_ints("seeds", "episodes", "log_every", "oracle_seeds", "oracle_episodes")
     if not self.maps or not set(self.maps) <= set(ENV_IDS) or len(set(self.maps)) != len(self.maps):
       raise ValueError(f"maps must be distinct names of {sorted(ENV_IDS)}, got {list(self.maps)}")
     for name in ("simulations_4x4", "simulations_8x8", "oracle_simulations"):
@@ -104,8 +98,8 @@ class PlannersConfig(study.Launch):
     return tuple(sorted(getattr(self, f"simulations_{map_name}")))
 
 
-QUICK = dict(maps=("4x4",), simulations_4x4=(4,), policy_seeds_4x4=2, seeds_4x4=2, episodes=2,
-             log_every=1, oracle_simulations=(4,), oracle_seeds=2, oracle_episodes=2)
+QUICK = dict(maps=("4x4",), simulations_4x4=(4,), seeds=2, episodes=2, log_every=1,
+             oracle_simulations=(4,), oracle_seeds=2, oracle_episodes=2)
 
 
 def planner_label(search: str | None, leaf: str | None) -> str:
@@ -116,20 +110,17 @@ def make_study(config: PlannersConfig) -> study.Study:
   arms, comparisons = [], []
   for map_name in config.maps:
     env, key_path = lakejax.make(ENV_IDS[map_name]), (MAP_INDEX[map_name],)
-    policy_budget = study.Budget(getattr(config, f"policy_seeds_{map_name}"), config.episodes,
-                                 config.log_every)
-    mctx_budget = study.Budget(getattr(config, f"seeds_{map_name}"), config.episodes,
-                               config.log_every)
+    budget = study.Budget(config.seeds, config.episodes, config.log_every)
     for sims in config.simulations(map_name):
       base_name = f"{map_name}_mcts_with_policy_{sims}"
       arms.append(study.Arm(base_name, agents.mcts_with_policy(num_simulations=sims), env,
-                            policy_budget, label=f"{map_name} {POLICY}, {sims} sims",
+                            budget, label=f"{map_name} {POLICY}, {sims} sims",
                             key_path=key_path))
       for search in config.searches:
         for leaf in config.leaves:
           name = f"{map_name}_{search}_{leaf}_{sims}"
           arms.append(study.Arm(
-              name, agents.mctx_planner(search, leaf, num_simulations=sims), env, mctx_budget,
+              name, agents.mctx_planner(search, leaf, num_simulations=sims), env, budget,
               label=f"{map_name} {planner_label(search, leaf)}, {sims} sims", key_path=key_path))
           comparisons.append((base_name, name))
   for map_name in config.maps:
@@ -148,10 +139,8 @@ def make_study(config: PlannersConfig) -> study.Study:
   return study.Study(
       "planners", tuple(arms), comparisons=tuple(comparisons), seed=config.seed,
       title="Planners at equal simulations per move: MCTS with Policy vs mctx",
-      intro=(f"Simulations per move: {counts}. {config.episodes} episodes per seed; seeds per "
-             f"arm: MCTS with Policy {config.policy_seeds_4x4} (4x4) / {config.policy_seeds_8x8} "
-             f"(8x8), mctx {config.seeds_4x4} / {config.seeds_8x8}; every arm of a map with the "
-             "same seed keys. mctx builds a fresh tree per move; MCTS with Policy keeps its "
+      intro=(f"Simulations per move: {counts}. {config.seeds} seeds x {config.episodes} episodes "
+             "per arm; every arm of a map with the same seed keys. mctx builds a fresh tree per move; MCTS with Policy keeps its "
              "tables across moves and episodes. Oracle arms: the stochastic search with the exact "
              f"leaf values, {config.oracle_seeds} seeds x {config.oracle_episodes} episodes."),
       # Dozens of arms: the per-map figures below replace the all-arms standard ones.

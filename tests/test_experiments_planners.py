@@ -21,9 +21,9 @@ import planners  # noqa: E402
 
 
 def _config(**kwargs):
-  base = dict(maps=("4x4", "8x8"), simulations_4x4=(8, 32), simulations_8x8=(8,),
-              policy_seeds_4x4=6, policy_seeds_8x8=5, seeds_4x4=4, seeds_8x8=3, episodes=10,
-              log_every=2, oracle_simulations=(4, 16), oracle_seeds=7, oracle_episodes=3)
+  base = dict(maps=("4x4", "8x8"), simulations_4x4=(8, 32), simulations_8x8=(8,), seeds=6,
+              episodes=10, log_every=2, oracle_simulations=(4, 16), oracle_seeds=7,
+              oracle_episodes=3)
   base.update(kwargs)
   return planners.PlannersConfig(**base)
 
@@ -38,12 +38,9 @@ def test_study_arms_budgets_and_comparisons():
   assert "8x8_muzero_rollout_32" not in arms  # 8x8 has its own counts
   assert ("4x4_mcts_with_policy_32", "4x4_gumbel_muzero_rollout_32") in s.comparisons
   assert len(s.comparisons) == 3 * 6
-  # Budgets per family and map; every comparison arm runs the same episodes.
-  assert arms["4x4_mcts_with_policy_8"].budget == study.Budget(6, 10, 2)
-  assert arms["8x8_mcts_with_policy_8"].budget == study.Budget(5, 10, 2)
-  assert arms["4x4_muzero_learned_32"].budget == study.Budget(4, 10, 2)
-  assert arms["8x8_muzero_learned_8"].budget == study.Budget(3, 10, 2)
-  assert arms["8x8_oracle_puct_only_16"].budget == study.Budget(7, 3, 3)
+  # One budget for every comparison arm, one for the oracle (a single window: it does not learn).
+  assert {a.budget for a in s.arms if "oracle" not in a.name} == {study.Budget(6, 10, 2)}
+  assert {a.budget for a in s.arms if "oracle" in a.name} == {study.Budget(7, 3, 3)}
   # Common random numbers within a map, keyed by the map's name: 8x8 alone keeps its keys.
   assert {a.key_path for a in s.arms if a.name.startswith("8x8")} == {(1,)}
   alone = planners.make_study(_config(maps=("8x8",)))
@@ -69,7 +66,7 @@ def test_oracle_arms_are_the_stochastic_search_with_exact_leaves():
     (["--simulations-8x8", "8", "8"], "simulations_8x8"),
     (["--oracle-simulations", "0"], "oracle_simulations"),
     (["--searches", "alphazero"], "searches"), (["--leaves", "optimal"], "leaves"),
-    (["--seeds-4x4", "0"], "seeds_4x4"), (["--policy-seeds-8x8", "0"], "policy_seeds_8x8"),
+    (["--seeds", "0"], "seeds"), (["--oracle-seeds", "0"], "oracle_seeds"),
     (["--episodes", "3", "--log-every", "2"], "log_every"),
 ])
 def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):

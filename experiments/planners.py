@@ -177,6 +177,11 @@ def _signed(d, digits=3):
   return (f"{d['estimate']:+.{digits}f} [{d['ci_low']:+.{digits}f}, {d['ci_high']:+.{digits}f}]")
 
 
+def _wall_us_per_step(block) -> float:
+  """Wall time per real env step, in microseconds (all seeds of the arm, compile excluded)."""
+  return 1e6 * block["wall_time_s"] / max(1, block["env_steps"])
+
+
 def _collect(done: study.StudyResult):
   """map -> {"rows": {planner: {sims: ArmResult}}, "oracle": {rule: {sims: ArmResult}}}."""
   by_map = {}
@@ -206,6 +211,7 @@ def analyse(done: study.StudyResult) -> study.Extra:
       table = {p: {str(s): {
           "final_success": a.block["final_success"], "greedy_success": a.block["greedy_success"],
           "model_steps_per_env_step": a.block.get("model_steps_per_env_step"),
+          "wall_us_per_env_step": _wall_us_per_step(a.block),
           "num_seeds": a.block["num_seeds"], "wall_time_s": a.block["wall_time_s"]}
           for s, a in r.items()} for p, r in rows.items()}
       answers = []
@@ -237,7 +243,9 @@ def analyse(done: study.StudyResult) -> study.Extra:
             "policy_simulations": cheapest, "closest_mctx_arm": worst_margin[1],
             "difference": worst_margin[0]["difference"],
             "policy_model_steps_per_env_step": per_step(rows[POLICY][cheapest]),
-            "closest_model_steps_per_env_step": per_step(closest)}
+            "closest_model_steps_per_env_step": per_step(closest),
+            "policy_wall_us_per_env_step": _wall_us_per_step(rows[POLICY][cheapest].block),
+            "closest_wall_us_per_env_step": _wall_us_per_step(closest.block)}
       lines += _map_tables(map_name, optimum, rows, counts, answers, out)
     if oracle:
       out["oracle"] = {rule: {str(s): a.block["final_success"] for s, a in sorted(r.items())}
@@ -298,17 +306,22 @@ def _map_tables(map_name, optimum, rows, counts, answers, out) -> list[str]:
   if "cheapest_policy_vs_every_mctx_arm" in out:
     c = out["cheapest_policy_vs_every_mctx_arm"]
     ratio = lambda v: "no" if v is None else f"{v:.0f}"
-    lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}, "
-              f"{ratio(c['policy_model_steps_per_env_step'])} simulated steps per real step) "
-              f"against the closest mctx arm at any count ({c['closest_mctx_arm']}, "
-              f"{ratio(c['closest_model_steps_per_env_step'])}): {_signed(c['difference'])} "
-              "final success (difference of means, 95% CI)."]
-  lines += ["", f"## {map_name}: wall time per arm (s, compile excluded)", "",
-            "| planner | " + " | ".join(f"{s} sims" for s in counts) + " |",
+    lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}: "
+              f"{ratio(c['policy_model_steps_per_env_step'])} simulated steps and "
+              f"{c['policy_wall_us_per_env_step']:.0f} us of wall time per real step) against "
+              f"the closest mctx arm at any count ({c['closest_mctx_arm']}: "
+              f"{ratio(c['closest_model_steps_per_env_step'])} and "
+              f"{c['closest_wall_us_per_env_step']:.0f} us): {_signed(c['difference'])} final "
+              "success (difference of means, 95% CI). Simulated steps count sampled env steps "
+              "only; the exact expectations of learned leaves and chance nodes cost tree work "
+              "instead, which the wall time includes."]
+  lines += ["", f"## {map_name}: wall time per arm (s, compile excluded; in brackets us per real "
+            "step)", "", "| planner | " + " | ".join(f"{s} sims" for s in counts) + " |",
             "|---|" + "---|" * len(counts)]
   for p, r in rows.items():
     lines.append(f"| {p} | " + " | ".join(
-        f"{r[s].block['wall_time_s']:.1f}" if s in r else "" for s in counts) + " |")
+        f"{r[s].block['wall_time_s']:.1f} ({_wall_us_per_step(r[s].block):.0f})" if s in r
+        else "" for s in counts) + " |")
   return lines
 
 
@@ -335,7 +348,7 @@ def _map_figures(out_dir, map_name, entry) -> dict:
     some = next(iter(next(iter(rows.values())).values()))
     optimum = float(some.optimum)
     panels = {"final success (last 10% of episodes)": {}, "exact greedy success": {}}
-    compute = {}
+    compute, wall = {}, {}
     for p, r in rows.items():
       counts = sorted(r)
       for panel, key in zip(panels, ("final_success", "greedy_success")):
@@ -343,8 +356,9 @@ def _map_figures(out_dir, map_name, entry) -> dict:
             (s, r[s].block[key]["mean"], r[s].block[key]["ci_low"], r[s].block[key]["ci_high"])
             for s in counts]))
       steps = [r[s].block.get("model_steps_per_env_step") or 0.0 for s in counts]
-      compute[p] = (np.maximum(np.array(steps), 1.0),) + panels[
-          "final success (last 10% of episodes)"][p][1:]
+      final = panels["final success (last 10% of episodes)"][p][1:]
+      compute[p] = (np.maximum(np.array(steps), 1.0),) + final
+      wall[p] = (np.array([_wall_us_per_step(r[s].block) for s in counts]),) + final
     stem = f"success_vs_simulations_{map_name}"
     made[stem] = plots.score_vs_param(
         panels, os.path.join(out_dir, stem), xlabel="simulations per real move (log scale)",
@@ -353,7 +367,14 @@ def _map_figures(out_dir, map_name, entry) -> dict:
     made[stem] = plots.score_vs_param(
         {"final success": compute}, os.path.join(out_dir, stem),
         xlabel="simulated env steps per real step (log scale)", xscale="log", optimum=optimum,
+        ticks_at_values=False,
         title=f"{map_name}: final success against planning compute")
+    stem = f"success_vs_wall_time_{map_name}"
+    made[stem] = plots.score_vs_param(
+        {"final success": wall}, os.path.join(out_dir, stem),
+        xlabel="wall time per real step, us (all seeds, log scale)", xscale="log",
+        optimum=optimum, ticks_at_values=False,
+        title=f"{map_name}: final success against wall time")
     top = {p: r[max(r)] for p, r in rows.items()}
     curves = {f"{p}, {max(rows[p])} sims": np.asarray(a.result.success) for p, a in top.items()}
     log_every = next(iter(top.values())).arm.budget.log_every

@@ -598,7 +598,8 @@ def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlab
                    ylabel: str = "success probability", title: str | None = None,
                    optimum=None, optimum_label: str = "exact optimum", xscale: str = "linear",
                    linthresh: float = 0.25, ylim=(0.0, 1.0),
-                   colors: Mapping[str, tuple] | None = None, figsize=None) -> Figure:
+                   colors: Mapping[str, tuple] | None = None, figsize=None,
+                   ticks_at_values: bool = True) -> Figure:
   """Scores with 95% bands against a parameter, one panel per score, one line per series.
 
   Args:
@@ -610,6 +611,9 @@ def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlab
     xscale: "linear", "log", or "symlog" (linear below `linthresh`, so that 0 fits: c = 0); the
       x axis is ticked at the union of the series' x values.
     ylim, colors, figsize: presentation (default width: one column per panel, up to two).
+    ticks_at_values: tick the x axis at the series' x values (a grid such as simulation
+      counts); False: matplotlib's own ticks (measured x such as seconds, which differ per
+      point).
 
   Returns:
     The Figure, one Axes per panel; each Axes' `lines` are the series, then the optimum line.
@@ -638,8 +642,9 @@ def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlab
         ax.set_xlim(min(0.0, ticks[0]), ticks[-1] * 1.15 if ticks[-1] > 0 else 1.0)
       else:
         ax.set_xscale(xscale)
-      ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
-      ax.xaxis.set_minor_locator(ticker.NullLocator())
+      if ticks_at_values:
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.xaxis.set_minor_locator(ticker.NullLocator())
       ax.set_xlabel(xlabel)
       ax.set_title(panel, fontsize=8)
       if ylim is not None:

@@ -122,7 +122,9 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert "No final episode succeeded in muzero (learned), 8 sims (400 episodes: below 0.0092)" \
       in extra.report
   figures = extra.figures(str(tmp_path))
-  for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "learning_curves_4x4",
+  assert cheapest["policy_wall_us_per_env_step"] == pytest.approx(1e6 * 2.0 / (200 * 200))
+  for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "success_vs_wall_time_4x4",
+               "learning_curves_4x4",
                "success_vs_env_steps_4x4", "oracle_4x4"):
     assert stem in figures and (tmp_path / f"{stem}.png").is_file(), stem
 

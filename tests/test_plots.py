@@ -252,6 +252,45 @@ class FinalSuccessDistributionTest(FilesMixin, parameterized.TestCase):
       plots.final_success_distribution({"a": np.array([np.nan])})
 
 
+class ScoreVsParamTest(FilesMixin, parameterized.TestCase):
+
+  def _panels(self):
+    grid = np.array([8.0, 32.0, 128.0])
+    return {"final": {"a": (grid, np.array([0.2, 0.4, 0.6]), np.array([0.1, 0.3, 0.5]),
+                            np.array([0.3, 0.5, 0.7])),
+                      "b": (grid * 1.37, np.array([0.1, 0.1, 0.2]), np.zeros(3),
+                            np.array([0.2, 0.2, 0.3]))}}
+
+  def test_lines_bands_optimum_and_files(self):
+    stem = self.stem("score")
+    fig = plots.score_vs_param(self._panels(), stem, xlabel="simulations", xscale="log",
+                               optimum=0.744)
+    self.check_files(stem)
+    ax = fig.axes[0]
+    self.assertLen(ax.lines, 3)  # Two series, then the optimum.
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), [0.2, 0.4, 0.6])
+    np.testing.assert_allclose(ax.lines[2].get_ydata(), [0.744, 0.744])
+    self.assertLen([c for c in ax.collections if isinstance(c, PolyCollection)], 2)
+    self.assertEqual(ax.get_xscale(), "log")
+
+  def test_ticks_at_the_values_or_matplotlibs_own(self):
+    # A grid is ticked at its values; measured x (seconds, different per series) is not, where
+    # the union of the values would overprint.
+    at_values = plots.score_vs_param(self._panels(), xlabel="x", xscale="log").axes[0]
+    ticks = sorted(set([8.0, 32.0, 128.0]) | set((np.array([8.0, 32.0, 128.0]) * 1.37).tolist()))
+    np.testing.assert_allclose(at_values.get_xticks(), ticks)
+    own = plots.score_vs_param(self._panels(), xlabel="x", xscale="log",
+                               ticks_at_values=False).axes[0]
+    self.assertFalse(np.isin(own.get_xticks(), ticks[1:]).all())
+
+  def test_validation(self):
+    bad = {"final": {"a": (np.arange(3.0), np.zeros(2), np.zeros(3), np.zeros(3))}}
+    with self.assertRaisesRegex(ValueError, "one length"):
+      plots.score_vs_param(bad, xlabel="x")
+    with self.assertRaisesRegex(ValueError, "xscale"):
+      plots.score_vs_param(self._panels(), xlabel="x", xscale="sqrt")
+
+
 class GlobalStateTest(absltest.TestCase):
 
   def test_no_pyplot_figures_and_backend_untouched(self):

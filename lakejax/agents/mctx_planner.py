@@ -66,7 +66,9 @@ What lakejax implements (issue 12):
   `argmax p / (N + 1)` visits them in proportion only at some counts) and a decision node's value
   the mean over PUCT's choices below it, so the root's Q values become noisy, downward-biased
   estimates. Measured on 4x4 at 110 (state, time) pairs: 0 suboptimal moves at 4 simulations,
-  24 at 8, 13 at 16, 7 at 64. muzero and gumbel_muzero sample one outcome per root edge, so
+  24 at 8, 13 at 16, 7 at 64; success per episode (400 seeds x 5, `experiments/planners.py`)
+  0.741 at 4, 0.504 at 8, 0.658 at 16 and 0.684 to 0.697 at 32 to 128 against the optimum 0.744
+  (8x8: 0.920, then 0.756 to 0.829 against 0.913). muzero and gumbel_muzero sample one outcome per root edge, so
   even with exact leaves their move is noisy (73 and 75 of 110 suboptimal at 4 simulations).
 * Greedy policy `[S]` (what `lakejax.train` scores exactly): the real move last chosen at each
   state (0 = left where the agent never was); for `leaf_value="learned"`, `argmax prior_logits`

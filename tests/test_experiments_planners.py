@@ -88,7 +88,7 @@ def _fake_result(rng, rate, num_seeds, num_windows, model_steps):
 def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   # Planted rates: MCTS with Policy 0.5 at 8 sims and 0.7 at 32; gumbel (rollout) 0.3 at 32, the
   # runner-up there; every other mctx arm 0.05. The analysis must rank by them.
-  config = _config(maps=("4x4",), oracle_simulations=(4,))
+  config = _config(maps=("4x4",), oracle_simulations=(4,), searches=("muzero", "gumbel_muzero"))
   s = planners.make_study(config)
   rng = np.random.default_rng(0)
   rates = {"4x4_mcts_with_policy_8": 0.5, "4x4_mcts_with_policy_32": 0.7,

@@ -61,7 +61,9 @@ def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, com
   assert list(checkpoints.glob("*.npz")), "no checkpoint written"
   procs[1].send_signal(signal.SIGKILL)
   try:
-    procs[0].wait(timeout=60)
+    # Process 0 blocks in a collective on its dead peer until JAX's own failure detection
+    # fires, about a minute later; a scheduler would stop it sooner, and so does this test.
+    procs[0].wait(timeout=5)
   except subprocess.TimeoutExpired:
     procs[0].send_signal(signal.SIGKILL)
   for p in procs:

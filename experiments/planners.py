@@ -182,12 +182,20 @@ def _wall_us_per_step(block) -> float:
   return 1e6 * block["wall_time_s"] / max(1, block["env_steps"])
 
 
+def _band(r: dict, key: str):
+  """`(x [P], mean [P], low [P], high [P])` of `block[key]` over `{sims: ArmResult}`, by sims."""
+  counts = sorted(r)
+  return (np.array(counts, np.float64),) + tuple(
+      np.array([r[s].block[key][f] for s in counts]) for f in ("mean", "ci_low", "ci_high"))
+
+
 def _collect(done: study.StudyResult):
-  """map -> {"rows": {planner: {sims: ArmResult}}, "oracle": {rule: {sims: ArmResult}}}."""
+  """map -> {"optimum": float, "rows": {planner: {sims: ArmResult}},
+  "oracle": {rule: {sims: ArmResult}}}."""
   by_map = {}
   for name, a in done.arms.items():
     map_name, planner, sims, rule = _parse(name)
-    entry = by_map.setdefault(map_name, {"rows": {}, "oracle": {}})
+    entry = by_map.setdefault(map_name, {"optimum": float(a.optimum), "rows": {}, "oracle": {}})
     if planner is None:
       entry["oracle"].setdefault(rule, {})[sims] = a
     else:
@@ -201,10 +209,7 @@ def analyse(done: study.StudyResult) -> study.Extra:
   summary, lines = {}, []
   by_map = _collect(done)
   for map_name, entry in by_map.items():
-    rows, oracle = entry["rows"], entry["oracle"]
-    any_arm = next(iter(next(iter(rows.values())).values())) if rows else \
-        next(iter(next(iter(oracle.values())).values()))
-    optimum = float(any_arm.optimum)
+    rows, oracle, optimum = entry["rows"], entry["oracle"], entry["optimum"]
     out = summary[map_name] = {"optimal_success": optimum}
     if rows:
       counts = sorted({s for r in rows.values() for s in r})
@@ -231,20 +236,19 @@ def analyse(done: study.StudyResult) -> study.Extra:
       # The cheapest MCTS with Policy arm against every mctx arm at every count.
       if POLICY in rows and len(rows) > 1:
         cheapest = min(rows[POLICY])
-        policy_scores = study.final_scores(rows[POLICY][cheapest].result, "final_success")
-        worst_margin = min(
-            ((study.compare(policy_scores, study.final_scores(a.result, "final_success")),
-              f"{p}, {s} sims") for p, r in rows.items() if p != POLICY for s, a in r.items()),
-            key=lambda t: t[0]["difference"]["ci_low"])
-        closest = next(a for p, r in rows.items() if p != POLICY for s, a in r.items()
-                       if f"{p}, {s} sims" == worst_margin[1])
+        policy = rows[POLICY][cheapest]
+        policy_scores = study.final_scores(policy.result, "final_success")
+        margins = [(study.compare(policy_scores, study.final_scores(a.result, "final_success")),
+                    f"{p}, {s} sims", a)
+                   for p, r in rows.items() if p != POLICY for s, a in r.items()]
+        margin, closest_label, closest = min(margins, key=lambda t: t[0]["difference"]["ci_low"])
         per_step = lambda a: a.block.get("model_steps_per_env_step")
         out["cheapest_policy_vs_every_mctx_arm"] = {
-            "policy_simulations": cheapest, "closest_mctx_arm": worst_margin[1],
-            "difference": worst_margin[0]["difference"],
-            "policy_model_steps_per_env_step": per_step(rows[POLICY][cheapest]),
+            "policy_simulations": cheapest, "closest_mctx_arm": closest_label,
+            "difference": margin["difference"],
+            "policy_model_steps_per_env_step": per_step(policy),
             "closest_model_steps_per_env_step": per_step(closest),
-            "policy_wall_us_per_env_step": _wall_us_per_step(rows[POLICY][cheapest].block),
+            "policy_wall_us_per_env_step": _wall_us_per_step(policy.block),
             "closest_wall_us_per_env_step": _wall_us_per_step(closest.block)}
       lines += _map_tables(map_name, optimum, rows, counts, answers, out)
     if oracle:
@@ -275,8 +279,8 @@ def _map_tables(map_name, optimum, rows, counts, answers, out) -> list[str]:
         continue
       b = r[s].block
       ratio = b.get("model_steps_per_env_step")
-      cells.append(f"{_fmt(b['final_success'])}<br>greedy {_fmt(b['greedy_success'])}"
-                   f"<br>{ratio:.0f} sim steps / step" if ratio is not None else "")
+      steps = "" if ratio is None else f"<br>{ratio:.0f} sim steps / step"
+      cells.append(f"{_fmt(b['final_success'])}<br>greedy {_fmt(b['greedy_success'])}{steps}")
     seeds = next(iter(r.values())).block["num_seeds"]
     lines.append(f"| {p} | {seeds} | " + " | ".join(cells) + " |")
   widest = max(a.block["final_success"]["ci_high"] - a.block["final_success"]["ci_low"]
@@ -342,19 +346,14 @@ def _oracle_table(map_name, optimum, oracle) -> list[str]:
 
 def _map_figures(out_dir, map_name, entry) -> dict:
   made = {}
-  rows, oracle = entry["rows"], entry["oracle"]
-  optimum = None
+  rows, oracle, optimum = entry["rows"], entry["oracle"], entry["optimum"]
   if rows:
-    some = next(iter(next(iter(rows.values())).values()))
-    optimum = float(some.optimum)
     panels = {"final success (last 10% of episodes)": {}, "exact greedy success": {}}
     compute, wall = {}, {}
     for p, r in rows.items():
       counts = sorted(r)
       for panel, key in zip(panels, ("final_success", "greedy_success")):
-        panels[panel][p] = tuple(np.array(v) for v in zip(*[
-            (s, r[s].block[key]["mean"], r[s].block[key]["ci_low"], r[s].block[key]["ci_high"])
-            for s in counts]))
+        panels[panel][p] = _band(r, key)
       steps = [r[s].block.get("model_steps_per_env_step") or 0.0 for s in counts]
       final = panels["final success (last 10% of episodes)"][p][1:]
       compute[p] = (np.maximum(np.array(steps), 1.0),) + final
@@ -390,18 +389,13 @@ def _map_figures(out_dir, map_name, entry) -> dict:
         xlabel="env steps, real + simulated (log scale)",
         title=f"{map_name}: success per env step at the most simulations")
   if oracle:
-    some = next(iter(next(iter(oracle.values())).values()))
-    series = {}
-    for rule, r in oracle.items():
-      counts = sorted(r)
-      series["root rule" if rule == "root_rule" else "PUCT only"] = tuple(np.array(v) for v in zip(*[
-          (s, r[s].block["final_success"]["mean"], r[s].block["final_success"]["ci_low"],
-           r[s].block["final_success"]["ci_high"]) for s in counts]))
+    series = {"root rule" if rule == "root_rule" else "PUCT only": _band(r, "final_success")
+              for rule, r in oracle.items()}
     stem = f"oracle_{map_name}"
     made[stem] = plots.score_vs_param(
         {"success per episode": series}, os.path.join(out_dir, stem),
         xlabel="simulations per real move (log scale)", xscale="log",
-        optimum=float(some.optimum),
+        optimum=optimum,
         title=f"{map_name}: stochastic search with exact leaf values")
   return made
 

@@ -26,7 +26,6 @@ import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
 from lakejax import study  # noqa: E402
 
-ENV_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}  # 100 and 200 steps
 ALGORITHMS = ("optimized_mcts", "mcts_with_policy")
 LABELS = {"optimized_mcts": "Optimized MCTS", "mcts_with_policy": "MCTS with Policy"}
 METRICS = {"final_success": "final success (last 10% of episodes)",
@@ -78,13 +77,13 @@ class AblateCConfig(study.Launch):
     if not np.any(np.isclose(grid, self.reference_c)):
       raise ValueError(f"reference_c ({self.reference_c}) must be one of the grid {list(self.grid)}")
     for name in ("maps", "policy_maps"):
-      if not set(getattr(self, name)) <= set(ENV_IDS) or (name == "maps" and not self.maps):
-        raise ValueError(f"{name} must be a subset of {sorted(ENV_IDS)} (maps non-empty), got "
+      if not set(getattr(self, name)) <= set(study.ENV_IDS) or (name == "maps" and not self.maps):
+        raise ValueError(f"{name} must be a subset of {sorted(study.ENV_IDS)} (maps non-empty), got "
                          f"{list(getattr(self, name))}")
 
 
-QUICK = dict(seeds=16, episodes_4x4=1_000, episodes_8x8=500, policy_seeds=2, policy_episodes=10,
-             policy_simulations=5)
+PRESETS = {"quick": dict(seeds=16, episodes_4x4=1_000, episodes_8x8=500, policy_seeds=2,
+                         policy_episodes=10, policy_simulations=5)}
 
 
 def make_study(config: AblateCConfig) -> study.Study:
@@ -101,9 +100,10 @@ def make_study(config: AblateCConfig) -> study.Study:
       agent = agents.mcts_with_policy(c=config.reference_c, num_simulations=config.policy_simulations)
       budget = study.Budget(config.policy_seeds, config.policy_episodes, config.policy_log_every)
     arms.append(study.Arm(
-        f"{map_name}_{algo}", agent, lakejax.make(ENV_IDS[map_name]), budget,
-        label=f"{LABELS[algo]} {map_name}", sweep={"c": grid}, reference={"c": config.reference_c},
-        key_path=(list(ENV_IDS).index(map_name), ALGORITHMS.index(algo))))
+        f"{map_name}_{algo}", agent, lakejax.make(study.ENV_IDS[map_name]), budget,
+        label=f"{LABELS[algo]} {map_name}", tags={"map": map_name, "algorithm": algo},
+        sweep={"c": grid}, reference={"c": config.reference_c},
+        key_path=(list(study.ENV_IDS).index(map_name), ALGORITHMS.index(algo))))
   return study.Study("ablate_c", tuple(arms), seed=config.seed, smooth_windows=config.smooth_windows,
                      title="Ablation: the UCT exploration constant c",
                      intro=f"Grid c = {', '.join(f'{c:g}' for c in grid)}; every value ran with "
@@ -113,43 +113,29 @@ def make_study(config: AblateCConfig) -> study.Study:
                            "may already be the best.")
 
 
-def analyse(done: study.StudyResult) -> study.Extra:
+def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
   """`success_vs_c_<map>`: both scores against c, one line per algorithm, 95% bands."""
-  by_map = {}
-  for a in done.arms.values():
-    by_map.setdefault(a.arm.name.split("_")[0], []).append(a)
+  del config  # everything is read off the arms
 
   def figures(out):
     from lakejax import plots  # pylint: disable=g-import-not-at-top
 
-    figs = {}
-    for map_name, arms in by_map.items():
-      panels = {}
-      for metric, title in METRICS.items():
-        panels[title] = {}
-        for a in arms:
-          values = [v[metric] for v in a.block["values"]]
-          panels[title][f"{a.arm.display} (n={a.arm.budget.num_seeds}, "
-                        f"{a.arm.budget.num_episodes:,} ep.)"] = (
-              a.block["sweep"]["c"], [v["mean"] for v in values],
-              [v["ci_low"] for v in values], [v["ci_high"] for v in values])
-      stem = os.path.join(out, f"success_vs_c_{map_name}")
-      figs[stem] = plots.score_vs_param(
-          panels, stem, xlabel="exploration constant c (symlog scale)", xscale="symlog",
+    for map_name, arms in done.group("map").items():
+      panels = {title: {
+          f"{a.arm.display} (n={a.arm.budget.num_seeds}, {a.arm.budget.num_episodes:,} ep.)": (
+              a.block["sweep"]["c"], *([s.block[metric][k] for s in a.series]
+                                       for k in ("estimate", "low", "high")))
+          for a in arms} for metric, title in METRICS.items()}
+      plots.score_vs_param(
+          panels, os.path.join(out, f"success_vs_c_{map_name}"),
+          xlabel="exploration constant c (symlog scale)", xscale="symlog",
           optimum=arms[0].optimum,
           title=f"FrozenLake {map_name}: success vs c (mean and 95% bootstrap CI over seeds)")
-    return figs
 
-  best = [{"arm": a.arm.name, "metric": m, **{k: v for k, v in b.items()}}
-          for a in done.arms.values() for m, b in a.block["best"].items()]
+  best = [{"arm": a.arm.name, "metric": m, **b} for a in done.arms.values()
+          for m, b in a.block["best"].items()]
   return study.Extra(summary={"best_c_table": best}, figures=figures)
 
 
-def main(argv=None) -> study.StudyResult:
-  config = study.cli(AblateCConfig, argv, presets={"quick": QUICK}, description=__doc__)
-  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         analyse=analyse, resume=config.resume, progress=config.progress)
-
-
 if __name__ == "__main__":
-  study.main(main)
+  study.main(AblateCConfig, make_study, analyse=analyse, presets=PRESETS)

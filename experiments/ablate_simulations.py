@@ -26,7 +26,6 @@ import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
 from lakejax import study  # noqa: E402
 
-ENV_IDS = {"4x4": "FrozenLake-v1", "8x8": "FrozenLake8x8-v1"}
 PLOTTED = {"final_success": "final success (last 10% of episodes)",
            "success_all_episodes": "success over all episodes",
            "greedy_success": "exact greedy-policy success"}
@@ -54,8 +53,8 @@ class AblateSimulationsConfig(study.Launch):
 
   def __post_init__(self):
     self.check_positive_ints("seeds", "episodes", "log_every")
-    if self.map_name not in ENV_IDS:
-      raise ValueError(f"map_name must be one of {sorted(ENV_IDS)}, got {self.map_name!r}")
+    if self.map_name not in study.ENV_IDS:
+      raise ValueError(f"map_name must be one of {sorted(study.ENV_IDS)}, got {self.map_name!r}")
     if not self.simulations or any(not isinstance(s, int) or s < 1 for s in self.simulations) \
         or len(set(self.simulations)) != len(self.simulations):
       raise ValueError(f"simulations must be distinct ints >= 1, got {list(self.simulations)}")
@@ -64,31 +63,33 @@ class AblateSimulationsConfig(study.Launch):
       raise ValueError(f"grid must be finite numbers >= 0, got {list(self.grid)}")
 
 
-QUICK = dict(simulations=(2, 5), seeds=2, episodes=10)
+PRESETS = {"quick": dict(simulations=(2, 5), seeds=2, episodes=10)}
 
 
 def make_study(config: AblateSimulationsConfig) -> study.Study:
-  env = lakejax.make(ENV_IDS[config.map_name])
+  env = lakejax.make(study.ENV_IDS[config.map_name])
   grid = [float(c) for c in config.grid]
   arms = tuple(study.Arm(f"simulations_{s}", agents.mcts_with_policy(c=grid[0], num_simulations=s),
                          env, study.Budget(config.seeds, config.episodes, config.log_every),
-                         label=f"{s} simulations", sweep={"c": grid}, key_path=())
+                         label=f"{s} simulations", tags={"simulations": s}, sweep={"c": grid},
+                         key_path=())
                for s in sorted(config.simulations))
   return study.Study("ablate_simulations", arms, seed=config.seed,
                      title="Ablation: simulations per move for MCTS with Policy",
                      intro=f"FrozenLake {config.map_name}; every setting ran with the same seed "
-                           "keys.", figure_names={"execution_time": None})
+                           "keys.",
+                     figures=[f for f in study.FIGURES if f != "execution_time"])
 
 
 def settings(done: study.StudyResult) -> list[dict]:
   """One row per (simulations, c), with the wall time attributed by share of model steps."""
   rows = []
   for a in done.arms.values():
-    model = np.asarray(a.result.agent_state.model_steps, np.int64).sum(1)  # [P]
+    model = np.asarray(a.result.model_steps, np.int64).sum(1)  # [P]
     share = model / max(1, model.sum())
-    for p, (c, block) in enumerate(zip(a.arm.sweep["c"], a.block["values"])):
-      seconds = a.timing.run_s * share[p]
-      rows.append({"simulations": int(a.arm.name.removeprefix("simulations_")), "c": float(c),
+    for p, s in enumerate(a.series):
+      block, seconds = s.block, a.timing.run_s * share[p]
+      rows.append({"simulations": s.tags["simulations"], "c": s.tags["c"],
                    **{m: block[m] for m in PLOTTED},
                    "model_steps_per_real_step": block["model_steps_per_env_step"],
                    "attributed_wall_time_s": float(seconds),
@@ -102,8 +103,8 @@ def best_settings(rows: list[dict]) -> dict:
   best one's 95% CI (statistically indistinguishable, cheaper)."""
   out = {}
   for metric in PLOTTED:
-    best = max(rows, key=lambda r: r[metric]["mean"])
-    near = [r for r in rows if r[metric]["mean"] >= best[metric]["ci_low"]]
+    best = max(rows, key=lambda r: r[metric]["estimate"])
+    near = [r for r in rows if r[metric]["estimate"] >= best[metric]["low"]]
     cheapest = min(near, key=lambda r: (r["attributed_seconds_per_episode"], r["simulations"]))
     pick = lambda r: {k: r[k] for k in ("simulations", "c", metric,
                                         "attributed_seconds_per_episode")}
@@ -111,19 +112,19 @@ def best_settings(rows: list[dict]) -> dict:
   return out
 
 
-def analyse(done: study.StudyResult) -> study.Extra:
+def analyse(done: study.StudyResult, config: AblateSimulationsConfig) -> study.Extra:
+  del config  # the settings are read off the arms' tags
   rows = settings(done)
   best = best_settings(rows)
   grid = sorted({r["c"] for r in rows})
   sims = sorted({r["simulations"] for r in rows})
   optimum = next(iter(done.arms.values())).optimum
-  lines = ["", "## Best settings", "", "| metric | best (simulations, c) | mean [95% CI] | "
-           "cheapest within its CI | seconds per episode (attributed) |", "|---|---|---|---|---|"]
-  for metric, b in best.items():
-    x, y = b["best"], b["cheapest_within_ci"]
-    lines.append(f"| {metric} | {x['simulations']}, {x['c']:g} | {x[metric]['mean']:.3f} "
-                 f"[{x[metric]['ci_low']:.3f}, {x[metric]['ci_high']:.3f}] | {y['simulations']}, "
-                 f"{y['c']:g} | {y['attributed_seconds_per_episode']:.4f} |")
+  lines = ["", "## Best settings", ""] + study.table(
+      ["metric", "best (simulations, c)", "mean [95% CI]", "cheapest within its CI",
+       "seconds per episode (attributed)"],
+      [[metric, f"{x['simulations']}, {x['c']:g}", study.format_interval(x[metric]),
+        f"{y['simulations']}, {y['c']:g}", f"{y['attributed_seconds_per_episode']:.4f}"]
+       for metric, (x, y) in ((m, (b["best"], b["cheapest_within_ci"])) for m, b in best.items())])
 
   def figures(out):
     from lakejax import plots  # pylint: disable=g-import-not-at-top
@@ -136,14 +137,14 @@ def analyse(done: study.StudyResult) -> study.Extra:
       for c in grid:
         at_c = [r for r in rows if r["c"] == c]
         out[f"c = {c:g}"] = ([r[x_key] for r in at_c],
-                             *([r[metric][k] for r in at_c] for k in ("mean", "ci_low", "ci_high")))
+                             *([r[metric][k] for r in at_c] for k in ("estimate", "low", "high")))
       return out
 
     stem = os.path.join(out, "success_vs_simulations")
-    figs = {stem: plots.score_vs_param(
+    plots.score_vs_param(
         {title: series(m, "simulations") for m, title in PLOTTED.items()}, stem,
         xlabel="simulations per move (log scale)", xscale="log", optimum=optimum, colors=colors,
-        title="MCTS with Policy: success vs planning effort (mean and 95% bootstrap CI)")}
+        title="MCTS with Policy: success vs planning effort (mean and 95% bootstrap CI)")
     with plots.new_figure(plots.WIDE_FIGSIZE) as fig:
       ax_time, ax_cost = fig.subplots(1, 2)
       arms = list(done.arms.values())
@@ -162,20 +163,11 @@ def analyse(done: study.StudyResult) -> study.Extra:
                   xlabel="seconds per episode per seed (attributed, log scale)",
                   title="cost/benefit")
       ax_cost.legend(frameon=False)
-      stem = os.path.join(out, "cost_vs_simulations")
-      plots.save_figure(fig, stem)
-      figs[stem] = fig
-    return figs
+      plots.save_figure(fig, os.path.join(out, "cost_vs_simulations"))
 
   return study.Extra(summary={"settings": rows, "best": best}, report="\n".join(lines) + "\n",
                      figures=figures)
 
 
-def main(argv=None) -> study.StudyResult:
-  config = study.cli(AblateSimulationsConfig, argv, presets={"quick": QUICK}, description=__doc__)
-  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         analyse=analyse, resume=config.resume, progress=config.progress)
-
-
 if __name__ == "__main__":
-  study.main(main)
+  study.main(AblateSimulationsConfig, make_study, analyse=analyse, presets=PRESETS)

@@ -51,18 +51,14 @@ def make_study(config: EpsilonConfig) -> study.Study:
   schedules["exponential"] = ("exponential, 0.01 at 50%",  # 1.0 * 0.01 ** (episode / horizon)
                               optax.exponential_decay(1.0, horizon(0.5), 0.01, end_value=0.01))
   arms = tuple(study.Arm(name, agents.q_learning(epsilon=schedule), env, budget, label,
+                         tags={"schedule": name},
                          key_path=(0,))  # one key path: every schedule sees the same seeds
                for name, (label, schedule) in schedules.items())
   return study.Study("epsilon_schedules", arms, title="Q-learning: how long to explore",
                      intro="Q-learning (alpha 0.1, gamma 0.99) on FrozenLake8x8-v1.")
 
 
-def main(argv=None) -> study.StudyResult:
-  config = study.cli(EpsilonConfig, argv, presets={"quick": dict(seeds=32, episodes=2_000)},
-                     description=__doc__)
-  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         resume=config.resume, progress=config.progress)
-
+PRESETS = {"quick": dict(seeds=32, episodes=2_000)}
 
 if __name__ == "__main__":
-  study.main(main)
+  study.main(EpsilonConfig, make_study, presets=PRESETS)

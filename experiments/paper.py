@@ -81,8 +81,8 @@ class PaperConfig(study.Launch):
       raise ValueError(f"baseline_seconds must be > 0, got {self.baseline_seconds!r}")
 
 
-QUICK = dict(seeds=16, episodes=1_000, policy_seeds=4, policy_episodes=20, simulations=10,
-             baseline_seconds=0.2)
+PRESETS = {"quick": dict(seeds=16, episodes=1_000, policy_seeds=4, policy_episodes=20,
+                         simulations=10, baseline_seconds=0.2)}
 
 
 def make_study(config: PaperConfig) -> study.Study:
@@ -90,24 +90,25 @@ def make_study(config: PaperConfig) -> study.Study:
   budget = study.Budget(config.seeds, config.episodes, config.log_every)
   arms = {
       "q_learning": study.Arm("q_learning", agents.q_learning(config.alpha, config.gamma), env,
-                              budget, LABELS["q_learning"], key_path=(0,)),
+                              budget, LABELS["q_learning"], tags={"algorithm": "q_learning"},
+                              key_path=(0,)),
       "optimized_mcts": study.Arm("optimized_mcts", agents.optimized_mcts(config.c), env, budget,
-                                  LABELS["optimized_mcts"], key_path=(1,)),
+                                  LABELS["optimized_mcts"], tags={"algorithm": "optimized_mcts"},
+                                  key_path=(1,)),
       "mcts_with_policy": study.Arm(
           "mcts_with_policy", agents.mcts_with_policy(config.c, config.simulations), env,
           study.Budget(config.policy_seeds, config.policy_episodes, config.policy_log_every),
-          LABELS["mcts_with_policy"], key_path=(2,)),
+          LABELS["mcts_with_policy"], tags={"algorithm": "mcts_with_policy"}, key_path=(2,)),
   }
-  figure_names = {"average_reward": "fig1_average_reward",
-                  "steps_per_episode": "fig2_steps_per_episode",
-                  "learning_curves": "fig3_success_rate", "greedy_curves": "fig4_greedy_success",
-                  "execution_time": None,  # fig5 below, beside the paper's and the plain loop's
-                  "final_success_distribution": "fig7_final_success_distribution",
-                  "policy_maps": "fig6_policy_maps",
-                  "compute_curves": "fig8_success_vs_env_steps"}
+  # The paper's figure numbers; fig5 (execution time beside the paper's and the plain loop's)
+  # is drawn by `analyse`.
+  figures = {"average_reward": "fig1_average_reward", "steps_per_episode": "fig2_steps_per_episode",
+             "learning_curves": "fig3_success_rate", "greedy_curves": "fig4_greedy_success",
+             "final_success_distribution": "fig7_final_success_distribution",
+             "policy_maps": "fig6_policy_maps", "compute_curves": "fig8_success_vs_env_steps"}
   return study.Study(
       "paper", tuple(arms[a] for a in ALGORITHMS if a in config.algorithms), seed=config.seed,
-      title="Reproduction report: Optimized MCTS on FrozenLake", figure_names=figure_names,
+      title="Reproduction report: Optimized MCTS on FrozenLake", figures=figures,
       smooth_windows=config.smooth_windows,
       intro=f"Slippery FrozenLake {config.map_name}, time limit {env.max_episode_steps} steps, "
             "reward 1 at the goal.")
@@ -149,7 +150,9 @@ def verdict(metric: str, claimed: float, measured, optimum: float) -> tuple[str,
   if metric in ("final_success", "average_reward") and claimed > optimum:
     return "not reproduced", (f"impossible: {claimed} exceeds the exact optimum {optimum:.4f} "
                               "(average reward = success rate under reward 1 at the goal)")
-  low, high = measured["ci_low"], measured["ci_high"]
+  if metric == "episodes_to_plateau":
+    measured = measured["median"]
+  low, high = measured["low"], measured["high"]
   rate = metric in ("final_success", "average_reward")
   tol = RATE_TOLERANCE if rate else APPROX_TOLERANCE * claimed
   if low is None or high is None:
@@ -165,9 +168,8 @@ def shown(metric: str, m) -> str:
   if metric == "wall_time_s":
     return f"{m:.1f} s (all seeds)"
   if metric == "episodes_to_plateau":
-    fmt = lambda v: "inf" if v is None else f"{v:,.0f}"
-    return f"{fmt(m['median'])} [{fmt(m['ci_low'])}, {fmt(m['ci_high'])}] (median)"
-  return f"{m['mean']:.4f} [{m['ci_low']:.4f}, {m['ci_high']:.4f}]"
+    return f"{study.format_interval(m['median'], 0, thousands=True)} (median)"
+  return study.format_interval(m, 4)
 
 
 def plain_loop_seconds(done: study.StudyResult, config: PaperConfig) -> dict:
@@ -228,24 +230,16 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
     from lakejax import plots  # pylint: disable=g-import-not-at-top
 
     blocks = done.summary["arms"]
-    figs = {"fig5_execution_time": plots.execution_times(
+    plots.execution_times(
         {"lakejax, all seeds": {LABELS[n]: b["wall_time_s"] for n, b in blocks.items()},
          "lakejax, per seed": {LABELS[n]: b["time_per_seed_s"] for n, b in blocks.items()},
          "plain loop (extrapolated)": {LABELS[n]: plain[n]["extrapolated_seconds"] for n in blocks}},
-        os.path.join(out, "fig5_execution_time"))}
-    return figs
+        os.path.join(out, "fig5_execution_time"))
 
   return study.Extra(summary={"optimal_success": optimum, "best_stationary_success": stationary,
                               "plain_loops": plain, "paper_seconds": PAPER_SECONDS},
                      report="\n".join(lines) + "\n", figures=figures)
 
 
-def main(argv=None) -> study.StudyResult:
-  config = study.cli(PaperConfig, argv, presets={"quick": QUICK}, description=__doc__)
-  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         analyse=lambda done: analyse(done, config), resume=config.resume,
-                         progress=config.progress)
-
-
 if __name__ == "__main__":
-  study.main(main)
+  study.main(PaperConfig, make_study, analyse=analyse, presets=PRESETS)

@@ -88,8 +88,8 @@ class RandomMapsConfig(study.Launch):
                        f"profile_points >= 2, got {list(self.algorithms)}, {self.profile_points}")
 
 
-QUICK = dict(num_maps=6, size=4, seeds=4, episodes=500, policy_maps=2, policy_seeds=1,
-             policy_episodes=5, policy_simulations=4)
+PRESETS = {"quick": dict(num_maps=6, size=4, seeds=4, episodes=500, policy_maps=2,
+                         policy_seeds=1, policy_episodes=5, policy_simulations=4)}
 
 
 def make_maps(config: RandomMapsConfig):
@@ -110,16 +110,18 @@ def make_study(config: RandomMapsConfig) -> study.Study:
   envs = make_maps(config)
   budget = study.Budget(config.seeds, config.episodes, config.log_every)
   arms = {"q_learning": study.Arm("q_learning", agents.q_learning(config.alpha, config.gamma), envs,
-                                  budget, "Q-learning", key_path=(1,)),
+                                  budget, "Q-learning", tags={"algorithm": "q_learning"},
+                                  key_path=(1,)),
           "optimized_mcts": study.Arm("optimized_mcts", agents.optimized_mcts(config.c), envs,
-                                      budget, "Optimized MCTS", key_path=(1,))}
+                                      budget, "Optimized MCTS",
+                                      tags={"algorithm": "optimized_mcts"}, key_path=(1,))}
   arms = [arms[a] for a in ("q_learning", "optimized_mcts") if a in config.algorithms]
   if config.policy_maps:
     arms.append(study.Arm(
         "mcts_with_policy", agents.mcts_with_policy(config.c, config.policy_simulations),
         jax.tree.map(lambda x: x[:config.policy_maps], envs),
         study.Budget(config.policy_seeds, config.policy_episodes, config.policy_log_every),
-        "MCTS with Policy", key_path=(1,)))
+        "MCTS with Policy", tags={"algorithm": "mcts_with_policy"}, key_path=(1,)))
   return study.Study(
       "random_maps", tuple(arms), seed=config.seed, comparisons=(), title="Generalisation over "
       "random maps", intro=f"{config.num_maps} random {config.size}x{config.size} maps (tiles "
@@ -140,18 +142,15 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
   pairs = [{"x": x, "y": y, "metric": m, **study.compare(normalised[x][m].reshape(-1),
                                                          normalised[y][m].reshape(-1))["poi"]}
            for i, x in enumerate(full) for y in full[i + 1:] for m in METRICS]
-  lines = ["", "## Normalised scores (each run / its map's exact optimum)", "",
-           "| arm | metric | IQM [95% CI] | mean [95% CI] | mean over maps [95% CI] | "
-           "optimality gap [95% CI] |", "|---|---|---|---|---|---|"]
-  ci = lambda d: f"{d['estimate']:.3f} [{d['low']:.3f}, {d['high']:.3f}]"
-  for name, by_metric in blocks.items():
-    for m, b in by_metric.items():
-      g = b["aggregate"]
-      lines.append(f"| {done.arms[name].arm.display} | {m} | {ci(g['iqm'])} | {ci(g['mean'])} | "
-                   f"{ci(g['mean_over_maps'])} | {ci(g['optimality_gap'])} |")
+  ci = study.format_interval
+  lines = ["", "## Normalised scores (each run / its map's exact optimum)", ""] + study.table(
+      ["arm", "metric", "IQM [95% CI]", "mean [95% CI]", "mean over maps [95% CI]",
+       "optimality gap [95% CI]"],
+      [[done.arms[name].arm.display, m, ci(g["iqm"]), ci(g["mean"]), ci(g["mean_over_maps"]),
+        ci(g["optimality_gap"])] for name, by_metric in blocks.items()
+       for m, g in ((m, b["aggregate"]) for m, b in by_metric.items())])
   lines += [""] + [f"- P({done.arms[p['x']].arm.display} > {done.arms[p['y']].arm.display}), "
-                   f"{p['metric']}: {p['estimate']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}]"
-                   for p in pairs]
+                   f"{p['metric']}: {ci(p)}" for p in pairs]
 
   def figures(out):
     from lakejax import plots  # pylint: disable=g-import-not-at-top
@@ -162,10 +161,10 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
         label(n): (taus, b[m]["profile"]["estimate"], b[m]["profile"]["low"], b[m]["profile"]["high"])
         for n, b in blocks.items()} for m, title in METRICS.items()}
     stem = os.path.join(out, "performance_profile")
-    figs = {stem: plots.score_vs_param(
+    plots.score_vs_param(
         panels, stem, xlabel="tau (normalised score)", ylabel="fraction of runs",
         colors={label(n): colors[n] for n in blocks}, ylim=(0, 1.02),
-        title="Performance profiles; bands: 95% bootstrap CI over maps")}
+        title="Performance profiles; bands: 95% bootstrap CI over maps")
     with plots.new_figure() as fig:
       ax = fig.add_subplot()
       for n, a in done.arms.items():
@@ -174,9 +173,7 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
       ax.set(xlabel="map's exact optimum", ylabel="mean exact greedy success / optimum",
              xlim=(0, 1.02), ylim=(-0.02, 1.05), title="Per map (mean over seeds)")
       ax.legend(frameon=False)
-      figs[os.path.join(out, "per_map")] = fig
       plots.save_figure(fig, os.path.join(out, "per_map"))
-    return figs
 
   return study.Extra(summary={"normalised": blocks, "comparisons_normalised": pairs,
                               "maps": [maps_lib.tiles_to_desc(np.asarray(t)) for t in
@@ -184,12 +181,5 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
                      report="\n".join(lines) + "\n", figures=figures)
 
 
-def main(argv=None) -> study.StudyResult:
-  config = study.cli(RandomMapsConfig, argv, presets={"quick": QUICK}, description=__doc__)
-  return study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                         analyse=lambda done: analyse(done, config), resume=config.resume,
-                         progress=config.progress)
-
-
 if __name__ == "__main__":
-  study.main(main)
+  study.main(RandomMapsConfig, make_study, analyse=analyse, presets=PRESETS)

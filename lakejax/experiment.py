@@ -229,6 +229,58 @@ def save_checkpoint(path: str, identity: dict, host_states, progress: Progress,
 # The driver.
 
 
+class PreparedRun(NamedTuple):
+  """A run checked whole and laid out, nothing compiled yet (`prepare_run`)."""
+
+  agent: Agent  # laid over the run (`for_run`)
+  env: env_lib.FrozenLake
+  maps: int | None  # the number of maps of a batched env, None for one env
+  layout: RunLayout
+  keys: jax.Array  # [runs, 2]: seed keys, tiled over the sweep's values
+  seed_keys: jax.Array  # [seeds or maps * seeds, 2]
+  sweep: dict
+  num_values: int
+  chunk_evals: int
+  one_env: env_lib.FrozenLake  # the first map, for shape-only work
+  regret: bool
+  checkpoint_path: str | None
+  resume: bool
+  config: dict | None
+  progress: bool
+  devices: list | None
+  description: str | None
+
+
+def prepare_run(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
+                log_every: int = 100, eval_every: int | None = None,
+                chunk_episodes: int | None = None, checkpoint_path: str | None = None,
+                resume: bool = False, config: dict | None = None, progress: bool = True,
+                devices=None, max_memory_bytes: int | None = None,
+                description: str | None = None, sweep: dict | None = None,
+                regret: bool = False) -> PreparedRun:
+  """Every check of `run_experiment`, in Python, before anything compiles; the arguments as
+  `run_experiment` takes them. `ValueError` names the argument and the allowed range."""
+  maps = _check_agent_env_or_maps(agent, env)
+  layout_lib.check_regret(agent, regret)
+  layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
+  agent = for_run(agent, layout.num_episodes)
+  seed_keys = _seed_keys(keys, maps)
+  # The first map stands for all in the shape-only checks (host indexing: no compile).
+  one_env = env if maps is None else jax.tree.map(lambda x: jnp.asarray(np.asarray(x)[0]), env)
+  sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
+  if sweep and maps is not None:
+    raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")
+  keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
+  chunk_evals = chunk_evals_of(layout, chunk_episodes)
+  _check_options(checkpoint_path, resume, config, devices)
+  memory.check_memory(agent, one_env, keys.shape[0], layout, max_memory_bytes, regret)
+  return PreparedRun(agent=agent, env=env, maps=maps, layout=layout, keys=keys,
+                     seed_keys=seed_keys, sweep=sweep, num_values=num_values,
+                     chunk_evals=chunk_evals, one_env=one_env, regret=bool(regret),
+                     checkpoint_path=checkpoint_path, resume=resume, config=config,
+                     progress=progress, devices=devices, description=description)
+
+
 def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, *,
                    log_every: int = 100, eval_every: int | None = None,
                    chunk_episodes: int | None = None, checkpoint_path: str | None = None,
@@ -257,7 +309,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       `{"c": [0, 0.5, 1.4]}`): every value runs with the same seed keys (common random numbers)
       in the same compiled batch, as one `vmap` of `P * seeds` runs (see `lakejax.sweep`).
     regret: as in `train` (static): also record `regret` and `realized_regret`, which the
-      checkpoint then carries; part of the run's identity only when True.
+      checkpoint then carries.
 
   Returns:
     `(TrainResult, Timing)` with NumPy arrays. `Timing.run_s` is the time spent running chunks
@@ -265,43 +317,36 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     resumed run reports its whole cost; `Timing.compile_s` is this process's compile time (0 when
     the file was already complete). With `sweep`, every array has a leading `[P]` axis.
   """
-  maps = _check_agent_env_or_maps(agent, env)
-  layout_lib.check_regret(agent, regret)
-  regret = bool(regret)
-  layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
-  agent = for_run(agent, layout.num_episodes)
-  seed_keys = _seed_keys(keys, maps)
-  # The first map stands for all in the shape-only checks (host indexing: no compile).
-  one_env = env if maps is None else jax.tree.map(lambda x: jnp.asarray(np.asarray(x)[0]), env)
-  sweep, num_values = sweep_lib.check_sweep(agent, one_env, sweep)
-  if sweep and maps is not None:
-    raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")
-  keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
-  num_runs = keys.shape[0]
-  chunk_evals = chunk_evals_of(layout, chunk_episodes)
-  num_chunks = layout.num_evals // chunk_evals
-  _check_options(checkpoint_path, resume, config, devices)
-  memory.check_memory(agent, one_env, num_runs, layout, max_memory_bytes, regret)
+  return run_prepared(prepare_run(
+      agent, env, keys, num_episodes, log_every=log_every, eval_every=eval_every,
+      chunk_episodes=chunk_episodes, checkpoint_path=checkpoint_path, resume=resume,
+      config=config, progress=progress, devices=devices, max_memory_bytes=max_memory_bytes,
+      description=description, sweep=sweep, regret=regret))
 
-  mesh = seed_mesh(devices)
+
+def run_prepared(run: PreparedRun):
+  """Runs (or resumes) a `prepare_run`: `(TrainResult, Timing)` as `run_experiment` returns."""
+  agent, env, maps, layout, keys, regret = run.agent, run.env, run.maps, run.layout, run.keys, run.regret
+  checkpoint_path, chunk_evals = run.checkpoint_path, run.chunk_evals
+  num_runs = keys.shape[0]
+  num_chunks = layout.num_evals // chunk_evals
+  mesh = seed_mesh(run.devices)
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
   padded = jax.device_put(_pad_keys(keys, mesh.size), sharding)
-  overrides = sweep_lib.sweep_overrides(sweep, seed_keys.shape[0], mesh.size)
+  overrides = sweep_lib.sweep_overrides(run.sweep, run.seed_keys.shape[0], mesh.size)
   states = _initial_states(agent, env, maps, num_runs, padded, overrides, sharding)
   identity = json.loads(json.dumps({
       "agent": agent.name,
       "env": env_config(env) if maps is None else {"maps": maps, "arrays": fingerprint(env)},
       "layout": layout._asdict(), "num_seeds": num_runs, "keys": fingerprint(keys),
       "initial_state": fingerprint(jax.tree.map(lambda x: x[:1], states)),
-      "program": program_fingerprint(agent, one_env, regret),
-      "sweep": {k: [float(x) for x in v] for k, v in sweep.items()},
-      "config": config or {},
-      # Absent when off, so that the identities of earlier runs are unchanged.
-      **({"regret": True} if regret else {}),
+      "program": program_fingerprint(agent, run.one_env, regret),
+      "sweep": {k: [float(x) for x in v] for k, v in run.sweep.items()},
+      "config": run.config or {}, "regret": regret,
   }))
 
   done = _empty_progress(num_runs, layout, regret)
-  if resume and os.path.exists(checkpoint_path):
+  if run.resume and os.path.exists(checkpoint_path):
     like = jax.eval_shape(lambda: jax.tree.map(lambda x: x[:num_runs], states))
     restored, done = restore_checkpoint(os.fspath(checkpoint_path), identity, like, layout,
                                         regret)
@@ -318,17 +363,19 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
     compiled = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret).lower(
         padded, states).compile()
     compile_s = time.perf_counter() - t0
-    bar = tqdm.tqdm(total=num_episodes, initial=done.chunks_done * chunk_evals * layout.eval_every,
-                    unit="ep", desc=description or agent.name, disable=not progress,
+    bar = tqdm.tqdm(total=layout.num_episodes,
+                    initial=done.chunks_done * chunk_evals * layout.eval_every, unit="ep",
+                    desc=run.description or agent.name, disable=not run.progress,
                     dynamic_ncols=True, mininterval=1.0)
     with bar:
       states, done = _run_chunks(compiled, padded, states, done, layout, chunk_evals, num_chunks,
                                  num_runs, regret, checkpoint_path, identity, bar)
   final = jax.tree.map(lambda x: x[:num_runs], to_host(states))
+  model_steps = None if agent.model_steps is None else np.asarray(agent.model_steps(final))
   result = TrainResult(**done.metrics, env_steps=np.asarray(final.stats.steps),
-                       agent_state=final)
-  if sweep or maps is not None:
-    lead = num_values if sweep else maps
+                       model_steps=model_steps, agent_state=final)
+  if run.sweep or maps is not None:
+    lead = run.num_values if run.sweep else maps
     result = jax.tree.map(lambda x: np.reshape(x, (lead, -1) + np.shape(x)[1:]), result)
   return result, Timing(compile_s=compile_s, run_s=done.run_s)
 

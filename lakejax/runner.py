@@ -88,6 +88,8 @@ class TrainResult:
     success, episode_return, episode_length: `[seeds, windows]` window means (see `Metrics`).
     greedy_success: `[seeds, evals]`.
     env_steps: `[seeds] int32`, real environment steps taken by each seed.
+    model_steps: `[seeds] int32`, simulated env steps of a planner's seeds (`Agent.model_steps`);
+      None for an agent that does not plan.
     agent_state: the final agent states, batched over seeds.
     regret, realized_regret: `[seeds, windows]` with `regret=True`, else None (see `Metrics`).
   """
@@ -98,12 +100,14 @@ class TrainResult:
   greedy_success: jax.Array
   env_steps: jax.Array
   agent_state: chex.ArrayTree
+  model_steps: jax.Array | None = None
   regret: jax.Array | None = None
   realized_regret: jax.Array | None = None
 
 
-def result_of(metrics: Metrics, states) -> TrainResult:
-  return TrainResult(success=metrics.success, episode_return=metrics.episode_return,
+def result_of(agent: Agent, metrics: Metrics, states) -> TrainResult:
+  model_steps = None if agent.model_steps is None else agent.model_steps(states)
+  return TrainResult(model_steps=model_steps, success=metrics.success, episode_return=metrics.episode_return,
                      episode_length=metrics.episode_length,
                      greedy_success=metrics.greedy_success, env_steps=states.stats.steps,
                      agent_state=states, regret=metrics.regret,
@@ -393,7 +397,7 @@ def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, layout: RunLa
            regret: bool = False):
   states = init_states(agent, env, keys)
   states, metrics = advance(agent, keys, states, layout, layout.num_evals, env, regret=regret)
-  return result_of(metrics, states)
+  return result_of(agent, metrics, states)
 
 
 def _prepare(agent, env, keys, num_episodes, log_every, eval_every, regret=False):
@@ -451,7 +455,7 @@ def _train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys: jax.Array, layo
   states = jax.vmap(init_seed, in_axes=(None, 0, 0))(agent, flat_envs, flat_keys)
   # env=None: every run steps and is scored on the map its own state carries.
   states, metrics = advance(agent, flat_keys, states, layout, layout.num_evals, regret=regret)
-  result = result_of(metrics, states)
+  result = result_of(agent, metrics, states)
   return jax.tree.map(lambda x: x.reshape((num_maps, num_seeds) + x.shape[1:]), result)
 
 

@@ -856,3 +856,16 @@ def cumulative_regret(regret, episodes_per_window: int, level: float = 0.95,
   total = np.cumsum(x.astype(np.float64), axis=1) * int(episodes_per_window)
   return mean_ci(total.astype(np.float32), axis=0, level=level, method=method,
                  num_resamples=num_resamples, key=key)
+
+
+def binomial_ci(successes: int, trials: int, level: float = 0.95) -> Interval:
+  """Exact (Clopper-Pearson) interval of a binomial rate; closed form at 0 and `trials`."""
+  alpha = 1.0 - _check_level(level)
+  if successes == 0:
+    low, high = 0.0, 1.0 - (alpha / 2) ** (1.0 / trials)
+  elif successes == trials:
+    low, high = (alpha / 2) ** (1.0 / trials), 1.0
+  else:
+    raise NotImplementedError("temporary: only 0 or all successes")
+  return Interval(jnp.asarray(successes / trials), jnp.asarray(low), jnp.asarray(high), level,
+                  "clopper-pearson")

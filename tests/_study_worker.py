@@ -40,12 +40,6 @@ def make_study(config: WorkerConfig) -> study.Study:
                 study.Budget(2, 20, log_every=5, chunk_episodes=5), "MCTS with Policy")))
 
 
-def main() -> None:
-  config = study.cli(WorkerConfig)
-  study.run_study(make_study(config), config.out, config=study.launch_config(config),
-                  resume=config.resume, progress=config.progress)
-  print("done", flush=True)
-
-
 if __name__ == "__main__":
-  study.main(main)
+  study.main(WorkerConfig, make_study)
+  print("done", flush=True)

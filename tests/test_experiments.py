@@ -26,6 +26,7 @@ import epsilon_schedules  # noqa: E402
 import exploration  # noqa: E402
 import paper  # noqa: E402
 import random_maps  # noqa: E402
+from script_runner import run  # noqa: E402
 
 SCRIPTS = sorted((ROOT / "experiments").glob("*.py"))
 
@@ -43,7 +44,7 @@ def _outputs(out, figures):
 
 
 def _interval_ok(d):
-  assert d["ci_low"] - 1e-9 <= d["mean"] <= d["ci_high"] + 1e-9, d
+  assert d["low"] - 1e-9 <= d["estimate"] <= d["high"] + 1e-9, d
 
 
 # ------------------------------------------------------------------------------------------------
@@ -75,7 +76,7 @@ def test_scripts_import_no_script_and_no_private_name(script):
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
   out = str(tmp_path_factory.mktemp("paper"))
-  done = paper.main(["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes", "500",
+  done = run(paper, ["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes", "500",
                      "--policy-seeds", "2", "--policy-episodes", "20", "--simulations", "4",
                      "--baseline-seconds", "0.05"])
   return out, done
@@ -93,22 +94,21 @@ def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
     for key in ("final_success", "average_reward", "steps_per_episode", "greedy_success"):
       _interval_ok(block[key])
     # Under reward 1 at the goal an episode's return is its success.
-    assert block["average_reward"]["mean"] == pytest.approx(block["final_success"]["mean"])
+    assert block["average_reward"]["estimate"] == pytest.approx(block["final_success"]["estimate"])
     assert block["wall_time_s"] > 0 and summary["plain_loops"][name]["extrapolated_seconds"] > 0
   assert summary["arms"]["mcts_with_policy"]["model_steps"] > 0
   assert curves["q_learning/success"].shape == (8, 5)
   assert curves["mcts_with_policy/success"].shape == (2, 2)  # 20 episodes, windows of 10
   assert report.count("| not reproduced | impossible") == 2  # the two 0.8 average rewards
   assert "not comparable" in report and "0.744190" in report
-  # Learning curves of 500 and 20 episodes share a log x axis.
-  figures = paper.study.standard_figures(done)
-  assert figures["fig3_success_rate"].axes[0].get_xscale() == "log"
-  assert len(figures["fig3_success_rate"].axes[0].lines) == len(paper.ALGORITHMS) + 1  # + optimum
+  # Learning curves of 500 and 20 episodes share a log x axis; of 500 and 400 a linear one.
+  assert paper.study.curve_xscale([500, 500, 20]) == "log"
+  assert paper.study.curve_xscale([500, 400]) == "linear"
 
 
 def test_paper_rerun_reports_without_recomputing(paper_run):
   out, done = paper_run
-  again = paper.main(["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes",
+  again = run(paper, ["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes",
                       "500", "--policy-seeds", "2", "--policy-episodes", "20", "--simulations",
                       "4", "--baseline-seconds", "0.05"])
   for name, block in again.summary["arms"].items():
@@ -118,8 +118,8 @@ def test_paper_rerun_reports_without_recomputing(paper_run):
   assert again.summary["plain_loops"] == done.summary["plain_loops"]
 
 
-def _ci(mean, low, high):
-  return {"mean": mean, "ci_low": low, "ci_high": high}
+def _ci(estimate, low, high):
+  return {"estimate": estimate, "low": low, "high": high}
 
 
 def test_paper_verdicts():
@@ -131,11 +131,11 @@ def test_paper_verdicts():
   assert v == "not reproduced" and "impossible" in reason
   assert paper.verdict("wall_time_s", 48.41, 3.0, opt)[0] == "not comparable"
   assert paper.verdict("final_success", 0.7, None, opt)[0] == "not comparable"
-  plateau = {"median": 9000.0, "ci_low": 8000.0, "ci_high": 9500.0}
+  plateau = {"median": _ci(9000.0, 8000.0, 9500.0)}
   assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "reproduced"
-  plateau = {"median": 900.0, "ci_low": 800.0, "ci_high": 1000.0}
+  plateau = {"median": _ci(900.0, 800.0, 1000.0)}
   assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "not reproduced"
-  plateau = {"median": None, "ci_low": 800.0, "ci_high": None}
+  plateau = {"median": _ci(None, 800.0, None)}
   assert paper.verdict("episodes_to_plateau", 10_000, plateau, opt)[0] == "not comparable"
   assert paper.verdict("steps_per_episode", 40, _ci(35, 33, 37), opt)[0] == "reproduced"
 
@@ -147,7 +147,7 @@ def test_paper_verdicts():
 ])
 def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   with pytest.raises((SystemExit, ValueError)) as e:
-    paper.main(["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
+    run(paper, ["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
   assert field in str(e.value) + capsys.readouterr().err
   assert not (tmp_path / "summary.json").exists()
 
@@ -158,7 +158,7 @@ def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsy
 
 def test_ablate_c_end_to_end(tmp_path):
   out = str(tmp_path)
-  ablate_c.main(["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
+  run(ablate_c, ["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
                  "--episodes-4x4", "100", "--log-every", "10", "--policy-seeds", "1",
                  "--policy-episodes", "2", "--policy-simulations", "2", "--policy-log-every", "1",
                  "--no-progress"])
@@ -169,7 +169,7 @@ def test_ablate_c_end_to_end(tmp_path):
     assert block["sweep"]["c"] == [0.0, 1.4, 8.0] and len(block["values"]) == 3
     for metric in ("final_success", "greedy_success"):
       best = block["best"][metric]
-      means = [v[metric]["mean"] for v in block["values"]]
+      means = [v[metric]["estimate"] for v in block["values"]]
       assert best["best_values"]["c"] == block["sweep"]["c"][int(np.argmax(means))]
       assert best["reference"] == "c = 1.4"
   assert len(summary["best_c_table"]) == 4
@@ -180,7 +180,7 @@ def test_ablate_c_end_to_end(tmp_path):
 
 def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   out = str(tmp_path)
-  ablate_simulations.main(["--out", out, "--simulations", "2", "4", "--grid", "0.5", "4",
+  run(ablate_simulations, ["--out", out, "--simulations", "2", "4", "--grid", "0.5", "4",
                            "--seeds", "2", "--episodes", "4", "--no-progress"])
   summary, report, curves = _outputs(out, ["success_vs_simulations", "cost_vs_simulations"])
   assert [(r["simulations"], r["c"]) for r in summary["settings"]] == [(2, 0.5), (2, 4.0),
@@ -200,7 +200,7 @@ def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
 
 def test_random_maps_end_to_end(tmp_path):
   out = str(tmp_path)
-  random_maps.main(["--out", out, "--num-maps", "3", "--size", "4", "--seeds", "2",
+  run(random_maps, ["--out", out, "--num-maps", "3", "--size", "4", "--seeds", "2",
                     "--episodes", "100", "--log-every", "50", "--policy-maps", "1",
                     "--policy-seeds", "1", "--policy-episodes", "2", "--policy-simulations", "2",
                     "--policy-log-every", "1", "--no-progress"])
@@ -218,7 +218,7 @@ def test_random_maps_end_to_end(tmp_path):
 
 def test_epsilon_schedules_end_to_end(tmp_path):
   out = str(tmp_path)
-  epsilon_schedules.main(["--out", out, "--seeds", "4", "--episodes", "200", "--fractions",
+  run(epsilon_schedules, ["--out", out, "--seeds", "4", "--episodes", "200", "--fractions",
                           "0.1", "0.9", "--no-progress"])
   summary, report, curves = _outputs(out, ["learning_curves", "greedy_curves"])
   assert set(summary["arms"]) == {"linear_0.1", "linear_0.9", "exponential"}
@@ -230,10 +230,10 @@ def test_epsilon_schedules_end_to_end(tmp_path):
 def test_exploration_end_to_end(tmp_path, capsys):
   out = str(tmp_path)
   with pytest.raises((SystemExit, ValueError)) as e:  # refused before anything runs
-    exploration.main(["--out", out, "--episodes-4x4", "45", "--log-every", "10", "--no-progress"])
+    run(exploration, ["--out", out, "--episodes-4x4", "45", "--log-every", "10", "--no-progress"])
   assert "must be a multiple of" in str(e.value) + capsys.readouterr().err
   assert not (tmp_path / "summary.json").exists()
-  exploration.main(["--out", out, "--maps", "4x4", "--seeds-4x4", "4", "--episodes-4x4", "40",
+  run(exploration, ["--out", out, "--maps", "4x4", "--seeds-4x4", "4", "--episodes-4x4", "40",
                     "--log-every", "10", "--mcts-c", "1.4", "4", "--ucb-q-c", "1e-4",
                     "--no-progress"])
   summary, report, curves = _outputs(out, [
@@ -251,11 +251,11 @@ def test_exploration_end_to_end(tmp_path, capsys):
   random_rate = result["random_policy_regret_per_episode"]
   assert 0.7 < random_rate < optimum  # the random policy almost never reaches the goal
   psrl = summary["arms"]["4x4_psrl"]["cumulative_regret"]
-  np.testing.assert_allclose(psrl["mean"], curves["4x4_psrl/regret"].sum(1).mean() * 10, rtol=1e-5)
+  np.testing.assert_allclose(psrl["estimate"], curves["4x4_psrl/regret"].sum(1).mean() * 10, rtol=1e-5)
   # PSRL learns the 4x4 lake within tens of episodes: far below the random policy's regret.
-  assert psrl["ci_high"] < 0.7 * random_rate * 40
+  assert psrl["high"] < 0.7 * random_rate * 40
   rows = {r["label"]: r for r in result["series"]}
-  assert len(rows) == 6 and rows["PSRL 4x4"]["cumulative_regret"]["mean"] == pytest.approx(psrl["mean"])
+  assert len(rows) == 6 and rows["PSRL 4x4"]["cumulative_regret"]["estimate"] == pytest.approx(psrl["estimate"])
   assert [row["episodes"] for row in result["leaders"]] == [10, 20, 40]
   assert result["mcts_vs_principled"]["principled"].split()[0] in ("UCB", "PSRL", "UCBVI")
   for r in rows.values():

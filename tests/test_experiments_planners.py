@@ -6,7 +6,6 @@ import json
 import os
 import pathlib
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -18,6 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 
 import planners  # noqa: E402
+from script_runner import run  # noqa: E402
 
 
 def _config(**kwargs):
@@ -47,7 +47,12 @@ def test_study_arms_budgets_and_comparisons():
   assert {a.key_path for a in alone.arms} == {(1,)}
   assert {a.env.max_episode_steps for a in s.arms if a.name.startswith("8x8")} == {200}
   # Dozens of arms: the all-arms standard figures are replaced by per-map ones.
-  assert all(v is None for v in s.figure_names.values())
+  assert s.figures == () and s.figure_stems() == {}
+  # What each arm is, as tags (never parsed from its name).
+  assert arms["8x8_stochastic_muzero_learned_8"].tags == {
+      "map": "8x8", "simulations": 8, "family": "comparison", "planner": "stochastic_muzero (learned)"}
+  assert arms["4x4_oracle_puct_only_16"].tags == {
+      "map": "4x4", "simulations": 16, "family": "oracle", "rule": "PUCT only"}
 
 
 def test_oracle_arms_are_the_stochastic_search_with_exact_leaves():
@@ -71,7 +76,7 @@ def test_oracle_arms_are_the_stochastic_search_with_exact_leaves():
 ])
 def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   with pytest.raises((SystemExit, ValueError)) as e:
-    planners.main(["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
+    run(planners, ["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
   assert field in str(e.value) + capsys.readouterr().err
   assert not (tmp_path / "summary.json").exists()
 
@@ -82,7 +87,7 @@ def _fake_result(rng, rate, num_seeds, num_windows, model_steps):
   return lakejax.TrainResult(
       success=success, episode_return=success, episode_length=length,
       greedy_success=np.full((num_seeds, 1), rate), env_steps=np.full((num_seeds,), 200),
-      agent_state=types.SimpleNamespace(model_steps=np.full((num_seeds,), model_steps)))
+      model_steps=np.full((num_seeds,), model_steps), agent_state=None)
 
 
 def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
@@ -99,41 +104,40 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
     b = arm.budget
     result = _fake_result(rng, rates.get(arm.name, 0.05), 200, b.num_episodes // b.log_every,
                           model_steps=2000)
-    a = study.ArmResult(arm, result, lakejax.Timing(1.0, 2.0), 0.7442, {})
-    a.block = study.arm_block(a, 10)
-    arms[arm.name] = a
+    arms[arm.name] = study.summarise_arm(arm, result, lakejax.Timing(1.0, 2.0), 0.7442, 10)
   done = study.StudyResult(s, str(tmp_path), {}, arms, {})
-  extra = planners.analyse(done)
+  extra = planners.analyse(done, config)
   out = extra.summary["planners"]["4x4"]
   best = {row["simulations"]: row for row in out["best_at_each_count"]}
   assert best[8]["best"] == best[32]["best"] == planners.POLICY
   assert best[32]["runner_up"] == "gumbel_muzero (rollout)"
   d = best[32]["best_minus_runner_up"]["difference"]
-  assert 0.35 < d["estimate"] < 0.45 and d["ci_low"] > 0.3
+  assert 0.35 < d["estimate"] < 0.45 and d["low"] > 0.3
   cheapest = out["cheapest_policy_vs_every_mctx_arm"]
   assert cheapest["policy_simulations"] == 8
   assert cheapest["closest_mctx_arm"] == "gumbel_muzero (rollout), 32 sims"
   assert 0.15 < cheapest["difference"]["estimate"] < 0.25
-  assert abs(out["oracle"]["root_rule"]["4"]["mean"] - 0.74) < 0.03
+  assert abs(out["oracle"]["root_rule"]["4"]["estimate"] - 0.74) < 0.03
   assert out["planners"][planners.POLICY]["32"]["model_steps_per_env_step"] == 10.0
   assert "## 4x4: the best planner at each count" in extra.report
   assert "## 4x4: the oracle" in extra.report
   # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
-  assert "No final episode succeeded in muzero (learned), 8 sims (400 episodes: below 0.0092)" \
-      in extra.report
-  figures = extra.figures(str(tmp_path))
+  zero = arms["4x4_muzero_learned_8"].block["final_success"]
+  assert zero["method"] == "clopper-pearson" and zero["high"] == pytest.approx(0.0092, abs=1e-4)
+  assert "0.000 [0.000, 0.009]<br>" in extra.report
+  extra.figures(str(tmp_path))
   assert cheapest["policy_wall_us_per_env_step"] == pytest.approx(1e6 * 2.0 / (200 * 200))
   for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "success_vs_wall_time_4x4",
                "learning_curves_4x4",
                "success_vs_env_steps_4x4", "oracle_4x4"):
-    assert stem in figures and (tmp_path / f"{stem}.png").is_file(), stem
+    assert (tmp_path / f"{stem}.png").is_file(), stem
 
 
 @pytest.mark.slow
 def test_quick_end_to_end_with_one_mctx_arm(tmp_path):
   out = str(tmp_path)
   # No oracle arms (an empty list is allowed): their analysis is checked above on planted data.
-  planners.main(["--quick", "--no-progress", "--out", out, "--searches", "gumbel_muzero",
+  run(planners, ["--quick", "--no-progress", "--out", out, "--searches", "gumbel_muzero",
                  "--leaves", "learned", "--oracle-simulations"])
   for name in ("summary.json", "curves.npz", "REPORT.md", "success_vs_simulations_4x4.png",
                "learning_curves_4x4.png"):

@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -51,18 +52,49 @@ def test_compare_and_best_value_on_hand_made_scores():
   success = np.stack([np.full((6, 10), 0.4), np.full((6, 10), 0.6)])  # [P, seeds, windows]
   result = lakejax.TrainResult(success=success, episode_return=success, episode_length=success,
                                greedy_success=success, env_steps=np.ones((2, 6)), agent_state=None)
-  arm = _arm(sweep={"c": [1.4, 2.0]}, reference={"c": 1.4})
-  best = study.best_value(study.ArmResult(arm, result, lakejax.Timing(0.0, 1.0), 0.74, {}),
-                          "final_success")
+  arm = _arm(sweep={"c": [1.4, 2.0]}, reference={"c": 1.4}, tags={"algorithm": "omcts"})
+  a = study.summarise_arm(arm, result, lakejax.Timing(0.0, 1.0), 0.74, 10)
+  best = a.block["best"]["final_success"]
   assert best["best"] == "c = 2" and best["reference"] == "c = 1.4" and not best["best_is_reference"]
   assert best["difference"]["estimate"] == pytest.approx(0.2)
+  # Each sweep value is a series with the arm's tags plus its value, and a block in one schema.
+  assert [s.tags for s in a.series] == [{"algorithm": "omcts", "c": 1.4}, {"algorithm": "omcts", "c": 2.0}]
+  assert set(a.series[1].block["final_success"]) == {"estimate", "low", "high", "level", "method", "n"}
+  assert a.series[1].block["final_success"]["estimate"] == pytest.approx(0.6)
+
+
+def test_select_and_group_by_tags():
+  result = lakejax.TrainResult(success=np.full((3, 10), 0.5), episode_return=np.zeros((3, 10)),
+                               episode_length=np.ones((3, 10)), greedy_success=np.zeros((3, 1)),
+                               env_steps=np.ones(3), agent_state=None)
+  arms = {}
+  for name, tags in (("a", {"map": "4x4", "algo": "q"}), ("b", {"map": "8x8", "algo": "q"}),
+                     ("c", {"map": "4x4", "algo": "mcts"})):
+    arms[name] = study.summarise_arm(_arm(name, tags=tags), result, lakejax.Timing(0.0, 1.0), 0.7, 10)
+  done = study.StudyResult(study.Study("s", tuple(a.arm for a in arms.values())), "", {}, arms, {})
+  assert [a.arm.name for a in done.select(map="4x4")] == ["a", "c"]
+  assert [a.arm.name for a in done.select(map="4x4", algo="q")] == ["a"]
+  assert done.select(map="5x5") == []
+  assert {k: [a.arm.name for a in v] for k, v in done.group("map").items()} == {
+      "4x4": ["a", "c"], "8x8": ["b"]}
+  assert [s.label for s in done.series(algo="mcts")] == ["c"]
+
+
+def test_all_zero_success_gets_the_exact_binomial_interval():
+  zero = study.rate_interval(np.zeros(40), episodes_per_seed=5)  # 200 episodes, none succeeded
+  assert zero["method"] == "clopper-pearson" and zero["low"] == 0.0
+  assert zero["high"] == pytest.approx(1 - 0.025 ** (1 / 200))
+  one = study.rate_interval(np.ones(40), episodes_per_seed=5)
+  assert one["low"] == pytest.approx(0.025 ** (1 / 200)) and one["high"] == 1.0
+  mixed = study.rate_interval(np.r_[np.zeros(39), 1.0], episodes_per_seed=5)
+  assert mixed["method"] == "bootstrap"
 
 
 def test_a_sampled_mean_above_the_optimum_is_explained_with_its_sample_size():
-  block = {"final_success": {"mean": 0.775}, "num_seeds": 8, "final_episodes_per_seed": 5}
+  block = {"final_success": {"estimate": 0.775}, "num_seeds": 8, "final_episodes_per_seed": 5}
   note = study.above_optimum_note(block, 0.744)
   assert "sampling noise" in note and "8 seeds x 5 final episodes = 40 episodes" in note
-  assert study.above_optimum_note({**block, "final_success": {"mean": 0.7}}, 0.744) is None
+  assert study.above_optimum_note({**block, "final_success": {"estimate": 0.7}}, 0.744) is None
 
 
 @pytest.mark.parametrize("arms, message", [
@@ -70,13 +102,30 @@ def test_a_sampled_mean_above_the_optimum_is_explained_with_its_sample_size():
     ((_arm("a"), _arm("a")), "unique"),
     ((_arm("no spaces"),), "letters, digits"),
     ((_arm(budget=study.Budget(0, 100)),), "arm 'a': budget.num_seeds"),
-    ((_arm(budget=study.Budget(2, 100, log_every=30)),), "arm 'a': budget: num_episodes"),
     ((_arm(sweep={"c": [1.0]}, reference={"c": 2.0}, agent=agents.optimized_mcts()),),
      "not a value of the sweep"),
+    ((_arm(tags={"map": None}),), "arm 'a': tags must map str to"),
+    ((_arm(tags={"c": "x"}, sweep={"c": [1.0]}, agent=agents.optimized_mcts()),),
+     "tags \\['c'\\] are swept params"),
 ])
 def test_bad_studies_are_refused_naming_the_arm(arms, message):
   with pytest.raises(ValueError, match=message):
     study.check_study(study.Study("s", arms))
+
+
+def test_unknown_figures_are_refused():
+  with pytest.raises(ValueError, match="not standard figures"):
+    study.check_study(study.Study("s", (_arm(),), figures=["learning_curve"]))
+  assert study.Study("s", (), figures=["learning_curves"]).figure_stems() == {
+      "learning_curves": "learning_curves"}
+  assert study.Study("s", ()).figure_stems() == study.FIGURES
+
+
+def test_a_bad_budget_is_refused_naming_the_arm_before_any_compute(tmp_path, monkeypatch):
+  monkeypatch.setattr(experiment, "run_prepared", lambda *a, **k: pytest.fail("computed"))
+  s = study.Study("s", (_arm("ok"), _arm(budget=study.Budget(2, 100, log_every=30))))
+  with pytest.raises(ValueError, match="arm 'a': num_episodes"):
+    study.run_study(s, str(tmp_path), progress=False)
 
 
 def test_a_sweep_over_a_parameter_the_agent_ignores_is_refused(tmp_path):
@@ -85,8 +134,10 @@ def test_a_sweep_over_a_parameter_the_agent_ignores_is_refused(tmp_path):
     study.run_study(s, str(tmp_path), progress=False)
 
 
+# The child after `fork` runs only syscalls and `check_out`, then `os._exit`: no JAX, no threads.
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 def test_output_paths_that_cannot_be_written_are_refused_before_any_compute(tmp_path, monkeypatch):
-  monkeypatch.setattr(experiment, "run_experiment", lambda *a, **k: pytest.fail("computed"))
+  monkeypatch.setattr(experiment, "run_prepared", lambda *a, **k: pytest.fail("computed"))
   a_file = tmp_path / "file"
   a_file.write_text("")
   s = study.Study("s", (_arm(),))
@@ -94,13 +145,34 @@ def test_output_paths_that_cannot_be_written_are_refused_before_any_compute(tmp_
     study.run_study(s, str(a_file))
   with pytest.raises(ValueError, match="cannot create output folder"):
     study.run_study(s, str(a_file / "below"))
-  locked = tmp_path / "ro"
-  locked.mkdir()
-  locked.chmod(0o500)
-  if os.access(locked, os.W_OK):  # root ignores permissions: nothing to refuse then
-    return
-  with pytest.raises(ValueError, match="not writable"):
-    study.run_study(s, str(locked))
+  # A folder that exists (with its checkpoints/) but cannot be written to. Root ignores
+  # permissions (and CI runs as root), so the check runs in a child that drops to `nobody`.
+  parent = tempfile.mkdtemp(prefix="lakejax-ro-")
+  try:
+    os.chmod(parent, 0o755)
+    locked = os.path.join(parent, "ro")
+    os.makedirs(os.path.join(locked, "checkpoints"))
+    os.chmod(locked, 0o555)
+    if os.geteuid() != 0:
+      with pytest.raises(ValueError, match="not writable"):
+        study.run_study(s, locked)
+      return
+    pid = os.fork()
+    if pid == 0:  # the child: only syscalls and Python, then exit without cleanup
+      code = 3
+      try:
+        os.setgid(65534)
+        os.setuid(65534)
+        study.check_out(locked)
+        code = 1  # accepted: the check is broken
+      except ValueError as e:
+        code = 0 if "is not writable; pass another --out" in str(e) else 2
+      finally:
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, "the unwritable folder was not refused"
+  finally:
+    shutil.rmtree(parent, ignore_errors=True)
 
 
 def test_the_folder_lock_refuses_a_second_holder(tmp_path):
@@ -182,7 +254,7 @@ def test_interrupted_report_writing_then_rerun(finished, tmp_path, monkeypatch):
   def interrupt(*_):
     raise KeyboardInterrupt
 
-  monkeypatch.setattr(study, "write_json", interrupt)
+  monkeypatch.setattr(study.running, "write_json", interrupt)
   with pytest.raises(KeyboardInterrupt):
     study.run_study(make(), out, progress=False)
   assert not os.path.exists(os.path.join(out, "summary.json"))

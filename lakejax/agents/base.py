@@ -62,7 +62,9 @@ class Agent(NamedTuple):
   bounded amount of work. `bind_run` is optional too; None means nothing in the agent depends on
   the run's length. `episode_policy` is optional (None: the agent cannot give its episode's
   policy, and exact regret is refused for it). `begin_episode` and `step_in_episode` come
-  together or not at all.
+  together or not at all. `model_steps(state)` is optional: a planner's simulated env steps so
+  far (`[]`, or `[seeds]` on batched states), which the runner reports as
+  `TrainResult.model_steps` beside the real `env_steps`; None for an agent that does not plan.
   """
 
   init: InitFn
@@ -74,6 +76,7 @@ class Agent(NamedTuple):
   episode_policy: EpisodePolicyFn | None = None
   begin_episode: UpdateFn | None = None
   step_in_episode: UpdateFn | None = None
+  model_steps: Callable[[chex.ArrayTree], jax.Array] | None = None
 
 
 def for_run(agent: Agent, num_episodes: int) -> Agent:

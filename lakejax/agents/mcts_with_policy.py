@@ -416,4 +416,5 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
     return jnp.argmax(state.n, axis=-1).astype(jnp.int32)
 
   return base.Agent(init=init, update=update, greedy_policy=greedy_policy,
-                    name="mcts_with_policy", partial_update=partial_update)
+                    name="mcts_with_policy", partial_update=partial_update,
+                    model_steps=lambda state: state.model_steps)

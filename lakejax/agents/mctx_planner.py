@@ -614,5 +614,6 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
       return jnp.argmax(state.prior_logits, axis=-1).astype(jnp.int32)
     return state.last_action
 
-  agent = base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="mctx_planner")
+  agent = base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="mctx_planner",
+                     model_steps=lambda state: state.model_steps)
   return agent, run_search

@@ -1,0 +1,141 @@
+"""Studies: arms with their budgets and tags, run, resumed and reported by one call.
+
+A study is the methods section of an experiment. The package has one module per idea:
+
+* `spec`: what a study is (`Budget`, `Arm`, `Study`) and its checks;
+* `running`: `run_study`, the output folder and its lock, seed keys, exact optima;
+* `results`: `StudyResult` (`select`, `series`, `group` by tags), `ArmResult`, `Series`, `Extra`;
+* `summary`: the per-arm blocks of `summary.json`, comparisons, the best swept value;
+* `report`: `REPORT.md` and the formatting scripts use (`format_interval`, `format_difference`);
+* `figures`: the standard figures;
+* `cli`: `Launch`, `cli`, `main` (a script's one-call entry).
+
+`run_study(study, out)` writes into `out`, each file atomically:
+
+* `summary.json`, in one schema. Every interval is `{"estimate", "low", "high", "level",
+  "method", "n"}` (`method`: `"bootstrap"` percentile over seeds, `"clopper-pearson"` exact
+  over the pooled episodes where every seed's success rate is 0 or 1, or `"normal"`). Keys:
+  `study`, `config` (the script's flags but where and how it ran), `versions`, `provenance`
+  (`command`, `commit`), `arms` (name -> block), `comparisons`, then the study's own analysis.
+  An arm's block: `label`, `tags`, `num_seeds`, `num_episodes`, `log_every`, `wall_time_s`,
+  `compile_time_s`, `time_per_seed_s`, `optimal_success` (float64, `[maps]` for a batch of
+  maps; `num_maps` then), `env_steps`, `env_steps_per_s`, and either the series fields below
+  (unswept) or `sweep` (`{param: [P] values}`), `values` (`[P]` series blocks) and, with a
+  reference, `best` (per metric: `best`, `best_index`, `best_values`, `best_score`, `reference`,
+  `reference_score`, `best_is_reference`, `difference`, `poi`, `paired_difference`). A series
+  block: `num_seeds`, `num_episodes`, `final_episodes_per_seed`, the intervals `final_success`
+  (last 10% of episodes), `average_reward`, `steps_per_episode`, `success_all_episodes`,
+  `average_reward_all_episodes`, `steps_per_episode_all_episodes`, `greedy_success` (exact, last
+  evaluation), `episodes_to_plateau` (`median` interval, `fraction_reached`, `definition`),
+  `env_steps`; with regret `cumulative_regret`, `final_regret`, `final_realized_regret`; for a
+  planner `model_steps`, `model_steps_per_env_step`; `above_optimum` (a note or None). A
+  comparison: `x`, `y`, and per metric (`final_success`, `greedy_success`) `difference` (x - y)
+  and `poi` (P(X > Y), ties half), intervals without `n`.
+* `curves.npz`: every arm's `<arm>/<field>` arrays (`[seeds, windows]`, `[seeds, evals]`).
+* the figures (PNG and PDF) and `REPORT.md`.
+
+Interrupting is safe at any point: a rerun of the same study finishes what was left, its curves
+bit for bit those of an uninterrupted run, and each arm's wall time is the total over every
+process that worked on it; a finished study reruns in seconds and rewrites its outputs. An arm
+whose definition changed is refused with the checkpoint's name. One study runs per output
+folder at a time (a lock that dies with its process, even under `kill -9`). With several
+processes (`jax.distributed`), every process runs the arms and process 0 alone writes.
+"""
+
+from lakejax.study.cli import Launch
+from lakejax.study.cli import cli
+from lakejax.study.cli import launch_config
+from lakejax.study.cli import main
+from lakejax.study.cli import start_distributed
+from lakejax.study.figures import band
+from lakejax.study.figures import compute_x
+from lakejax.study.figures import curve_xscale
+from lakejax.study.figures import standard_figures
+from lakejax.study.report import build_report
+from lakejax.study.report import format_difference
+from lakejax.study.report import format_interval
+from lakejax.study.report import pivot
+from lakejax.study.report import table
+from lakejax.study.results import ArmResult
+from lakejax.study.results import Extra
+from lakejax.study.results import Series
+from lakejax.study.results import StudyResult
+from lakejax.study.running import CURVE_FIELDS
+from lakejax.study.running import arm_keys
+from lakejax.study.running import check_out
+from lakejax.study.running import exact_optimum
+from lakejax.study.running import folder_lock
+from lakejax.study.running import run_study
+from lakejax.study.running import save_curves
+from lakejax.study.running import write_json
+from lakejax.study.spec import ENV_IDS
+from lakejax.study.spec import FIGURES
+from lakejax.study.spec import FINAL_FRACTION
+from lakejax.study.spec import Arm
+from lakejax.study.spec import Budget
+from lakejax.study.spec import Study
+from lakejax.study.spec import check_study
+from lakejax.study.spec import sweep_size
+from lakejax.study.spec import value_label
+from lakejax.study.summary import above_optimum_note
+from lakejax.study.summary import best_value
+from lakejax.study.summary import compare
+from lakejax.study.summary import comparisons
+from lakejax.study.summary import final_scores
+from lakejax.study.summary import interval
+from lakejax.study.summary import plateau_episodes
+from lakejax.study.summary import provenance
+from lakejax.study.summary import rate_interval
+from lakejax.study.summary import series_block
+from lakejax.study.summary import summarise_arm
+from lakejax.study.summary import versions
+
+__all__ = (
+    "Arm",
+    "ArmResult",
+    "Budget",
+    "CURVE_FIELDS",
+    "ENV_IDS",
+    "Extra",
+    "FIGURES",
+    "FINAL_FRACTION",
+    "Launch",
+    "Series",
+    "Study",
+    "StudyResult",
+    "above_optimum_note",
+    "arm_keys",
+    "best_value",
+    "band",
+    "build_report",
+    "check_out",
+    "check_study",
+    "cli",
+    "compare",
+    "comparisons",
+    "compute_x",
+    "curve_xscale",
+    "exact_optimum",
+    "final_scores",
+    "folder_lock",
+    "format_difference",
+    "format_interval",
+    "interval",
+    "launch_config",
+    "main",
+    "pivot",
+    "plateau_episodes",
+    "provenance",
+    "rate_interval",
+    "run_study",
+    "save_curves",
+    "series_block",
+    "standard_figures",
+    "start_distributed",
+    "summarise_arm",
+    "sweep_size",
+    "table",
+    "value_label",
+    "versions",
+    "write_json",
+)

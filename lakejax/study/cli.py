@@ -1,0 +1,129 @@
+"""The command line of a study script: typed flags (tyro), presets, hosts, one-line errors.
+
+A script is its config (a frozen dataclass subclassing `Launch`), `make_study(config)` and
+optionally `analyse(done, config)`; its entry is one call:
+
+    if __name__ == "__main__":
+      study.main(MyConfig, make_study, analyse=analyse, presets={"quick": QUICK})
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import sys
+from typing import Any, Callable, Mapping, Sequence
+
+import jax
+
+from lakejax import layout as layout_lib
+from lakejax.study.running import run_study
+from lakejax.study.summary import provenance
+
+__all__ = ("Launch", "cli", "launch_config", "main", "start_distributed")
+
+
+@dataclasses.dataclass(frozen=True)
+class Launch:
+  """Options every study script takes besides its science.
+
+  Attributes:
+    out: output folder (created; one run per folder at a time).
+    resume: continue from OUT/checkpoints (a changed arm is refused); --no-resume starts over.
+    progress: progress bars with ETA.
+    quick: the smoke-run preset (few seeds and episodes); flags given beside it still win.
+    coordinator_address: HOST:PORT of process 0, to run on several hosts (jax.distributed).
+    num_processes: processes in a multi-host run.
+    process_id: this process's index, 0 .. num_processes - 1.
+    distributed: start jax.distributed from a cluster manager JAX detects (e.g. SLURM).
+  """
+
+  out: str = ""
+  resume: bool = True
+  progress: bool = True
+  quick: bool = False
+  coordinator_address: str | None = None
+  num_processes: int | None = None
+  process_id: int | None = None
+  distributed: bool = False
+
+  def check_positive_ints(self, *names: str) -> None:
+    """For a subclass's `__post_init__`: `ValueError` naming the first field that is not an
+    int >= 1."""
+    for name in names:
+      value = getattr(self, name)
+      if not layout_lib.is_int(value) or value < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
+
+def cli(config_cls, argv: Sequence[str] | None = None, *, presets: Mapping[str, dict] | None = None,
+        description: str | None = None):
+  """Parses a study's config: a frozen dataclass (subclassing `Launch`) whose fields are flags.
+
+  `presets` maps a bool field (e.g. `"quick"`) to the values it sets; flags given on the command
+  line override them. Validation errors from `config_cls.__post_init__` (a `ValueError`) end the
+  program with the message, not a traceback. Starts `jax.distributed` when asked.
+  """
+  import tyro  # pylint: disable=g-import-not-at-top
+
+  argv = list(sys.argv[1:] if argv is None else argv)
+  try:
+    default = None
+    for flag, values in (presets or {}).items():
+      if f"--{flag.replace('_', '-')}" in argv:
+        default = config_cls(**{**(dataclasses.asdict(default) if default else {}), flag: True,
+                                **values})
+    config = tyro.cli(config_cls, args=argv, default=default, description=description)
+  except ValueError as e:
+    raise SystemExit(f"error: {e}") from None
+  start_distributed(config)
+  return config
+
+
+def main(config_cls, make_study: Callable[[Any], Any], *,
+         analyse: Callable[[Any, Any], Any] | None = None,
+         presets: Mapping[str, dict] | None = None, description: str | None = None,
+         argv: Sequence[str] | None = None):
+  """A study script's whole entry: parse `config_cls` from `argv` (`cli`), build
+  `make_study(config)`, `run_study` it into `config.out` with `analyse(done, config) ->
+  Extra`, and return the `StudyResult`.
+
+  A refusal (`ValueError`: a bad value, a folder in use, a checkpoint of another run) ends the
+  program with a one-line error, and Ctrl-C with a hint to rerun. `description` defaults to the
+  docstring of the caller's module (the script's `--help`).
+  """
+  if description is None:
+    description = inspect.currentframe().f_back.f_globals.get("__doc__")
+  try:
+    config = cli(config_cls, argv, presets=presets, description=description)
+    hook = None if analyse is None else (lambda done: analyse(done, config))
+    command = [sys.argv[0]] + list(sys.argv[1:] if argv is None else argv)
+    return run_study(make_study(config), config.out, config=launch_config(config),
+                     analyse=hook, resume=config.resume, progress=config.progress,
+                     provenance=provenance(command))
+  except ValueError as e:
+    raise SystemExit(f"error: {e}") from None
+  except KeyboardInterrupt:
+    raise SystemExit("interrupted: rerun the same command to continue where it stopped") from None
+
+
+def start_distributed(config: Launch) -> None:
+  """`jax.distributed.initialize` from the launch options; nothing when none is given."""
+  explicit = (config.coordinator_address, config.num_processes, config.process_id)
+  if config.distributed:
+    jax.distributed.initialize()
+  elif any(v is not None for v in explicit):
+    if any(v is None for v in explicit):
+      raise SystemExit("error: --coordinator-address, --num-processes and --process-id go "
+                       "together (or use --distributed under a cluster manager)")
+    if not 0 <= config.process_id < config.num_processes:
+      raise SystemExit(f"error: --process-id must be in [0, {config.num_processes}), got "
+                       f"{config.process_id}")
+    jax.distributed.initialize(config.coordinator_address, config.num_processes,
+                               config.process_id)
+
+
+def launch_config(config) -> dict:
+  """The config as recorded in `summary.json`: everything but where and how it ran."""
+  drop = {f.name for f in dataclasses.fields(Launch)} - {"quick"}
+  return {k: v for k, v in dataclasses.asdict(config).items() if k not in drop}

@@ -1,0 +1,120 @@
+"""`REPORT.md`: the arms' table, the comparisons, the best swept values, and the formatting every
+study script uses for its own sections (`format_interval`, `format_difference`, `table`)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ("build_report", "format_interval", "format_difference", "pivot", "table")
+
+
+def _number(x, digits: int, signed: bool = False) -> str:
+  if x is None:
+    return "inf"
+  if not np.isfinite(x):
+    return ("-inf" if x < 0 else "inf")
+  return f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}"
+
+
+def format_interval(x, digits: int = 3, thousands: bool = False) -> str:
+  """`"0.615 [0.600, 0.630]"` of an interval: a summary dict (`estimate`, `low`, `high`) or a
+  scalar `stats.Interval`. A bound of None (unbounded, e.g. a median past never-reaching seeds)
+  reads `inf`. `thousands`: comma-grouped, for episode counts."""
+  d = x._asdict() if hasattr(x, "_asdict") else x
+  values = [d["estimate"], d["low"], d["high"]]
+  values = [None if v is None else float(np.asarray(v)) for v in values]
+  if thousands:
+    text = ["inf" if v is None or not np.isfinite(v) else f"{v:,.{digits}f}" for v in values]
+  else:
+    text = [_number(v, digits) for v in values]
+  return f"{text[0]} [{text[1]}, {text[2]}]"
+
+
+def format_difference(x, digits: int = 3) -> str:
+  """`"+0.573 [+0.551, +0.594]"`: `format_interval` with signs, for a difference x - y."""
+  d = x._asdict() if hasattr(x, "_asdict") else x
+  values = [None if d[k] is None else float(np.asarray(d[k])) for k in ("estimate", "low", "high")]
+  text = [_number(v, digits, signed=True) for v in values]
+  return f"{text[0]} [{text[1]}, {text[2]}]"
+
+
+def table(header: Sequence[str], rows: Sequence[Sequence]) -> list[str]:
+  """A markdown table as lines: the header, its rule, one line per row (cells as `str`)."""
+  return (["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+          + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
+
+
+def pivot(first: str, rows: dict, column: str, cell) -> list[str]:
+  """A markdown table with one row per `rows` key (a list of arms or series each) and one
+  column per value of the tag `column` (sorted), each cell `cell(item)` ("" where none has it)."""
+  values = sorted({item.tags[column] for items in rows.values() for item in items})
+  at = lambda items, v: next((i for i in items if i.tags[column] == v), None)
+  return table([first] + [f"{v} {column}" if column != "simulations" else f"{v} sims"
+                          for v in values],
+               [[label] + ["" if at(items, v) is None else cell(at(items, v)) for v in values]
+                for label, items in rows.items()])
+
+
+def build_report(done) -> str:
+  """The standard part of `REPORT.md`: the arms' table, comparisons and caveats."""
+  study = done.study
+  lines = [f"# {study.title or study.name}", ""]
+  if study.intro:
+    lines += [study.intro.strip(), ""]
+  lines += [
+      "Intervals are 95% percentile-bootstrap CIs over seeds (exact Clopper-Pearson over the "
+      "pooled episodes where every seed's success rate is 0 or 1). 'Final' is the last 10% of "
+      "each run's episodes (exploration included); 'exact greedy' is the exact success "
+      "probability of the greedy policy after the last episode (finite-horizon DP, no sampling "
+      "noise).", "", "## Arms", ""]
+  rows, notes = [], []
+  for a in done.arms.values():
+    optimum = a.block["optimal_success"]
+    opt_text = f"{optimum:.4f}" if np.ndim(optimum) == 0 else (
+        f"{np.min(optimum):.3f} to {np.max(optimum):.3f} ({len(optimum)} maps)")
+    for s in a.series:
+      block = s.block
+      model = f"{block['model_steps']:,}" if "model_steps" in block else "-"
+      rows.append([s.label, f"{block['num_seeds']} x {block['num_episodes']:,}",
+                   format_interval(block["final_success"]), format_interval(block["greedy_success"]),
+                   opt_text, format_interval(block["steps_per_episode"], 1),
+                   f"{a.block['wall_time_s']:.1f}", f"{block['env_steps']:,}", model])
+      if block.get("above_optimum"):
+        notes.append(f"- {s.label}: {block['above_optimum']}.")
+  lines += table(["arm", "seeds x episodes", "final success", "exact greedy success",
+                  "exact optimum", "steps per episode (final)", "wall time (s)", "env steps",
+                  "simulated steps"], rows)
+  sweeps = [a for a in done.arms.values() if a.arm.sweep]
+  if any(len(a.series) > 1 for a in sweeps):
+    lines += ["", "A swept arm's wall time covers all its values (one compiled program)."]
+  if notes:
+    lines += ["", "Sampled means above the exact optimum:", ""] + notes
+  comparisons = done.summary["comparisons"]
+  if comparisons:
+    labels = {a.arm.name: a.arm.display for a in done.arms.values()}
+    lines += ["", "## Comparisons", ""] + table(
+        ["x vs y", "metric", "difference of means x - y", "P(x > y)"],
+        [[f"{labels[row['x']]} vs {labels[row['y']]}", metric,
+          format_difference(row[metric]["difference"]), format_interval(row[metric]["poi"])]
+         for row in comparisons for metric in ("final_success", "greedy_success")])
+    lines += ["", "A difference whose CI contains 0, or a P(x > y) whose CI contains 0.5, is no "
+              "evidence of a difference. P(x > y) is how often a random run of x beats a random "
+              "run of y; with bimodal per-seed scores it can sit at 0.5 while the means differ."]
+  for a in sweeps:
+    if "best" not in a.block:
+      continue
+    lines += ["", f"## {a.arm.display}: best value against "
+              f"{a.block['best']['final_success']['reference']}", ""]
+    lines += table(["metric", "best", "best: mean [95% CI]", "reference: mean [95% CI]",
+                    "P(best > reference)", "difference of means", "paired difference"],
+                   [[metric, best["best"], format_interval(best["best_score"]),
+                     format_interval(best["reference_score"]), format_interval(best["poi"]),
+                     format_difference(best["difference"]),
+                     format_difference(best["paired_difference"])]
+                    for metric, best in a.block["best"].items()])
+    lines += ["", "The best value is picked on the same data it is compared on, so its advantage "
+              "is biased upwards (winner's curse); every value ran with the same seed keys, so "
+              "the paired difference uses the common random numbers."]
+  return "\n".join(lines) + "\n"

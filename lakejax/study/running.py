@@ -1,0 +1,246 @@
+"""Running a study: the output folder and its lock, seed keys, exact optima, every arm's run.
+
+`run_study(study, out)` checks every arm (the study's own checks, then each arm's run through
+`experiment.prepare_run`) before anything compiles, runs one `run_experiment` per arm with its
+checkpoint file under `OUT/checkpoints/`, and writes `summary.json`, `curves.npz`, the figures
+and `REPORT.md`, each atomically. Interrupting is safe at any point: a rerun finishes what was
+left, bit for bit; a finished study reruns in seconds. One study runs per output folder at a time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fractions
+import json
+import os
+from typing import Callable
+
+import jax
+import numpy as np
+
+from lakejax import checkpoint
+from lakejax import env as env_lib
+from lakejax import experiment
+from lakejax import solve
+from lakejax.study import figures as figures_lib
+from lakejax.study import report as report_lib
+from lakejax.study import summary as summary_lib
+from lakejax.study.results import ArmResult
+from lakejax.study.results import Extra
+from lakejax.study.results import StudyResult
+from lakejax.study.spec import Arm
+from lakejax.study.spec import Study
+from lakejax.study.spec import check_study
+
+__all__ = (
+    "CURVE_FIELDS",
+    "arm_keys",
+    "check_out",
+    "exact_optimum",
+    "folder_lock",
+    "run_study",
+    "save_curves",
+    "write_json",
+)
+
+CURVE_FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps",
+                "model_steps", "regret", "realized_regret")
+
+
+def check_out(out) -> str:
+  """The output folder, created if needed; `ValueError` saying what to do if it cannot be."""
+  if not isinstance(out, (str, os.PathLike)) or not os.fspath(out):
+    raise ValueError(f"out must be a folder path, got {out!r}")
+  out = os.fspath(out)
+  if os.path.exists(out) and not os.path.isdir(out):
+    raise ValueError(f"output folder {out!r} is an existing file; pass another --out")
+  try:
+    os.makedirs(os.path.join(out, "checkpoints"), exist_ok=True)
+  except OSError as e:
+    raise ValueError(f"cannot create output folder {out!r} ({e.strerror}); pass another --out") from None
+  if not os.access(out, os.W_OK | os.X_OK):
+    raise ValueError(f"output folder {out!r} is not writable; pass another --out")
+  return out
+
+
+@contextlib.contextmanager
+def folder_lock(out: str):
+  """Holds `OUT/.lock` (an exclusive `flock`) or refuses: one study per folder at a time. The
+  kernel drops the lock when its process dies, so a killed run never leaves a stale lock."""
+  import fcntl  # pylint: disable=g-import-not-at-top  (POSIX only)
+
+  path = os.path.join(out, ".lock")
+  with open(path, "a+") as f:
+    try:
+      fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+      if e.errno not in (errno.EAGAIN, errno.EACCES):
+        raise
+      f.seek(0)
+      holder = f.read().strip() or "another process"
+      raise ValueError(f"output folder {out!r} is in use by {holder}; wait for it to finish or "
+                       "pass another --out") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"process {os.getpid()}")
+    f.flush()
+    try:
+      yield
+    finally:
+      fcntl.flock(f, fcntl.LOCK_UN)
+
+
+# One jitted DP for every env (a fresh `jit` per call would compile again each time).
+_optimum_of_maps = jax.jit(jax.vmap(lambda e: solve.optimal_success(e).success))
+
+
+def _widened(x) -> float:
+  """A float32 parameter as float64: the simplest fraction (denominator <= 1000) that rounds to
+  it, else its exact value. A slip rate of 1/3 is stored as 0.33333334 and widened to 1/3."""
+  x32 = np.float32(x)
+  simple = fractions.Fraction(float(x32)).limit_denominator(1000)
+  return float(simple) if np.float32(float(simple)) == x32 else float(x32)
+
+
+def exact_optimum(env: env_lib.FrozenLake):
+  """The exact optimum in float64 (a float, or `[maps]` for a batch of maps), computed from the
+  env's own arrays under x64 with its float32 parameters widened by `_widened`."""
+  batched = env.tiles.ndim == 3
+  with solve.enable_x64():
+    widen = np.vectorize(_widened, otypes=[np.float64])
+    env64 = env_lib.FrozenLake(
+        tiles=np.asarray(env.tiles), is_slippery=np.asarray(env.is_slippery),
+        success_rate=widen(np.asarray(env.success_rate)),
+        reward_schedule=widen(np.asarray(env.reward_schedule)),
+        max_episode_steps=env.max_episode_steps)
+    if not batched:
+      env64 = jax.tree.map(lambda x: x[None], env64)
+    success = np.asarray(_optimum_of_maps(jax.tree.map(jax.numpy.asarray, env64)), np.float64)
+  return success if batched else float(success[0])
+
+
+def _optima(arms) -> dict[str, object]:
+  """Arm name -> exact optimum, one DP per distinct env (arms of one map share it)."""
+  by_env, out = {}, {}
+  for arm in arms:
+    fingerprint = (experiment.fingerprint(arm.env), arm.env.max_episode_steps)
+    if fingerprint not in by_env:
+      by_env[fingerprint] = exact_optimum(arm.env)
+    out[arm.name] = by_env[fingerprint]
+  return out
+
+
+def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
+  """The arm's seed keys (see `Arm.key_path`)."""
+  if arm.keys is not None:
+    return arm.keys
+  key = jax.random.PRNGKey(study.seed)
+  for i in arm.key_path if arm.key_path is not None else (index,):
+    key = jax.random.fold_in(key, i)
+  if arm.num_maps is None:
+    return jax.random.split(key, arm.budget.num_seeds)
+  # Map m's keys depend only on (key, m): a map's runs do not change with the number of maps.
+  return jax.vmap(lambda m: jax.random.split(jax.random.fold_in(key, m), arm.budget.num_seeds))(
+      np.arange(arm.num_maps))
+
+
+def _prepare_arms(study: Study, out: str, resume: bool, progress: bool):
+  """Every arm's `experiment.PreparedRun`: all its checks, before anything compiles."""
+  prepared = []
+  for index, arm in enumerate(study.arms):
+    b = arm.budget
+    try:
+      prepared.append(experiment.prepare_run(
+          arm.agent, arm.env, arm_keys(study, index, arm), b.num_episodes,
+          log_every=b.log_every, eval_every=b.eval_every, chunk_episodes=b.chunk_episodes,
+          checkpoint_path=os.path.join(out, "checkpoints", f"{arm.name}.npz"), resume=resume,
+          config={"study": study.name, "arm": arm.name}, progress=progress,
+          description=arm.display, sweep=dict(arm.sweep) if arm.sweep else None,
+          regret=arm.regret))
+    except ValueError as e:
+      raise ValueError(f"arm {arm.name!r}: {e}") from None
+  return prepared
+
+
+def run_study(study: Study, out: str, *, config: dict | None = None,
+              analyse: Callable[[StudyResult], Extra] | None = None, resume: bool = True,
+              progress: bool = True, provenance: dict | None = None) -> StudyResult:
+  """Runs (or resumes) every arm and writes `summary.json`, `curves.npz`, figures, `REPORT.md`.
+
+  Args:
+    study: the `Study`.
+    out: the output folder (created; refused if it is a file or not writable, or while another
+      study holds it).
+    config: the script's config, recorded in `summary.json` (JSON values).
+    analyse: the study's own analysis, `StudyResult -> Extra`, run after the standard summary.
+    resume: continue from `OUT/checkpoints/`; False starts every arm over.
+    progress: a progress bar with ETA per arm.
+    provenance: `{"command", "commit"}` recorded in `summary.json` (default:
+      `summary.provenance()` of this process).
+
+  Returns:
+    The `StudyResult` (`summary` is what `summary.json` holds, before `analyse`'s part).
+  """
+  check_study(study)
+  writer = experiment.writes_files()
+  out = check_out(out) if writer else os.fspath(out)
+  config = json.loads(json.dumps(config or {}))
+  prepared = _prepare_arms(study, out, resume, progress)
+  with folder_lock(out) if writer else contextlib.nullcontext():
+    optima = _optima(study.arms)
+    arms = {}
+    for arm, run in zip(study.arms, prepared):
+      result, timing = experiment.run_prepared(run)
+      arms[arm.name] = summary_lib.summarise_arm(arm, result, timing, optima[arm.name],
+                                                 study.smooth_windows)
+      _print_arm(arms[arm.name])
+    summary = {
+        "study": study.name, "config": config, "versions": summary_lib.versions(),
+        "provenance": provenance or summary_lib.provenance(),
+        "arms": {name: a.block for name, a in arms.items()},
+        "comparisons": summary_lib.comparisons(study, arms),
+    }
+    done = StudyResult(study=study, out=out, config=config, arms=arms, summary=summary)
+    extra = analyse(done) if analyse is not None else Extra()
+    if writer:
+      save_curves(os.path.join(out, "curves.npz"), arms)
+      figures_lib.standard_figures(done)
+      if extra.figures is not None:
+        extra.figures(out)
+      write_json(os.path.join(out, "summary.json"), {**summary, **extra.summary})
+      checkpoint.atomic_write_text(os.path.join(out, "REPORT.md"),
+                                   report_lib.build_report(done) + extra.report)
+      print(f"wrote {out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
+  return done
+
+
+def _print_arm(a: ArmResult) -> None:
+  for s in a.series:
+    f, g = s.block["final_success"], s.block["greedy_success"]
+    print(f"  {s.label}: final success {report_lib.format_interval(f, 4)}, exact greedy "
+          f"{g['estimate']:.4f}", flush=True)
+  print(f"  {a.arm.display}: {a.timing.run_s:.1f} s run + {a.timing.compile_s:.1f} s compile",
+        flush=True)
+
+
+def write_json(path: str, obj) -> None:
+  checkpoint.atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def save_curves(path: str, arms: dict[str, ArmResult]) -> None:
+  """Every arm's curves in one `.npz` (`<arm>/<field>`; a sweep's leading axis is its values,
+  listed in `<arm>/<param>`; a batch of maps leads with `[maps]`, its `<arm>/tiles` and
+  `<arm>/optimal_success` beside), atomically."""
+  arrays = {}
+  for name, a in arms.items():
+    for field in CURVE_FIELDS:
+      value = getattr(a.result, field)
+      if value is not None:  # regret and model steps only where recorded
+        arrays[f"{name}/{field}"] = np.asarray(value, np.int64 if field == "model_steps" else None)
+    for param, values in (a.arm.sweep or {}).items():
+      arrays[f"{name}/{param}"] = np.asarray(values, np.float32)
+    if a.arm.num_maps is not None:
+      arrays[f"{name}/tiles"] = np.asarray(a.arm.env.tiles)
+      arrays[f"{name}/optimal_success"] = np.asarray(a.optimum)
+  checkpoint.save_arrays(path, arrays)

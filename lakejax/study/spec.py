@@ -1,0 +1,217 @@
+"""What a study is: arms (agent, env, budget, tags) and the comparisons to report, checked whole.
+
+An `Arm` is one agent on one env (or a batch of maps) with its own `Budget`, optionally sweeping
+the agent's hyperparameters (one compile for every value; the values share seed keys). Its `tags`
+say what it is (`{"map": "4x4", "planner": "muzero", "simulations": 32}`), so an analysis selects
+and groups arms by them (`StudyResult.select`, `.group`) instead of parsing names. A `Study` is the
+arms plus the comparisons to report and which standard figures to draw.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Any, Mapping, Sequence
+
+from lakejax import env as env_lib
+from lakejax import layout as layout_lib
+from lakejax.agents.base import Agent
+
+__all__ = (
+    "Arm",
+    "Budget",
+    "ENV_IDS",
+    "FIGURES",
+    "FINAL_FRACTION",
+    "Study",
+    "check_study",
+    "sweep_size",
+    "value_label",
+)
+
+FINAL_FRACTION = 0.1  # "final" = the last 10% of a run's windows
+# Map name -> gymnasium id with that map's registered time limit (4x4: 100 steps, 8x8: 200).
+ENV_IDS = {spec["map_name"]: env_id for env_id, spec in env_lib.ENV_IDS.items()}
+# The standard figures, by key (`Study.figures` keeps a subset; the value is the file stem).
+FIGURES = {
+    "learning_curves": "learning_curves",
+    "average_reward": "average_reward",
+    "steps_per_episode": "steps_per_episode",
+    "compute_curves": "success_vs_env_steps",
+    "regret_curves": "cumulative_regret",
+    "greedy_curves": "greedy_curves",
+    "final_success_distribution": "final_success_distribution",
+    "policy_maps": "policy_maps",
+    "execution_time": "execution_time",
+}
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_TAG_TYPES = (str, int, float, bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+  """How much one arm runs.
+
+  Attributes:
+    num_seeds: independent runs (per sweep value, per map).
+    num_episodes: episodes per run.
+    log_every: episodes per window of the learning curves.
+    eval_every: episodes between exact evaluations of the greedy policy (default: at most 100).
+    chunk_episodes: episodes between checkpoint saves (default: about 10 chunks).
+  """
+
+  num_seeds: int
+  num_episodes: int
+  log_every: int = 100
+  eval_every: int | None = None
+  chunk_episodes: int | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+  """One agent on one env (or a batch of maps) with its budget.
+
+  Attributes:
+    name: file-safe id (letters, digits, `_.-`): the checkpoint's and the curves' name. Never
+      parsed: what the arm is goes in `tags`.
+    agent: the agent (hyperparameters baked in, or swept).
+    env: an unbatched `FrozenLake`, or one batched over maps (`tiles: [maps, nrow, ncol]`, one
+      shape and time limit): every (map, seed) pair is then one run.
+    budget: its `Budget`.
+    label: display name in figures and the report (default: `name`).
+    tags: `{tag: str | int | float | bool}`, what the arm is (map, algorithm, simulations, ...);
+      recorded in its summary block and used by `StudyResult.select` / `.group`.
+    sweep: `{param: [P] values}` over the agent's params (`run_experiment(sweep=...)`); each
+      value's series carries the arm's tags plus `{param: value}`.
+    reference: with a sweep, `{param: value}` of the grid the best value is compared with.
+    key_path: the arm's seed keys are `split(fold_in(...fold_in(root, key_path[0])...), seeds)`
+      from the study's root key (default: `(position of the arm,)`); for a batch of maps, map m
+      gets `split(fold_in(that key, m), seeds)`. Arms with one key path share seed keys (common
+      random numbers).
+    keys: explicit keys instead (`[seeds, 2]`, or `[maps, seeds, 2]` for a batch of maps).
+    regret: record the exact regret of every episode (`run_experiment(regret=True)`; the agent
+      must give `episode_policy`); the summary then has cumulative and final regret.
+  """
+
+  name: str
+  agent: Agent
+  env: env_lib.FrozenLake
+  budget: Budget
+  label: str | None = None
+  tags: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+  sweep: Mapping[str, Sequence[float]] | None = None
+  reference: Mapping[str, float] | None = None
+  key_path: tuple[int, ...] | None = None
+  keys: Any = None
+  regret: bool = False
+
+  @property
+  def display(self) -> str:
+    return self.label or self.name
+
+  @property
+  def num_maps(self) -> int | None:
+    return None if self.env.tiles.ndim == 2 else int(self.env.tiles.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+  """Arms plus what to report.
+
+  Attributes:
+    name: the study's name (the report's title unless `title` is given).
+    arms: the arms, run in this order.
+    comparisons: pairs of arm names `(x, y)` compared on final and exact greedy success
+      (difference of means x - y and P(X > Y), each with a 95% CI), reported in this order;
+      None: every pair of unswept arms.
+    seed: the root PRNG seed of `key_path`.
+    title: the report's title.
+    intro: markdown placed under the title.
+    figures: the standard figures to draw, as keys of `FIGURES` (a list keeps them under their
+      standard stems; a dict maps key -> file stem); None: all of them. `policy_maps` is drawn
+      only when the unswept arms share one map.
+    smooth_windows: trailing mean, in windows, of the learning curves and of the plateau rule.
+  """
+
+  name: str
+  arms: tuple[Arm, ...]
+  comparisons: tuple[tuple[str, str], ...] | None = None
+  seed: int = 0
+  title: str | None = None
+  intro: str = ""
+  figures: Sequence[str] | Mapping[str, str] | None = None
+  smooth_windows: int = 10
+
+  def figure_stems(self) -> dict[str, str]:
+    """Standard figure key -> file stem, for the figures this study keeps."""
+    if self.figures is None:
+      return dict(FIGURES)
+    if isinstance(self.figures, Mapping):
+      return dict(self.figures)
+    return {k: FIGURES[k] for k in self.figures}
+
+
+def sweep_size(sweep) -> int:
+  return len(next(iter(sweep.values()))) if sweep else 1
+
+
+def value_label(sweep: Mapping[str, Sequence[float]], p: int) -> str:
+  return ", ".join(f"{k} = {float(v[p]):g}" for k, v in sweep.items())
+
+
+def check_study(study: Study) -> None:
+  """`ValueError` naming the arm and field for what a study itself gets wrong (names, tags,
+  sweeps, references, key paths, comparisons, figures). What a run checks (agent, env, budget)
+  is checked by `lakejax.experiment.prepare_run`, once per arm, before anything compiles."""
+  if not isinstance(study, Study):
+    raise ValueError(f"study must be a lakejax.study.Study, got {type(study).__name__}")
+  if not study.arms:
+    raise ValueError("study.arms must hold at least one Arm")
+  names = [a.name for a in study.arms]
+  for arm in study.arms:
+    if not isinstance(arm, Arm):
+      raise ValueError(f"study.arms must hold Arms, got {type(arm).__name__}")
+    if not isinstance(arm.name, str) or not _NAME.match(arm.name):
+      raise ValueError(f"arm name {arm.name!r} must be letters, digits and _.- (it names files)")
+    _check_arm(arm)
+  duplicated = sorted({n for n in names if names.count(n) > 1})
+  if duplicated:
+    raise ValueError(f"arm names must be unique, repeated: {duplicated}")
+  for pair in study.comparisons or ():
+    if len(pair) != 2 or not set(pair) <= set(names) or pair[0] == pair[1]:
+      raise ValueError(f"comparison {pair!r} must name two different arms of {names}")
+  if not layout_lib.is_int(study.smooth_windows) or study.smooth_windows < 1:
+    raise ValueError(f"smooth_windows must be an int >= 1, got {study.smooth_windows!r}")
+  keys = study.figures if not isinstance(study.figures, Mapping) else list(study.figures)
+  unknown = sorted(set(keys or ()) - set(FIGURES))
+  if unknown:
+    raise ValueError(f"figures {unknown} are not standard figures; choose from {sorted(FIGURES)}")
+
+
+def _check_arm(arm: Arm) -> None:
+  if not isinstance(arm.env, env_lib.FrozenLake) or arm.env.tiles.ndim not in (2, 3):
+    raise ValueError(f"arm {arm.name!r}: env must be a FrozenLake, or one batched over maps")
+  if not isinstance(arm.budget, Budget):
+    raise ValueError(f"arm {arm.name!r}: budget must be a Budget, got {type(arm.budget).__name__}")
+  if not layout_lib.is_int(arm.budget.num_seeds) or arm.budget.num_seeds < 1:
+    raise ValueError(f"arm {arm.name!r}: budget.num_seeds must be an int >= 1, got "
+                     f"{arm.budget.num_seeds!r}")
+  if not isinstance(arm.tags, Mapping) or not all(
+      isinstance(k, str) and isinstance(v, _TAG_TYPES) for k, v in arm.tags.items()):
+    raise ValueError(f"arm {arm.name!r}: tags must map str to str, int, float or bool, got "
+                     f"{arm.tags!r}")
+  clash = sorted(set(arm.tags) & set(arm.sweep or {}))
+  if clash:
+    raise ValueError(f"arm {arm.name!r}: tags {clash} are swept params; a series gets them")
+  if arm.num_maps is not None and arm.sweep:
+    raise ValueError(f"arm {arm.name!r}: a batch of maps cannot also sweep; make one arm per value")
+  if arm.reference is not None:
+    if not arm.sweep or set(arm.reference) != set(arm.sweep):
+      raise ValueError(f"arm {arm.name!r}: reference must name the swept params {sorted(arm.sweep or {})}")
+    if not any(all(math.isclose(float(arm.sweep[k][p]), float(v)) for k, v in arm.reference.items())
+               for p in range(sweep_size(arm.sweep))):
+      raise ValueError(f"arm {arm.name!r}: reference {dict(arm.reference)} is not a value of the sweep")
+  if arm.key_path is not None and (not isinstance(arm.key_path, tuple)
+                                   or not all(layout_lib.is_int(i) and i >= 0 for i in arm.key_path)):
+    raise ValueError(f"arm {arm.name!r}: key_path must be a tuple of ints >= 0, got {arm.key_path!r}")

@@ -1,0 +1,246 @@
+"""Summaries: one uniform block per arm (and per sweep value), comparisons, the best swept value.
+
+Every interval in `summary.json` has one schema (`interval`): `{"estimate", "low", "high",
+"level", "method", "n"}`, the keys of `stats.Interval.to_dict()` plus the number of seeds. The
+blocks are documented field by field in `lakejax.study` (the package docstring).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import os
+import shlex
+import subprocess
+import sys
+
+import jax
+import numpy as np
+
+from lakejax import stats
+from lakejax.runner import TrainResult
+from lakejax.study.results import ArmResult
+from lakejax.study.results import Series
+from lakejax.study.results import flatten_maps
+from lakejax.study.spec import FINAL_FRACTION
+from lakejax.study.spec import sweep_size
+from lakejax.study.spec import value_label
+
+__all__ = (
+    "SAMPLED_RATES",
+    "above_optimum_note",
+    "best_value",
+    "compare",
+    "comparisons",
+    "final_scores",
+    "interval",
+    "plateau_episodes",
+    "provenance",
+    "rate_interval",
+    "series_block",
+    "summarise_arm",
+    "versions",
+)
+
+# Block fields that are sampled success rates (a mean of 0/1 episodes): where every seed's rate
+# is 0 (or 1) the bootstrap is the degenerate [0, 0], so they get the exact binomial interval
+# over the pooled episodes instead.
+SAMPLED_RATES = ("final_success", "success_all_episodes")
+
+
+def interval(x, method: str = "bootstrap") -> dict:
+  """Mean and 95% CI over seeds of a `[seeds]` array: `{estimate, low, high, level, method, n}`."""
+  x = np.asarray(x, np.float64)
+  return {**stats.mean_ci(x, method=method).to_dict(), "n": int(x.shape[0])}
+
+
+def rate_interval(rates, episodes_per_seed: int) -> dict:
+  """`interval` of per-seed success rates, each over `episodes_per_seed` episodes; where every
+  rate is 0 (or every rate 1) the exact Clopper-Pearson interval of the pooled episodes."""
+  rates = np.asarray(rates, np.float64)
+  if np.all(rates == 0.0) or np.all(rates == 1.0):
+    trials = int(rates.shape[0]) * int(episodes_per_seed)
+    successes = int(round(float(rates.sum()) * episodes_per_seed))
+    return {**stats.binomial_ci(successes, trials).to_dict(), "n": int(rates.shape[0])}
+  return interval(rates)
+
+
+def versions() -> dict:
+  return {"lakejax": importlib.metadata.version("lakejax"), "jax": jax.__version__,
+          "numpy": np.__version__, "devices": [str(d) for d in jax.devices()],
+          "processes": jax.process_count()}
+
+
+def provenance(argv=None) -> dict:
+  """The command that ran (`python SCRIPT ARGS`) and the git commit of the code, with `+dirty`
+  when the work tree has changes (None outside a git checkout)."""
+  argv = list(sys.argv if argv is None else argv)
+  script = os.path.relpath(argv[0]) if argv and argv[0].endswith(".py") else (argv[0] if argv else "")
+  here = os.path.dirname(os.path.abspath(__file__))
+  try:
+    commit = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
+                            text=True, timeout=10, check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    commit += "+dirty" if dirty else ""
+  except (OSError, subprocess.SubprocessError):
+    commit = None
+  return {"command": shlex.join(["python", script] + argv[1:]), "commit": commit}
+
+
+def plateau_episodes(success: np.ndarray, log_every: int, smooth_windows: int,
+                     fraction: float = 0.95) -> dict:
+  """Episodes until each seed's smoothed success first reaches `fraction` of its own plateau
+  (the mean of its last 10% of windows): the median over seeds as an interval (bounds None where
+  they fall on seeds that never reach it), and the fraction of seeds that reach it."""
+  smoothed = stats.smooth(success, smooth_windows)
+  plateau = stats.tail_mean(smoothed, FINAL_FRACTION)
+  result = stats.episodes_to_threshold(smoothed, fraction * plateau, episodes_per_window=log_every)
+  return {"median": {**result.median.to_dict(), "n": int(success.shape[0])},
+          "fraction_reached": float(result.fraction_reached),
+          "definition": f"first window whose trailing {smooth_windows}-window mean of success "
+                        f"reaches {fraction:.0%} of the seed's own plateau (mean of its last 10% "
+                        "of windows)"}
+
+
+def final_windows(num_windows: int) -> int:
+  return max(1, math.ceil(FINAL_FRACTION * num_windows - 1e-9))  # as stats.tail_mean
+
+
+def series_block(result: TrainResult, log_every: int, smooth_windows: int, optimum) -> dict:
+  """The uniform summary of one series of runs (`[seeds, ...]` arrays)."""
+  success = np.asarray(result.success)
+  num_windows = success.shape[1]
+  final_episodes = final_windows(num_windows) * log_every
+  block = {
+      "num_seeds": int(success.shape[0]),
+      "num_episodes": int(num_windows * log_every),
+      "final_success": rate_interval(stats.tail_mean(success, FINAL_FRACTION), final_episodes),
+      "final_episodes_per_seed": int(final_episodes),
+      "average_reward": interval(stats.tail_mean(result.episode_return, FINAL_FRACTION)),
+      "steps_per_episode": interval(stats.tail_mean(result.episode_length, FINAL_FRACTION)),
+      "success_all_episodes": rate_interval(success.mean(1), num_windows * log_every),
+      "average_reward_all_episodes": interval(np.asarray(result.episode_return).mean(1)),
+      "steps_per_episode_all_episodes": interval(np.asarray(result.episode_length).mean(1)),
+      "greedy_success": interval(np.asarray(result.greedy_success)[:, -1]),
+      "episodes_to_plateau": plateau_episodes(success, log_every, smooth_windows),
+      "env_steps": int(np.asarray(result.env_steps, np.int64).sum()),
+  }
+  if result.regret is not None:
+    total = np.asarray(result.regret, np.float64).sum(1) * log_every  # [seeds], over the run
+    block["cumulative_regret"] = interval(total)
+    block["final_regret"] = interval(stats.tail_mean(result.regret, FINAL_FRACTION))
+    block["final_realized_regret"] = interval(stats.tail_mean(result.realized_regret,
+                                                              FINAL_FRACTION))
+  if result.model_steps is not None:
+    block["model_steps"] = int(np.asarray(result.model_steps, np.int64).sum())
+    block["model_steps_per_env_step"] = block["model_steps"] / max(1, block["env_steps"])
+  if np.ndim(optimum) == 0:
+    block["above_optimum"] = above_optimum_note(block, float(optimum))
+  return block
+
+
+def above_optimum_note(block: dict, optimum: float) -> str | None:
+  """Why a sampled mean can lie above the exact optimum, with its sample size; None if not."""
+  f = block["final_success"]
+  if f["estimate"] <= optimum:
+    return None
+  episodes = block["num_seeds"] * block["final_episodes_per_seed"]
+  se = math.sqrt(optimum * (1 - optimum) / episodes)
+  z = (f["estimate"] - optimum) / se if se > 0 else float("inf")
+  return (f"final success {f['estimate']:.3f} lies above the exact optimum {optimum:.3f}: "
+          f"sampling noise of {block['num_seeds']} seeds x {block['final_episodes_per_seed']} "
+          f"final episodes = {episodes} episodes (standard error at the optimum {se:.3f}, "
+          f"{z:.1f} SE above it); no policy can beat the optimum in expectation")
+
+
+def final_scores(result: TrainResult, metric: str) -> np.ndarray:
+  """`[..., seeds]` per-run scores: `final_success` (last 10% of windows), `greedy_success`
+  (the last exact evaluation) or `final_regret` (last 10% of windows, with regret)."""
+  if metric == "final_success":
+    return stats.tail_mean(result.success, FINAL_FRACTION)
+  if metric == "greedy_success":
+    return np.asarray(result.greedy_success, np.float64)[..., -1]
+  if metric == "final_regret" and result.regret is not None:
+    return stats.tail_mean(result.regret, FINAL_FRACTION)
+  raise ValueError(f"metric must be final_success, greedy_success or (with regret) final_regret, "
+                   f"got {metric!r}")
+
+
+def compare(x, y, paired: bool = False) -> dict:
+  """x against y: the difference of means x - y and P(X > Y), each with a 95% CI (`stats`
+  schema); with `paired` (common random numbers) also the mean per-seed difference."""
+  out = {"difference": stats.difference_ci(x, y).to_dict(),
+         "poi": stats.probability_of_improvement(x, y).to_dict()}
+  if paired:
+    out["paired_difference"] = stats.mean_ci(np.asarray(x) - np.asarray(y)).to_dict()
+  return out
+
+
+def best_value(scores: np.ndarray, sweep, reference) -> dict:
+  """The sweep value with the highest mean score (`scores: [P, seeds]`) against the reference
+  value. Ties in the mean go to the first value. Every value ran with the same seed keys, so
+  the paired difference is reported too."""
+  num_values = scores.shape[0]
+  ref = next(p for p in range(num_values)
+             if all(math.isclose(float(sweep[k][p]), float(v)) for k, v in reference.items()))
+  best = int(np.argmax(scores.mean(axis=1)))
+  return {"best": value_label(sweep, best), "best_index": best,
+          "best_values": {k: float(v[best]) for k, v in sweep.items()},
+          "best_score": interval(scores[best]), "reference": value_label(sweep, ref),
+          "reference_score": interval(scores[ref]), "best_is_reference": best == ref,
+          **compare(scores[best], scores[ref], paired=True)}
+
+
+def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int):
+  """The arm's `ArmResult`, built whole: its summary block and one `Series` per sweep value."""
+  b = arm.budget
+  runs = b.num_seeds * sweep_size(arm.sweep) * (arm.num_maps or 1)
+  block = {"label": arm.display, "tags": dict(arm.tags), "num_seeds": b.num_seeds,
+           "num_episodes": b.num_episodes, "log_every": b.log_every,
+           "wall_time_s": float(timing.run_s), "compile_time_s": float(timing.compile_s),
+           "time_per_seed_s": float(timing.run_s) / runs}
+  if arm.num_maps is not None:
+    block["num_maps"] = arm.num_maps
+    block["optimal_success"] = np.asarray(optimum).tolist()
+    parts = [(arm.display, dict(arm.tags), flatten_maps(result))]
+  else:
+    block["optimal_success"] = float(optimum)
+    if not arm.sweep:
+      parts = [(arm.display, dict(arm.tags), result)]
+    else:
+      parts = [(f"{arm.display}, {value_label(arm.sweep, p)}",
+                {**arm.tags, **{k: float(v[p]) for k, v in arm.sweep.items()}},
+                jax.tree.map(lambda x, p=p: x[p], result))
+               for p in range(sweep_size(arm.sweep))]
+  series = tuple(Series(label, tags, r, series_block(r, b.log_every, smooth_windows, optimum))
+                 for label, tags, r in parts)
+  if not arm.sweep:
+    block.update(series[0].block)
+  else:
+    block["sweep"] = {k: [float(v) for v in vs] for k, vs in arm.sweep.items()}
+    block["values"] = [s.block for s in series]
+    if arm.reference is not None:
+      block["best"] = {m: best_value(final_scores(result, m), arm.sweep, arm.reference)
+                       for m in ("final_success", "greedy_success")}
+  block["env_steps"] = int(np.asarray(result.env_steps, np.int64).sum())
+  block["env_steps_per_s"] = block["env_steps"] / max(float(timing.run_s), 1e-9)
+  return ArmResult(arm=arm, result=result, timing=timing, optimum=optimum, block=block,
+                   series=series)
+
+
+def comparisons(study, arms: dict) -> list[dict]:
+  """`study.comparisons` (default: every pair of unswept arms), in order: `{x, y,
+  final_success: compare(x, y), greedy_success: compare(x, y)}` over all runs of each arm."""
+  pairs = study.comparisons
+  if pairs is None:
+    plain = [a.name for a in study.arms if not a.sweep]
+    pairs = [(x, y) for i, x in enumerate(plain) for y in plain[i + 1:]]
+  out = []
+  for x, y in pairs:
+    row = {"x": x, "y": y}
+    for metric in ("final_success", "greedy_success"):
+      row[metric] = compare(final_scores(arms[x].result, metric).reshape(-1),
+                            final_scores(arms[y].result, metric).reshape(-1))
+    out.append(row)
+  return out

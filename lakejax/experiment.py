@@ -359,9 +359,8 @@ def run_prepared(run: PreparedRun):
   compile_s = 0.0
   if done.chunks_done < num_chunks:
     t0 = time.perf_counter()
-    shared_env = env if maps is None else None
-    compiled = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret).lower(
-        padded, states).compile()
+    compiled = _compiled_advance(agent, env if maps is None else None, layout, chunk_evals, mesh,
+                                 regret, padded, states)
     compile_s = time.perf_counter() - t0
     bar = tqdm.tqdm(total=layout.num_episodes,
                     initial=done.chunks_done * chunk_evals * layout.eval_every, unit="ep",
@@ -378,6 +377,25 @@ def run_prepared(run: PreparedRun):
     lead = run.num_values if run.sweep else maps
     result = jax.tree.map(lambda x: np.reshape(x, (lead, -1) + np.shape(x)[1:]), result)
   return result, Timing(compile_s=compile_s, run_s=done.run_s)
+
+
+# Compiled chunk programs by their lowered program text (exact: shapes, shardings, constants), so
+# that runs of one program in one process (the seed batches of a `study.Until` arm) compile once.
+_COMPILED: dict = {}
+_MAX_COMPILED = 8
+
+
+def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, padded, states):
+  import hashlib  # pylint: disable=g-import-not-at-top
+
+  lowered = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret).lower(
+      padded, states)
+  key = hashlib.sha256(lowered.as_text().encode()).hexdigest()
+  if key not in _COMPILED:
+    if len(_COMPILED) >= _MAX_COMPILED:
+      _COMPILED.pop(next(iter(_COMPILED)))
+    _COMPILED[key] = lowered.compile()
+  return _COMPILED[key]
 
 
 def _run_chunks(compiled, padded, states, done: Progress, layout: RunLayout, chunk_evals: int,

@@ -2,8 +2,9 @@
 
 A study is the methods section of an experiment. The package has one module per idea:
 
-* `spec`: what a study is (`Budget`, `Arm`, `Study`) and its checks;
+* `spec`: what a study is (`Budget`, `Until`, `Decide`, `Arm`, `Study`) and its checks;
 * `running`: `run_study`, the output folder and its lock, seed keys, exact optima;
+* `adaptive`: `Until` arms run in batches until their answer is known, `Decide` pairs in step;
 * `results`: `StudyResult` (`select`, `series`, `group` by tags), `ArmResult`, `Series`, `Extra`;
 * `summary`: the per-arm blocks of `summary.json`, comparisons, the best swept value;
 * `report`: `REPORT.md` and the formatting scripts use (`format_interval`, `format_difference`);
@@ -30,7 +31,12 @@ A study is the methods section of an experiment. The package has one module per 
   `env_steps`; with regret `cumulative_regret`, `final_regret`, `final_realized_regret`; for a
   planner `model_steps`, `model_steps_per_env_step`; `above_optimum` (a note or None). A
   comparison: `x`, `y`, and per metric (`final_success`, `greedy_success`) `difference` (x - y)
-  and `poi` (P(X > Y), ties half), intervals without `n`.
+  and `poi` (P(X > Y), ties half), intervals without `n`. An arm with an `Until` budget also has
+  `stopping`: `rule`, `reason` (`target_met`, `decided`, `max_seeds`), `num_seeds`, `batches`,
+  `halfwidth_reached`, `confidence_sequence` (valid at the stopping time), `fixed_n_interval`
+  (the bootstrap, for reference), `seeds_not_run`, `time_saved_s_estimate`; a study with
+  `decide` has `decisions` (`x`, `y`, `metric`, `reason`, `num_seeds`, `difference_sequence`,
+  `bootstrap_difference`).
 * `curves.npz`: every arm's `<arm>/<field>` arrays (`[seeds, windows]`, `[seeds, evals]`).
 * the figures (PNG and PDF) and `REPORT.md`.
 
@@ -73,7 +79,9 @@ from lakejax.study.spec import FIGURES
 from lakejax.study.spec import FINAL_FRACTION
 from lakejax.study.spec import Arm
 from lakejax.study.spec import Budget
+from lakejax.study.spec import Decide
 from lakejax.study.spec import Study
+from lakejax.study.spec import Until
 from lakejax.study.spec import check_study
 from lakejax.study.spec import sweep_size
 from lakejax.study.spec import value_label
@@ -94,6 +102,7 @@ __all__ = (
     "Arm",
     "ArmResult",
     "Budget",
+    "Decide",
     "CURVE_FIELDS",
     "ENV_IDS",
     "Extra",
@@ -103,6 +112,7 @@ __all__ = (
     "Series",
     "Study",
     "StudyResult",
+    "Until",
     "above_optimum_note",
     "arm_keys",
     "best_value",

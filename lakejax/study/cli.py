@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import sys
 from typing import Any, Callable, Mapping, Sequence
 
@@ -54,6 +55,30 @@ class Launch:
       value = getattr(self, name)
       if not layout_lib.is_int(value) or value < 1:
         raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
+  def check_choices(self, name: str, allowed, allow_empty: bool = False) -> None:
+    """`ValueError` unless field `name` holds distinct values of `allowed` (at least one)."""
+    values = list(getattr(self, name))
+    if (not values and not allow_empty) or not set(values) <= set(allowed) or \
+        len(set(values)) != len(values):
+      raise ValueError(f"{name} must be distinct names of {sorted(allowed)}"
+                       f"{' (or none)' if allow_empty else ''}, got {values}")
+
+  def check_counts(self, name: str, allow_empty: bool = False) -> None:
+    """`ValueError` unless field `name` holds distinct ints >= 1 (at least one)."""
+    values = list(getattr(self, name))
+    if (not values and not allow_empty) or len(set(values)) != len(values) or any(
+        not layout_lib.is_int(v) or v < 1 for v in values):
+      raise ValueError(f"{name} must be distinct ints >= 1{' (or none)' if allow_empty else ''}, "
+                       f"got {values}")
+
+  def check_grid(self, name: str) -> None:
+    """`ValueError` unless field `name` holds distinct finite numbers >= 0 (at least one)."""
+    values = list(getattr(self, name))
+    if not values or len(set(values)) != len(values) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+        for v in values):
+      raise ValueError(f"{name} must be distinct finite numbers >= 0, got {values}")
 
 
 def cli(config_cls, argv: Sequence[str] | None = None, *, presets: Mapping[str, dict] | None = None,

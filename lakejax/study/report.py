@@ -57,6 +57,42 @@ def pivot(first: str, rows: dict, column: str, cell) -> list[str]:
                 for label, items in rows.items()])
 
 
+def _stopping_sections(done) -> list[str]:
+  """How each `Until` arm stopped, and each `Decide` pair's answer."""
+  stopped = [a for a in done.arms.values() if "stopping" in a.block]
+  if not stopped:
+    return []
+  rows = []
+  for a in stopped:
+    st = a.block["stopping"]
+    rule = st["rule"]
+    target = "-" if rule["halfwidth"] is None else f"+-{rule['halfwidth']:g}"
+    rows.append([a.arm.display, f"{rule['metric']} {target}",
+                 f"{st['num_seeds']} of {rule['max_seeds']} ({st['batches']} x {rule['batch']})",
+                 st["reason"], format_interval(st["confidence_sequence"]),
+                 format_interval(st["fixed_n_interval"]), f"{st['halfwidth_reached']:.3f}",
+                 f"{st['seeds_not_run']} ({st['time_saved_s_estimate']:.1f} s)"])
+  lines = ["", "## Seeds sized by precision", "",
+           "Each arm ran in batches of seeds until its target was met, its comparisons were "
+           "decided, or its `max_seeds`. The confidence sequence (95%, betting or empirical "
+           "Bernstein, `lakejax.sequential`) is valid at the stopping time; the bootstrap interval "
+           "beside it would be valid only at a number of seeds fixed in advance and is shown for "
+           "reference. Time saved: the seeds not run against `max_seeds`, at this run's "
+           "seconds per seed (an estimate).", ""]
+  lines += table(["arm", "target", "seeds", "stopped", "sequence at the stop (valid)",
+                  "bootstrap (fixed-n)", "half-width reached", "seeds not run (time saved)"], rows)
+  decisions = done.summary.get("decisions", [])
+  if decisions:
+    labels = {a.arm.name: a.arm.display for a in done.arms.values()}
+    lines += ["", "## Decisions", ""] + table(
+        ["x vs y", "metric", "stopped", "seeds each", "difference x - y, sequence (valid)",
+         "bootstrap (fixed-n)"],
+        [[f"{labels[d['x']]} vs {labels[d['y']]}", d["metric"], d["reason"], d["num_seeds"],
+          format_difference(d["difference_sequence"]), format_difference(d["bootstrap_difference"])]
+         for d in decisions])
+  return lines
+
+
 def build_report(done) -> str:
   """The standard part of `REPORT.md`: the arms' table, comparisons and caveats."""
   study = done.study
@@ -86,6 +122,7 @@ def build_report(done) -> str:
   lines += table(["arm", "seeds x episodes", "final success", "exact greedy success",
                   "exact optimum", "steps per episode (final)", "wall time (s)", "env steps",
                   "simulated steps"], rows)
+  lines += _stopping_sections(done)
   sweeps = [a for a in done.arms.values() if a.arm.sweep]
   if any(len(a.series) > 1 for a in sweeps):
     lines += ["", "A swept arm's wall time covers all its values (one compiled program)."]

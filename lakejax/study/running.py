@@ -23,6 +23,7 @@ from lakejax import checkpoint
 from lakejax import env as env_lib
 from lakejax import experiment
 from lakejax import solve
+from lakejax.study import adaptive
 from lakejax.study import figures as figures_lib
 from lakejax.study import report as report_lib
 from lakejax.study import summary as summary_lib
@@ -31,6 +32,7 @@ from lakejax.study.results import Extra
 from lakejax.study.results import StudyResult
 from lakejax.study.spec import Arm
 from lakejax.study.spec import Study
+from lakejax.study.spec import Until
 from lakejax.study.spec import check_study
 
 __all__ = (
@@ -132,12 +134,15 @@ def _optima(arms) -> dict[str, object]:
 
 
 def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
-  """The arm's seed keys (see `Arm.key_path`)."""
+  """The arm's seed keys (see `Arm.key_path`); for an `Until` budget, `[max_seeds, 2]` of which
+  a run takes the first ones."""
   if arm.keys is not None:
     return arm.keys
   key = jax.random.PRNGKey(study.seed)
   for i in arm.key_path if arm.key_path is not None else (index,):
     key = jax.random.fold_in(key, i)
+  if isinstance(arm.budget.num_seeds, Until):
+    return jax.random.split(key, arm.budget.num_seeds.max_seeds)
   if arm.num_maps is None:
     return jax.random.split(key, arm.budget.num_seeds)
   # Map m's keys depend only on (key, m): a map's runs do not change with the number of maps.
@@ -145,22 +150,28 @@ def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
       np.arange(arm.num_maps))
 
 
-def _prepare_arms(study: Study, out: str, resume: bool, progress: bool):
-  """Every arm's `experiment.PreparedRun`: all its checks, before anything compiles."""
-  prepared = []
-  for index, arm in enumerate(study.arms):
-    b = arm.budget
+def _prepare(study: Study, out: str, resume: bool, progress: bool):
+  """`(arm, keys, checkpoint file under OUT/checkpoints/) -> experiment.PreparedRun`: every
+  check of the arm's run, before anything compiles; `ValueError` naming the arm."""
+
+  def prepare(arm: Arm, keys, path: str):
+    b, path = arm.budget, os.path.join(out, "checkpoints", path)
+    if experiment.writes_files():
+      os.makedirs(os.path.dirname(path), exist_ok=True)
+    description = arm.display
+    if isinstance(b.num_seeds, Until):
+      description = f"{arm.display}, {len(keys)} seeds"
     try:
-      prepared.append(experiment.prepare_run(
-          arm.agent, arm.env, arm_keys(study, index, arm), b.num_episodes,
-          log_every=b.log_every, eval_every=b.eval_every, chunk_episodes=b.chunk_episodes,
-          checkpoint_path=os.path.join(out, "checkpoints", f"{arm.name}.npz"), resume=resume,
-          config={"study": study.name, "arm": arm.name}, progress=progress,
-          description=arm.display, sweep=dict(arm.sweep) if arm.sweep else None,
-          regret=arm.regret))
+      return experiment.prepare_run(
+          arm.agent, arm.env, keys, b.num_episodes, log_every=b.log_every,
+          eval_every=b.eval_every, chunk_episodes=b.chunk_episodes, checkpoint_path=path,
+          resume=resume, config={"study": study.name, "arm": arm.name}, progress=progress,
+          description=description, sweep=dict(arm.sweep) if arm.sweep else None,
+          regret=arm.regret)
     except ValueError as e:
       raise ValueError(f"arm {arm.name!r}: {e}") from None
-  return prepared
+
+  return prepare
 
 
 def run_study(study: Study, out: str, *, config: dict | None = None,
@@ -186,20 +197,33 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
   writer = experiment.writes_files()
   out = check_out(out) if writer else os.fspath(out)
   config = json.loads(json.dumps(config or {}))
-  prepared = _prepare_arms(study, out, resume, progress)
+  prepare = _prepare(study, out, resume, progress)
+  keys = {arm.name: arm_keys(study, i, arm) for i, arm in enumerate(study.arms)}
+  until = [arm for arm in study.arms if isinstance(arm.budget.num_seeds, Until)]
+  prepared = {arm.name: prepare(arm, keys[arm.name], f"{arm.name}.npz")
+              for arm in study.arms if not isinstance(arm.budget.num_seeds, Until)}
+  for arm in until:  # the first batch stands for all (one shape): checked, not kept
+    prepare(arm, keys[arm.name][:arm.budget.num_seeds.batch],
+            os.path.join(arm.name, f"seeds_0-{arm.budget.num_seeds.batch}.npz"))
   with folder_lock(out) if writer else contextlib.nullcontext():
     optima = _optima(study.arms)
+    runs = {name: experiment.run_prepared(run) + (None,) for name, run in prepared.items()}
+    decisions = []
+    if until:
+      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare, resume)
+      runs.update(adaptive_runs)
     arms = {}
-    for arm, run in zip(study.arms, prepared):
-      result, timing = experiment.run_prepared(run)
+    for arm in study.arms:
+      result, timing, stopping = runs[arm.name]
       arms[arm.name] = summary_lib.summarise_arm(arm, result, timing, optima[arm.name],
-                                                 study.smooth_windows)
+                                                 study.smooth_windows, stopping=stopping)
       _print_arm(arms[arm.name])
     summary = {
         "study": study.name, "config": config, "versions": summary_lib.versions(),
         "provenance": provenance or summary_lib.provenance(),
         "arms": {name: a.block for name, a in arms.items()},
         "comparisons": summary_lib.comparisons(study, arms),
+        **({"decisions": decisions} if study.decide else {}),
     }
     done = StudyResult(study=study, out=out, config=config, arms=arms, summary=summary)
     extra = analyse(done) if analyse is not None else Extra()

@@ -21,10 +21,13 @@ from lakejax.agents.base import Agent
 __all__ = (
     "Arm",
     "Budget",
+    "Decide",
     "ENV_IDS",
     "FIGURES",
     "FINAL_FRACTION",
+    "METRICS",
     "Study",
+    "Until",
     "check_study",
     "sweep_size",
     "value_label",
@@ -49,19 +52,73 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _TAG_TYPES = (str, int, float, bool)
 
 
+METRICS = ("final_success", "greedy_success", "final_regret")  # per-seed scores in [0, 1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Until:
+  """Seeds sized by a precision target: run an arm in batches until its answer is known.
+
+  After every batch of seeds the arm's per-seed `metric` (a score in [0, 1]) gets a time-uniform
+  confidence sequence (`lakejax.sequential`, valid at whatever batch the run stops); the arm
+  stops when its half-width is at most `halfwidth` ("target_met"), when every `Decide` it is in
+  has stopped, or at `max_seeds`. A seed's results do not depend on the batches: the arm's keys
+  are the first seeds of `split(key, max_seeds)`, and each batch is its own checkpoint file, so
+  extending an arm runs only its new seeds and a run stopped at n seeds equals, bit for bit, a
+  run launched with those n keys.
+
+  Attributes:
+    halfwidth: the target half-width of the metric's confidence sequence, or None (the arm then
+      runs until its `Decide`s stop, or to `max_seeds`).
+    metric: `final_success`, `greedy_success` or (with regret) `final_regret`.
+    max_seeds: the most seeds the arm may run (fixes its keys).
+    batch: seeds added per look (static: one compile serves every batch).
+    level: the sequence's time-uniform coverage.
+    method: `"betting"` or `"eb"` (see `lakejax.sequential.confidence_sequence`).
+  """
+
+  halfwidth: float | None = None
+  metric: str = "final_success"
+  max_seeds: int = 4096
+  batch: int = 128
+  level: float = 0.95
+  method: str = "betting"
+
+
+@dataclasses.dataclass(frozen=True)
+class Decide:
+  """Add seeds to two `Until` arms (in step, one batch each per look) until the confidence
+  sequence of the difference of their means excludes 0 ("decided") or is at most `halfwidth`
+  wide on each side ("target_met"), or either arm reaches its `max_seeds`.
+
+  Attributes:
+    x, y: arm names (both with `Until` budgets of one batch size).
+    metric: as in `Until`.
+    halfwidth: delta, or None (decide the sign only).
+    paired: the arms share seed keys (common random numbers): the sequence of per-seed
+      differences, usually narrower; else a union bound over the two arms' sequences.
+  """
+
+  x: str
+  y: str
+  metric: str = "final_success"
+  halfwidth: float | None = None
+  paired: bool = False
+
+
 @dataclasses.dataclass(frozen=True)
 class Budget:
   """How much one arm runs.
 
   Attributes:
-    num_seeds: independent runs (per sweep value, per map).
+    num_seeds: independent runs (per sweep value, per map), or an `Until` target.
     num_episodes: episodes per run.
     log_every: episodes per window of the learning curves.
     eval_every: episodes between exact evaluations of the greedy policy (default: at most 100).
     chunk_episodes: episodes between checkpoint saves (default: about 10 chunks).
   """
 
-  num_seeds: int
+  num_seeds: "int | Until"
   num_episodes: int
   log_every: int = 100
   eval_every: int | None = None
@@ -122,6 +179,7 @@ class Study:
   Attributes:
     name: the study's name (the report's title unless `title` is given).
     arms: the arms, run in this order.
+    decide: `Decide`s: pairs of `Until` arms seeded until their difference is known.
     comparisons: pairs of arm names `(x, y)` compared on final and exact greedy success
       (difference of means x - y and P(X > Y), each with a 95% CI), reported in this order;
       None: every pair of unswept arms.
@@ -137,6 +195,7 @@ class Study:
   name: str
   arms: tuple[Arm, ...]
   comparisons: tuple[tuple[str, str], ...] | None = None
+  decide: tuple[Decide, ...] = ()
   seed: int = 0
   title: str | None = None
   intro: str = ""
@@ -183,10 +242,42 @@ def check_study(study: Study) -> None:
       raise ValueError(f"comparison {pair!r} must name two different arms of {names}")
   if not layout_lib.is_int(study.smooth_windows) or study.smooth_windows < 1:
     raise ValueError(f"smooth_windows must be an int >= 1, got {study.smooth_windows!r}")
+  until = {a.name: a.budget.num_seeds for a in study.arms if isinstance(a.budget.num_seeds, Until)}
+  for d in study.decide:
+    if not isinstance(d, Decide) or d.x not in until or d.y not in until or d.x == d.y:
+      raise ValueError(f"decide {d!r} must name two different arms with Until budgets "
+                       f"({sorted(until)})")
+    if until[d.x].batch != until[d.y].batch:
+      raise ValueError(f"decide {d.x!r} vs {d.y!r}: their Until budgets must share one batch size")
+    if d.metric not in METRICS or (d.halfwidth is not None and not 0 < d.halfwidth < 1):
+      raise ValueError(f"decide {d.x!r} vs {d.y!r}: metric must be one of {list(METRICS)} and "
+                       f"halfwidth in (0, 1) or None")
   keys = study.figures if not isinstance(study.figures, Mapping) else list(study.figures)
   unknown = sorted(set(keys or ()) - set(FIGURES))
   if unknown:
     raise ValueError(f"figures {unknown} are not standard figures; choose from {sorted(FIGURES)}")
+
+
+def _check_until(arm: Arm) -> None:
+  u = arm.budget.num_seeds
+  where = f"arm {arm.name!r}: budget.num_seeds (Until)"
+  if u.halfwidth is not None and not (isinstance(u.halfwidth, (int, float)) and 0 < u.halfwidth < 1):
+    raise ValueError(f"{where}: halfwidth must be a number in (0, 1) or None, got {u.halfwidth!r}")
+  if u.metric not in METRICS or (u.metric == "final_regret" and not arm.regret):
+    raise ValueError(f"{where}: metric must be one of {list(METRICS)} (final_regret needs "
+                     f"regret=True), got {u.metric!r}")
+  for field in ("max_seeds", "batch"):
+    if not layout_lib.is_int(getattr(u, field)) or getattr(u, field) < 1:
+      raise ValueError(f"{where}: {field} must be an int >= 1, got {getattr(u, field)!r}")
+  if u.batch > u.max_seeds:
+    raise ValueError(f"{where}: batch ({u.batch}) must be at most max_seeds ({u.max_seeds})")
+  if not 0 < u.level < 1:
+    raise ValueError(f"{where}: level must be in (0, 1), got {u.level!r}")
+  if u.method not in ("betting", "eb"):
+    raise ValueError(f"{where}: method must be 'betting' or 'eb', got {u.method!r}")
+  if arm.sweep or arm.num_maps is not None or arm.keys is not None:
+    raise ValueError(f"{where}: a precision target needs an unswept arm on one env with "
+                     "keys from its key_path")
 
 
 def _check_arm(arm: Arm) -> None:
@@ -194,7 +285,9 @@ def _check_arm(arm: Arm) -> None:
     raise ValueError(f"arm {arm.name!r}: env must be a FrozenLake, or one batched over maps")
   if not isinstance(arm.budget, Budget):
     raise ValueError(f"arm {arm.name!r}: budget must be a Budget, got {type(arm.budget).__name__}")
-  if not layout_lib.is_int(arm.budget.num_seeds) or arm.budget.num_seeds < 1:
+  if isinstance(arm.budget.num_seeds, Until):
+    _check_until(arm)
+  elif not layout_lib.is_int(arm.budget.num_seeds) or arm.budget.num_seeds < 1:
     raise ValueError(f"arm {arm.name!r}: budget.num_seeds must be an int >= 1, got "
                      f"{arm.budget.num_seeds!r}")
   if not isinstance(arm.tags, Mapping) or not all(

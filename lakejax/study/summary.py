@@ -192,11 +192,14 @@ def best_value(scores: np.ndarray, sweep, reference) -> dict:
           **compare(scores[best], scores[ref], paired=True)}
 
 
-def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int):
-  """The arm's `ArmResult`, built whole: its summary block and one `Series` per sweep value."""
+def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int,
+                  stopping: dict | None = None):
+  """The arm's `ArmResult`, built whole: its summary block (with `stopping`, how an `Until`
+  budget stopped) and one `Series` per sweep value."""
   b = arm.budget
-  runs = b.num_seeds * sweep_size(arm.sweep) * (arm.num_maps or 1)
-  block = {"label": arm.display, "tags": dict(arm.tags), "num_seeds": b.num_seeds,
+  num_seeds = int(np.shape(result.success)[-2])  # the seeds run (an `Until` budget decides)
+  runs = num_seeds * sweep_size(arm.sweep) * (arm.num_maps or 1)
+  block = {"label": arm.display, "tags": dict(arm.tags), "num_seeds": num_seeds,
            "num_episodes": b.num_episodes, "log_every": b.log_every,
            "wall_time_s": float(timing.run_s), "compile_time_s": float(timing.compile_s),
            "time_per_seed_s": float(timing.run_s) / runs}
@@ -225,6 +228,8 @@ def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int
                        for m in ("final_success", "greedy_success")}
   block["env_steps"] = int(np.asarray(result.env_steps, np.int64).sum())
   block["env_steps_per_s"] = block["env_steps"] / max(float(timing.run_s), 1e-9)
+  if stopping is not None:
+    block["stopping"] = stopping
   return ArmResult(arm=arm, result=result, timing=timing, optimum=optimum, block=block,
                    series=series)
 

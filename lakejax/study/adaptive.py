@@ -1,0 +1,136 @@
+"""Seeds sized by the question: `Until` arms run in batches, `Decide` pairs seeded in step.
+
+Every look adds one batch of seeds to each arm still running, then asks its stopping rules
+(`lakejax.sequential`: time-uniform confidence sequences, valid at whatever look the run stops).
+A batch is one `run_experiment` over the next keys of `split(arm key, max_seeds)` with its own
+checkpoint file `OUT/checkpoints/<arm>/seeds_<lo>-<hi>.npz`: a rerun loads the batches on disk,
+resumes a partial one and reaches the same decisions, so an interrupted extension finishes the
+same, and a stopped arm's results equal a run launched with its seeds, bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+
+from lakejax import experiment
+from lakejax import sequential
+from lakejax.runner import Timing
+from lakejax.runner import TrainResult
+from lakejax.study import summary as summary_lib
+from lakejax.study.spec import Study
+from lakejax.study.spec import Until
+
+__all__ = ("run_until_arms",)
+
+VALID_CS = "at the stopping time (time-uniform confidence sequence)"
+VALID_FIXED = "only at a number of seeds fixed in advance (shown for reference)"
+
+
+def _concat(parts: list[TrainResult]) -> TrainResult:
+  """`TrainResult`s of consecutive seed batches as one, along the seed axis."""
+  if len(parts) == 1:
+    return parts[0]
+  return jax.tree.map(lambda *x: np.concatenate(x, axis=0), *parts)
+
+
+def _rule(u: Until) -> dict:
+  return {"halfwidth": u.halfwidth, "metric": u.metric, "batch": u.batch,
+          "max_seeds": u.max_seeds, "level": u.level, "method": u.method}
+
+
+def _cs_block(cs, n: int) -> dict:
+  return {**cs._replace(estimate=float(cs.estimate), low=float(cs.low),
+                        high=float(cs.high)).to_dict(), "n": n, "valid": VALID_CS}
+
+
+def run_until_arms(study: Study, arms, keys: dict, prepare, resume: bool):
+  """Runs the study's `Until` arms look by look until each stops.
+
+  Args:
+    study: the `Study` (its `decide` pairs).
+    arms: the `Until` arms, in the study's order.
+    keys: arm name -> `[max_seeds, 2]` seed keys.
+    prepare: `(arm, keys, checkpoint_path) -> experiment.PreparedRun` (the study's options).
+    resume: continue from the batches on disk.
+
+  Returns:
+    `(results, decisions)`: arm name -> `(TrainResult, Timing, stopping block)`, and one block
+    per `Decide`, in order.
+  """
+  del resume  # each batch's PreparedRun carries it
+  state = {a.name: {"arm": a, "parts": [], "timings": [], "n": 0, "reason": None}
+           for a in arms}
+  pairs = {i: None for i in range(len(study.decide))}  # index -> its stopping Decision
+  while any(s["reason"] is None for s in state.values()):
+    for s in state.values():
+      if s["reason"] is not None:
+        continue
+      u, arm = s["arm"].budget.num_seeds, s["arm"]
+      lo, hi = s["n"], min(s["n"] + u.batch, u.max_seeds)
+      path = os.path.join(arm.name, f"seeds_{lo}-{hi}.npz")
+      result, timing = experiment.run_prepared(prepare(arm, keys[arm.name][lo:hi], path))
+      s["parts"].append(result)
+      s["timings"].append(timing)
+      s["n"] = hi
+    so_far = {name: _concat(s["parts"]) for name, s in state.items()}
+    scores = lambda name, metric: summary_lib.final_scores(so_far[name], metric)
+    for i, d in enumerate(study.decide):
+      if pairs[i] is None:
+        ux, uy = state[d.x]["arm"].budget.num_seeds, state[d.y]["arm"].budget.num_seeds
+        m = min(state[d.x]["n"], state[d.y]["n"])
+        pairs[i] = _pair_decision(d, scores, m, min(ux.max_seeds, uy.max_seeds), ux)
+        if not pairs[i].stop:
+          pairs[i] = None
+    for name, s in state.items():
+      if s["reason"] is not None:
+        continue
+      u = s["arm"].budget.num_seeds
+      own = None if u.halfwidth is None else sequential.stop_when(
+          scores(name, u.metric), halfwidth=u.halfwidth, batch=u.batch, max_seeds=u.max_seeds,
+          level=u.level, method=u.method)
+      mine = [i for i, d in enumerate(study.decide) if name in (d.x, d.y)]
+      if s["n"] >= u.max_seeds:
+        s["reason"] = "max_seeds"
+      elif (own is None or own.stop) and (own is not None or mine) and all(
+          pairs[i] is not None for i in mine):
+        s["reason"] = own.reason if own is not None and not mine else (
+            "decided" if all(pairs[i].reason == "decided" for i in mine) else "target_met")
+  results = {}
+  for name, s in state.items():
+    u = s["arm"].budget.num_seeds
+    result = _concat(s["parts"])
+    timing = Timing(compile_s=sum(t.compile_s for t in s["timings"]),
+                    run_s=sum(t.run_s for t in s["timings"]))
+    x = summary_lib.final_scores(result, u.metric)
+    cs = sequential.confidence_sequence(x, level=u.level, method=u.method)
+    last = cs._replace(estimate=cs.estimate[-1], low=cs.low[-1], high=cs.high[-1])
+    per_seed = timing.run_s / max(1, s["n"])
+    results[name] = (result, timing, {
+        "rule": _rule(u), "reason": s["reason"], "num_seeds": s["n"], "batches": len(s["parts"]),
+        "halfwidth_reached": float(last.high - last.low) / 2,
+        "confidence_sequence": _cs_block(last, s["n"]),
+        "fixed_n_interval": {**summary_lib.interval(x), "valid": VALID_FIXED},
+        "seeds_not_run": u.max_seeds - s["n"],
+        "time_saved_s_estimate": per_seed * (u.max_seeds - s["n"])})
+  decisions = []
+  for i, d in enumerate(study.decide):
+    m = min(state[d.x]["n"], state[d.y]["n"])
+    ux = state[d.x]["arm"].budget.num_seeds
+    final = _pair_decision(d, scores, m, m, ux)
+    decisions.append({
+        "x": d.x, "y": d.y, "metric": d.metric, "halfwidth": d.halfwidth, "paired": d.paired,
+        "reason": pairs[i].reason if pairs[i] is not None else "max_seeds", "num_seeds": m,
+        "difference_sequence": _cs_block(final.interval, m),
+        "bootstrap_difference": {**summary_lib.compare(
+            scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m])["difference"],
+                                 "valid": VALID_FIXED}})
+  return results, decisions
+
+
+def _pair_decision(d, scores, m: int, max_seeds: int, u: Until):
+  return sequential.stop_when_difference(
+      scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m], halfwidth=d.halfwidth, null=0.0, batch=u.batch,
+      max_seeds=max_seeds, level=u.level, method=u.method, paired=d.paired)

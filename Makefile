@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?= -n 2
 
-.PHONY: test paper bench clean
+.PHONY: test paper bench docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,5 +26,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py
 	$(BIN)/python benchmarks/train_throughput.py
 
+# The site in site/: experiment pages regenerated from results/<study>/REPORT.md where a run
+# left one (docs/build_experiment_pages.py), then a strict build (a broken link fails).
+docs: $(STAMP)
+	@if ls results/*/REPORT.md >/dev/null 2>&1; then $(BIN)/python docs/build_experiment_pages.py; fi
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
+
 clean:
-	rm -rf $(VENV) results .pytest_cache .hypothesis
+	rm -rf $(VENV) results site .pytest_cache .hypothesis

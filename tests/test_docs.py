@@ -23,6 +23,7 @@ import ast
 import glob
 import importlib.util
 import io
+import json
 import os
 import re
 import subprocess
@@ -212,3 +213,29 @@ def test_links_outside_the_site_resolve(name):
              if not re.match(r"[a-z]+:|#", t)]
   missing = [t for t in targets if not os.path.exists(os.path.join(ROOT, t))]
   assert not missing, f"{name} links to missing files: {missing}"
+
+
+def test_experiment_pages_are_generated_from_the_report(tmp_path):
+  """docs/build_experiment_pages.py: the report's text, its command and commit, its figures."""
+  sys.path.insert(0, os.path.join(ROOT, "docs"))
+  try:
+    import build_experiment_pages  # pylint: disable=g-import-not-at-top
+  finally:
+    sys.path.pop(0)
+  study = tmp_path / "results" / "paper"
+  study.mkdir(parents=True)
+  (study / "REPORT.md").write_text("# A title\n\n| arm | success |\n|---|---|\n| q | 0.123 |\n")
+  (study / "fig.png").write_bytes(b"\x89PNG")
+  provenance = {"command": "python experiments/paper.py --quick", "commit": "abc1234"}
+  (study / "summary.json").write_text(json.dumps({"provenance": provenance}))
+  out = tmp_path / "pages"
+  (out / "paper").mkdir(parents=True)
+  (out / "paper" / "stale.png").write_bytes(b"")  # a figure of an older run
+  [page] = build_experiment_pages.main(["--results", str(tmp_path / "results"), "--out", str(out),
+                                         "--commit", "fffffff"])
+  text = open(page, encoding="utf-8").read()
+  assert text.count("# A title") == 1 and "| q | 0.123 |" in text
+  assert "`python experiments/paper.py --quick`" in text and "`abc1234`" in text  # provenance wins
+  assert "A quick smoke run" in text and "![fig](paper/fig.png)" in text
+  assert sorted(os.listdir(out / "paper")) == ["fig.png"]
+  assert "python experiments/paper.py --quick    # a smoke run" in text  # the script's examples

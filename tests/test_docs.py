@@ -171,7 +171,7 @@ def test_python_block(path, line, kind, argument, code, tmp_path, monkeypatch):
 
 
 def test_every_doc_has_its_checks():
-  """The blocks that tests/test_readme.py checked before are still run and checked here."""
+  """The README's example and the gymnasium example run, their printed values checked."""
   readme = [b for b in BLOCKS if b[0] == "README.md" and b[2] == "run"]
   assert readme, "README.md has no python example"
   assert "optimal_success" in readme[0][4] and "greedy_success" in readme[0][4]

@@ -182,6 +182,8 @@ def test_purejaxrl_style_training_learns():
   chex.assert_shape(out["metrics"], (4, config["NUM_UPDATES"]))
 
 
-def test_readme_gymnax_example_runs():
-  import test_readme  # pylint: disable=g-import-not-at-top
-  assert test_readme._block_containing("lakejax.gymnax_env(") == ["(3,", "16)"]  # pylint: disable=protected-access
+def test_docs_gymnax_example_is_checked():
+  """The docs' gymnax example runs in tests/test_docs.py, which checks that it prints (3, 16)."""
+  import test_docs  # pylint: disable=g-import-not-at-top
+  [code] = [b[4] for b in test_docs.BLOCKS if b[2] == "run" and "lakejax.gymnax_env(" in b[4]]
+  assert "(3, 16)" in test_docs._expected_per_line(code).values()  # pylint: disable=protected-access

@@ -70,16 +70,11 @@ class AblateCConfig(study.Launch):
     self.check_positive_ints("seeds", "episodes_4x4", "episodes_8x8", "log_every", "policy_seeds",
                              "policy_episodes", "policy_simulations", "policy_log_every",
                              "smooth_windows")
-    grid = np.asarray(self.grid, np.float64)
-    if grid.size < 1 or not np.all(np.isfinite(grid)) or np.any(grid < 0) or \
-        len(set(self.grid)) != grid.size:
-      raise ValueError(f"grid must be distinct finite numbers >= 0, got {list(self.grid)}")
-    if not np.any(np.isclose(grid, self.reference_c)):
+    self.check_grid("grid")
+    if not np.any(np.isclose(self.grid, self.reference_c)):
       raise ValueError(f"reference_c ({self.reference_c}) must be one of the grid {list(self.grid)}")
-    for name in ("maps", "policy_maps"):
-      if not set(getattr(self, name)) <= set(study.ENV_IDS) or (name == "maps" and not self.maps):
-        raise ValueError(f"{name} must be a subset of {sorted(study.ENV_IDS)} (maps non-empty), got "
-                         f"{list(getattr(self, name))}")
+    self.check_choices("maps", study.ENV_IDS)
+    self.check_choices("policy_maps", study.ENV_IDS, allow_empty=True)
 
 
 PRESETS = {"quick": dict(seeds=16, episodes_4x4=1_000, episodes_8x8=500, policy_seeds=2,

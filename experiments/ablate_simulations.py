@@ -55,12 +55,8 @@ class AblateSimulationsConfig(study.Launch):
     self.check_positive_ints("seeds", "episodes", "log_every")
     if self.map_name not in study.ENV_IDS:
       raise ValueError(f"map_name must be one of {sorted(study.ENV_IDS)}, got {self.map_name!r}")
-    if not self.simulations or any(not isinstance(s, int) or s < 1 for s in self.simulations) \
-        or len(set(self.simulations)) != len(self.simulations):
-      raise ValueError(f"simulations must be distinct ints >= 1, got {list(self.simulations)}")
-    grid = np.asarray(self.grid, np.float64)
-    if grid.size < 1 or not np.all(np.isfinite(grid)) or np.any(grid < 0):
-      raise ValueError(f"grid must be finite numbers >= 0, got {list(self.grid)}")
+    self.check_counts("simulations")
+    self.check_grid("grid")
 
 
 PRESETS = {"quick": dict(simulations=(2, 5), seeds=2, episodes=10)}

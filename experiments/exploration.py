@@ -80,18 +80,13 @@ class ExplorationConfig(study.Launch):
   def __post_init__(self):
     self.check_positive_ints("seeds_4x4", "episodes_4x4", "seeds_8x8", "episodes_8x8",
                              "log_every")
-    if not self.maps or not set(self.maps) <= set(study.ENV_IDS) or len(set(self.maps)) != len(self.maps):
-      raise ValueError(f"maps must be distinct names of {sorted(study.ENV_IDS)}, got {list(self.maps)}")
+    self.check_choices("maps", study.ENV_IDS)
+    self.check_grid("mcts_c")
+    self.check_grid("ucb_q_c")
     for name in ("episodes_4x4", "episodes_8x8"):
       if getattr(self, name) % self.log_every:
         raise ValueError(f"{name} ({getattr(self, name)}) must be a multiple of log_every "
                          f"({self.log_every})")
-    for name in ("mcts_c", "ucb_q_c"):
-      values = np.asarray(getattr(self, name), np.float64)
-      if values.size < 1 or not np.all(np.isfinite(values)) or np.any(values < 0) or \
-          len(set(getattr(self, name))) != values.size:
-        raise ValueError(f"{name} must be distinct finite numbers >= 0, got "
-                         f"{list(getattr(self, name))}")
     if not np.isfinite(self.psrl_prior) or self.psrl_prior <= 0:
       raise ValueError(f"psrl_prior must be finite and > 0, got {self.psrl_prior}")
     if not np.isfinite(self.ucbvi_c) or self.ucbvi_c < 0:

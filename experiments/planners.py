@@ -73,18 +73,12 @@ class PlannersConfig(study.Launch):
 
   def __post_init__(self):
     self.check_positive_ints("seeds", "episodes", "log_every", "oracle_seeds", "oracle_episodes")
-    if not self.maps or not set(self.maps) <= set(study.ENV_IDS) or len(set(self.maps)) != len(self.maps):
-      raise ValueError(f"maps must be distinct names of {sorted(study.ENV_IDS)}, got {list(self.maps)}")
-    for name in ("simulations_4x4", "simulations_8x8", "oracle_simulations"):
-      counts = getattr(self, name)
-      if (name != "oracle_simulations" and not counts) or len(set(counts)) != len(counts) or any(
-          not isinstance(s, int) or isinstance(s, bool) or s < 1 for s in counts):
-        empty = "" if name != "oracle_simulations" else " (or none)"
-        raise ValueError(f"{name} must be distinct ints >= 1{empty}, got {list(counts)}")
-    if not set(self.searches) <= set(SEARCHES) or len(set(self.searches)) != len(self.searches):
-      raise ValueError(f"searches must be distinct names of {list(SEARCHES)}, got {list(self.searches)}")
-    if not set(self.leaves) <= set(LEAVES) or len(set(self.leaves)) != len(self.leaves):
-      raise ValueError(f"leaves must be distinct names of {list(LEAVES)}, got {list(self.leaves)}")
+    self.check_choices("maps", study.ENV_IDS)
+    self.check_counts("simulations_4x4")
+    self.check_counts("simulations_8x8")
+    self.check_counts("oracle_simulations", allow_empty=True)
+    self.check_choices("searches", SEARCHES)
+    self.check_choices("leaves", LEAVES)
     if self.episodes % self.log_every:
       raise ValueError(f"log_every must divide episodes ({self.episodes}), got {self.log_every}")
 

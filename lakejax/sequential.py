@@ -1,0 +1,651 @@
+"""Seeds sized by the question: confidence sequences, stopping rules and sample-size planning.
+
+A fixed-n confidence interval (`stats.mean_ci`) is valid only at a number of seeds chosen before
+looking at the data. A study that adds seeds in batches and stops "when the interval is narrow
+enough" or "when it excludes 0" looks many times; a fixed-n interval checked at every look covers
+the mean less often than its level says (each look is one more chance to stop on a lucky draw).
+A *confidence sequence* (CS) `(C_t)` is a sequence of intervals with
+
+    P(mu in C_t for every t >= 1) >= level,
+
+so the interval at a data-dependent stopping time `tau` covers the mean with probability at
+least `level`, whatever rule chose `tau` ("valid at the stopping time").
+
+Scores must lie in [0, 1] (per-seed final success rates, per-episode Bernoulli successes) and be
+independent with a common mean `mu` (i.i.d. seeds suffice). Two CSs are implemented, both from
+Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by betting", JRSS-B:
+
+* `method="betting"` (default, narrower): the hedged capital process
+  `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i^+-(m)
+  (x_i - m))`, predictable plug-in bets `lambda_i = sqrt(2 log(2 / alpha) / (sigma2_{i-1} i
+  log(1 + i)))` truncated at `c / m` (for `+`) and `c / (1 - m)` (for `-`) with `c = 1/2`, and
+  `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 + sum (x_i - mu_hat_i)^2) / (t + 1)`.
+  `K_t(mu)` is a nonnegative martingale with `K_0 = 1`, so by Ville's inequality
+  `C_t = {m : K_t(m) < 1 / alpha}` is a CS. Each factor is nonincreasing in `m` for `K^+` and
+  nondecreasing for `K^-`, so `C_t` is an interval; its ends are found on a grid of `grid_size +
+  1` values of `m` in [0, 1] and rounded outward to the grid (conservative by at most
+  `1 / grid_size` at each end).
+* `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
+  `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
+  with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at
+  `c`. Cheaper (no grid) and a little wider than betting.
+
+Both take the running intersection by default (`C_t` intersected with every earlier interval),
+which keeps the guarantee and makes the ends monotone. If the running intersection is ever empty
+(only possible on the miscoverage event) the returned `low` exceeds `high`.
+
+Outputs are `stats.Interval`s; `level` is the time-uniform coverage and `method` records the CS.
+Validation raises `ValueError` naming the argument and its allowed range.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.stats
+
+from lakejax import stats
+
+METHODS = ("betting", "eb")
+# Truncation of the bets (W-S & R suggest 1/2 or 3/4): keeps every capital factor >= 1 - c.
+TRUNCATION = 0.5
+DEFAULT_GRID_SIZE = 2000
+# The reasons a stopping rule gives, in the order of the integer codes of `first_stop`.
+REASONS = ("continue", "target_met", "decided", "max_seeds")
+# Elements of the [columns, grid] log capitals carried by one betting scan.
+_MAX_BLOCK = 1 << 22
+
+
+# ------------------------------------------------------------------------------------------------
+# Validation (concrete inputs only; these functions are not meant to be traced)
+
+
+def _scores(name: str, x, min_ndim: int = 1) -> np.ndarray:
+  try:
+    a = np.asarray(x)
+  except Exception as e:  # pragma: no cover - exotic inputs
+    raise ValueError(f"{name} must be an array of scores in [0, 1], got {type(x).__name__}") from e
+  if a.dtype.kind not in "biuf":
+    raise ValueError(f"{name} must be an array of scores in [0, 1], got dtype {a.dtype}")
+  if a.ndim < min_ndim:
+    raise ValueError(f"{name} must have at least {min_ndim} dimension(s) (seeds first), got "
+                     f"shape {a.shape}")
+  if a.size == 0 or a.shape[0] == 0:
+    raise ValueError(f"{name} must be non-empty, got shape {a.shape}")
+  a = a.astype(np.float64)
+  if np.isnan(a).any():
+    raise ValueError(f"{name} contains NaN; scores must be numbers in [0, 1]")
+  if a.min() < 0.0 or a.max() > 1.0:
+    raise ValueError(f"{name} must lie in [0, 1] (rescale bounded scores first), got values in "
+                     f"[{a.min()}, {a.max()}]")
+  return a
+
+
+def _level(level) -> float:
+  try:
+    lv = float(level)
+  except (TypeError, ValueError):
+    raise ValueError(f"level must be a number in (0, 1), got {level!r}") from None
+  if not 0.0 < lv < 1.0:
+    raise ValueError(f"level must be a number in (0, 1), got {level!r}")
+  return lv
+
+
+def _method(method) -> str:
+  if method not in METHODS:
+    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+  return method
+
+
+def _positive_int(name: str, v, minimum: int = 1) -> int:
+  if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < minimum:
+    raise ValueError(f"{name} must be an int >= {minimum}, got {v!r}")
+  return int(v)
+
+
+def _positive(name: str, v, allow_none: bool = False):
+  if v is None and allow_none:
+    return None
+  try:
+    f = float(v)
+  except (TypeError, ValueError):
+    raise ValueError(f"{name} must be a number > 0, got {v!r}") from None
+  if not (f > 0.0 and math.isfinite(f)):
+    raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+  return f
+
+
+def _fraction(name: str, v) -> float:
+  try:
+    f = float(v)
+  except (TypeError, ValueError):
+    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}") from None
+  if not 0.0 < f < 1.0:
+    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}")
+  return f
+
+
+# ------------------------------------------------------------------------------------------------
+# Confidence sequences
+
+
+def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
+  """Predictable plug-in bets for `x: [n, k]`: `(lambda [n, k] untruncated, mu_hat_{t-1} [n, k])`.
+
+  `lambda_t` and `mu_hat_{t-1}` use only `x_1 .. x_{t-1}` (predictable), with the prior
+  observation 1/2 (mean) and 1/4 (variance) so that the first bet is defined. `t log(1 + t)`
+  spreads the width evenly over all t; `optimize_at` replaces it by a constant n*, which makes
+  the CS tightest near n* seeds (still valid at every t: any predictable bets are). NumPy
+  float64: running sums are cheap here and XLA's CPU cumsum over a long axis is not.
+  """
+  n = x.shape[0]
+  t = np.arange(1, n + 1, dtype=np.float64)[:, None]
+  mu = (0.5 + np.cumsum(x, axis=0)) / (t + 1.0)
+  var = (0.25 + np.cumsum((x - mu) ** 2, axis=0)) / (t + 1.0)
+  mu_prev = np.concatenate([np.full_like(x[:1], 0.5), mu[:-1]], axis=0)
+  var_prev = np.concatenate([np.full_like(x[:1], 0.25), var[:-1]], axis=0)
+  spread = t * np.log1p(t) if optimize_at is None else float(optimize_at)
+  lam = np.sqrt(2.0 * math.log(2.0 / alpha) / (var_prev * spread))
+  return lam, mu_prev
+
+
+def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
+  """PrPl-EB CS ends (no running intersection) for `x: [n, k]`."""
+  lam, mu_prev = _plugin_bets(x, alpha, optimize_at)
+  lam = np.minimum(lam, TRUNCATION)
+  psi = -np.log1p(-lam) - lam
+  sum_lam = np.cumsum(lam, axis=0)
+  center = np.cumsum(lam * x, axis=0) / sum_lam
+  margin = (math.log(2.0 / alpha) + np.cumsum((x - mu_prev) ** 2 * psi, axis=0)) / sum_lam
+  return np.maximum(center - margin, 0.0), np.minimum(center + margin, 1.0)
+
+
+@functools.partial(jax.jit, static_argnames=("alpha", "grid_size"))
+def _betting_counts(x, lam, alpha, grid_size):
+  """Grid points rejected from below and above after each prefix, for `x, lam: [n, k]`.
+
+  With `theta = 1/2`, m is rejected at t when `log K_t^+(m) >= log(2 / alpha)` or the same for
+  `K^-`. `K^+` rejects an initial run of grid points (it decreases in m) and `K^-` a final run, so
+  counting the rejected points gives the ends. One scan over seeds carries the `[k, grid]` log
+  capitals, so memory does not grow with n.
+  """
+  threshold = math.log(2.0 / alpha)
+  m = jnp.arange(grid_size + 1, dtype=x.dtype) / grid_size
+  cap_plus = TRUNCATION / m  # m = 0: inf, no truncation needed (the factor is >= 1 there).
+  cap_minus = TRUNCATION / (1.0 - m)
+
+  def step(carry, xl):
+    log_plus, log_minus = carry  # [k, G + 1]
+    xt, lt = xl  # [k]
+    d = xt[:, None] - m[None, :]
+    log_plus = log_plus + jnp.log1p(jnp.minimum(lt[:, None], cap_plus) * d)
+    log_minus = log_minus + jnp.log1p(-jnp.minimum(lt[:, None], cap_minus) * d)
+    counts = ((log_plus >= threshold).sum(axis=1, dtype=jnp.int32),
+              (log_minus >= threshold).sum(axis=1, dtype=jnp.int32))
+    return (log_plus, log_minus), counts
+
+  zeros = jnp.zeros((x.shape[1], grid_size + 1), x.dtype)
+  _, (lo_count, hi_count) = jax.lax.scan(step, (zeros, zeros), (x, lam))
+  return lo_count, hi_count
+
+
+def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None):
+  lam, _ = _plugin_bets(x, alpha, optimize_at)
+  f = jnp.result_type(float)
+  step = max(1, _MAX_BLOCK // (grid_size + 1))  # Columns per scan, bounding the carried state.
+  lows, highs = [], []
+  for j in range(0, x.shape[1], step):
+    lo_count, hi_count = _betting_counts(jnp.asarray(x[:, j:j + step], f),
+                                         jnp.asarray(lam[:, j:j + step], f), alpha, grid_size)
+    lo_count, hi_count = np.asarray(lo_count), np.asarray(hi_count)
+    # The end lies between the last rejected and the first accepted grid point: report the
+    # rejected one (outward rounding keeps the guarantee).
+    lows.append(np.maximum(lo_count - 1, 0) / grid_size)
+    highs.append(np.minimum(grid_size - hi_count + 1, grid_size) / grid_size)
+  return np.concatenate(lows, axis=1), np.concatenate(highs, axis=1)
+
+
+def confidence_sequence(x, level: float = 0.95, method: str = "betting",
+                        running_intersection: bool = True, grid_size: int = DEFAULT_GRID_SIZE,
+                        optimize_at: int | None = None) -> stats.Interval:
+  """Time-uniform confidence sequence for the mean of scores in [0, 1], after every prefix.
+
+  Args:
+    x: `[n, ...]` scores in [0, 1] in the order they arrived (seeds first); extra axes are
+      independent streams (e.g. `[n, repetitions]` in a simulation).
+    level: time-uniform coverage in (0, 1): with probability >= level every interval of the
+      sequence covers the mean, so the one at any stopping time does.
+    method: `"betting"` (hedged capital, narrower) or `"eb"` (empirical Bernstein, closed form).
+    running_intersection: intersect each interval with all earlier ones (valid, monotone ends).
+    grid_size: grid intervals of m in [0, 1] for `"betting"` (ends rounded outward to it);
+      ignored by `"eb"`.
+    optimize_at: None (bets `~ 1 / sqrt(t log t)`, width spread over all t) or a number of
+      seeds n* where the study expects to stop (e.g. from `seeds_for_halfwidth`): the bets are
+      tuned for n*, so the CS is narrowest near n* and wider far from it. Valid at every t
+      either way; choose it before seeing the data.
+
+  Returns:
+    `stats.Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
+    scores; `estimate` is the running sample mean.
+  """
+  a = _scores("x", x)
+  level = _level(level)
+  method = _method(method)
+  grid_size = _positive_int("grid_size", grid_size, minimum=2)
+  if optimize_at is not None:
+    optimize_at = _positive_int("optimize_at", optimize_at)
+  alpha = 1.0 - level
+  n, rest = a.shape[0], a.shape[1:]
+  cols = a.reshape(n, -1)
+  if method == "eb":
+    low, high = _eb_ends(cols, alpha, optimize_at)
+  else:
+    low, high = _betting_ends(cols, alpha, grid_size, optimize_at)
+  if running_intersection:
+    low = np.maximum.accumulate(low, axis=0)
+    high = np.minimum.accumulate(high, axis=0)
+  est = np.cumsum(cols, axis=0) / np.arange(1, n + 1)[:, None]
+  shape = (n,) + rest
+  f = jnp.result_type(float)
+  return stats.Interval(jnp.asarray(est.reshape(shape), f), jnp.asarray(low.reshape(shape), f),
+                        jnp.asarray(high.reshape(shape), f), level, method)
+
+
+def fixed_n_sequence(x, level: float = 0.95) -> stats.Interval:
+  """The fixed-n normal interval `mean +- z s / sqrt(t)` after every prefix, for comparison.
+
+  Each row is `stats.mean_ci(x[:t], method="normal")`. It is NOT valid at a data-dependent
+  stopping time: checking it after every batch and stopping when it looks good is the "peeking"
+  that the confidence sequences above fix. One score gives a zero-width interval.
+
+  Args:
+    x: `[n, ...]` numbers (seeds first); not restricted to [0, 1].
+    level: nominal fixed-n coverage in (0, 1).
+
+  Returns:
+    `stats.Interval` with fields `[n, ...]`, method `"normal"`.
+  """
+  a = np.asarray(x, dtype=np.float64)
+  if a.ndim < 1 or a.shape[0] == 0:
+    raise ValueError(f"x must be non-empty with seeds first, got shape {a.shape}")
+  if not np.isfinite(a).all():
+    raise ValueError("x must be finite numbers")
+  level = _level(level)
+  n = a.shape[0]
+  t = np.arange(1, n + 1, dtype=np.float64).reshape((n,) + (1,) * (a.ndim - 1))
+  # Shifted sums keep the running variance accurate (no cancellation of large means).
+  c = a - a[:1]
+  s1, s2 = np.cumsum(c, axis=0), np.cumsum(c * c, axis=0)
+  mean = s1 / t + a[:1]
+  var = np.maximum(s2 - s1 * s1 / t, 0.0) / np.maximum(t - 1.0, 1.0)
+  half = scipy.stats.norm.ppf((1.0 + level) / 2.0) * np.sqrt(var / t)
+  f = jnp.result_type(float)
+  return stats.Interval(jnp.asarray(mean, f), jnp.asarray(mean - half, f),
+                        jnp.asarray(mean + half, f), level, "normal")
+
+
+def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
+                        paired: bool = False, running_intersection: bool = True,
+                        grid_size: int = DEFAULT_GRID_SIZE,
+                        optimize_at: int | None = None) -> stats.Interval:
+  """Confidence sequence for `mean(x) - mean(y)`, two arms observed in step (prefix t of each).
+
+  Independent arms (`paired=False`): a CS for each arm at level `1 - (1 - level) / 2` and the
+  difference interval `[low_x - high_y, high_x - low_y]` (a union bound: both arm CSs hold at all
+  times with probability >= level). Conservative: it ignores that both arms rarely err at once,
+  so it is wider than needed, never narrower.
+
+  Paired arms (`paired=True`, seed i of x and of y share randomness, e.g. the same map or env
+  keys): a CS at `level` for the mean of `(x_i - y_i + 1) / 2` in [0, 1], mapped back to the
+  difference. Narrower when the pairing removes shared noise; also valid for independent pairs.
+
+  Args:
+    x: `[n, ...]` scores in [0, 1] of arm X; y: `[n, ...]` of arm Y, same shape.
+    level, method, running_intersection, grid_size, optimize_at: as in `confidence_sequence`.
+
+  Returns:
+    `stats.Interval` with fields `[n, ...]`, estimate the running difference of means.
+  """
+  a = _scores("x", x)
+  b = _scores("y", y)
+  if a.shape != b.shape:
+    raise ValueError(f"x and y must have the same shape (arms observed in step), got {a.shape} "
+                     f"and {b.shape}")
+  level = _level(level)
+  kw = dict(method=method, running_intersection=running_intersection, grid_size=grid_size,
+            optimize_at=optimize_at)
+  if paired:
+    cs = confidence_sequence((a - b + 1.0) / 2.0, level=level, **kw)
+    return stats.Interval(2.0 * cs.estimate - 1.0, 2.0 * cs.low - 1.0, 2.0 * cs.high - 1.0,
+                          level, cs.method)
+  arm_level = 1.0 - (1.0 - level) / 2.0
+  cx = confidence_sequence(a, level=arm_level, **kw)
+  cy = confidence_sequence(b, level=arm_level, **kw)
+  return stats.Interval(cx.estimate - cy.estimate, cx.low - cy.high, cx.high - cy.low, level,
+                        cx.method)
+
+
+# ------------------------------------------------------------------------------------------------
+# Stopping rules
+
+
+class Decision(NamedTuple):
+  """What a stopping rule says about the data so far.
+
+  Attributes:
+    reason: one of `REASONS`: `"decided"` (the interval excludes `null`), `"target_met"` (its
+      half-width is <= the target), `"max_seeds"` (the budget is spent), or `"continue"`.
+    stop: `reason != "continue"`.
+    n: seeds seen.
+    next_n: seeds to have at the next look (`min(n + batch, max_seeds)`; `n` when stopping).
+    interval: the CS after the `n` seeds (scalar fields), the one to report when stopping.
+  """
+
+  reason: str
+  stop: bool
+  n: int
+  next_n: int
+  interval: stats.Interval
+
+
+def _rule_code(low, high, n, halfwidth, null, max_seeds):
+  """Integer reason (index into REASONS): decided > target_met > max_seeds > continue."""
+  code = np.zeros(np.shape(low), np.int32)
+  if max_seeds is not None:
+    code = np.where(n >= max_seeds, 3, code)
+  if halfwidth is not None:
+    code = np.where((high - low) / 2.0 <= halfwidth, 1, code)
+  if null is not None:
+    code = np.where((low > null) | (high < null), 2, code)
+  return code
+
+
+def _check_rule(halfwidth, null, batch, max_seeds):
+  halfwidth = _positive("halfwidth", halfwidth, allow_none=True)
+  if null is not None:
+    try:
+      null = float(null)
+    except (TypeError, ValueError):
+      raise ValueError(f"null must be a number or None, got {null!r}") from None
+  batch = _positive_int("batch", batch)
+  if max_seeds is not None:
+    max_seeds = _positive_int("max_seeds", max_seeds)
+  if halfwidth is None and null is None and max_seeds is None:
+    raise ValueError("give at least one of halfwidth, null or max_seeds, or the rule never stops")
+  return halfwidth, null, batch, max_seeds
+
+
+def _decide(cs: stats.Interval, n, halfwidth, null, batch, max_seeds) -> Decision:
+  if max_seeds is not None and n > max_seeds:
+    raise ValueError(f"got {n} seeds, more than max_seeds={max_seeds}")
+  last = stats.Interval(cs.estimate[-1], cs.low[-1], cs.high[-1], cs.level, cs.method)
+  code = int(_rule_code(float(last.low), float(last.high), n, halfwidth, null, max_seeds))
+  reason = REASONS[code]
+  stop = code != 0
+  next_n = n if stop else (n + batch if max_seeds is None else min(n + batch, max_seeds))
+  return Decision(reason, stop, n, next_n, last)
+
+
+def stop_when(x, halfwidth: float | None = None, null: float | None = None, batch: int = 16,
+              max_seeds: int | None = None, level: float = 0.95, method: str = "betting",
+              grid_size: int = DEFAULT_GRID_SIZE, optimize_at: int | None = None) -> Decision:
+  """Stopping rule for one arm, for a harness that adds seeds in batches and asks after each.
+
+  Stops with `"decided"` when the CS excludes `null` (e.g. the DP optimum, to ask "is this agent
+  below the optimum?"), `"target_met"` when the CS half-width `(high - low) / 2 <= halfwidth`,
+  `"max_seeds"` at the budget. The CS is valid at whatever time this rule stops, and `batch` only
+  sets how often it looks (checking more often costs nothing in validity, only compute).
+
+  Args:
+    x: `[n]` scores in [0, 1] seen so far, in arrival order (the same order every call).
+    halfwidth: precision target (same units as x), or None.
+    null: a value whose exclusion answers the question, or None.
+    batch: seeds added per look (sets `next_n`).
+    max_seeds: budget, or None for no budget.
+    level, method, grid_size, optimize_at: as in `confidence_sequence` (fix them before the
+      study starts: the rule must see the same CS at every look).
+
+  Returns:
+    `Decision`.
+  """
+  halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
+  a = _scores("x", x)
+  if a.ndim != 1:
+    raise ValueError(f"x must be 1-D [n] (one arm), got shape {a.shape}")
+  cs = confidence_sequence(a, level=level, method=method, grid_size=grid_size,
+                           optimize_at=optimize_at)
+  return _decide(cs, a.shape[0], halfwidth, null, batch, max_seeds)
+
+
+def stop_when_difference(x, y, halfwidth: float | None = None, null: float | None = 0.0,
+                         batch: int = 16, max_seeds: int | None = None, level: float = 0.95,
+                         method: str = "betting", paired: bool = False,
+                         grid_size: int = DEFAULT_GRID_SIZE,
+                         optimize_at: int | None = None) -> Decision:
+  """Stopping rule for comparing two arms seeded in step: stop when the CS of `mean(x) -
+  mean(y)` excludes `null` (0: one arm is better, `"decided"`) or its half-width is <=
+  `halfwidth` (the difference is pinned down, e.g. to within +-delta: `"target_met"`).
+
+  Args:
+    x, y: `[n]` scores in [0, 1] of the two arms (seed i of each added at the same look).
+    halfwidth, null, batch, max_seeds, level, method, grid_size, optimize_at: as in
+      `stop_when`.
+    paired: as in `difference_sequence`.
+
+  Returns:
+    `Decision` whose interval is the difference CS.
+  """
+  halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
+  a, b = _scores("x", x), _scores("y", y)
+  if a.ndim != 1 or a.shape != b.shape:
+    raise ValueError(f"x and y must be 1-D [n] of one length, got {a.shape} and {b.shape}")
+  cs = difference_sequence(a, b, level=level, method=method, paired=paired, grid_size=grid_size,
+                           optimize_at=optimize_at)
+  return _decide(cs, a.shape[0], halfwidth, null, batch, max_seeds)
+
+
+class StopResult(NamedTuple):
+  """Where a stopping rule stops on whole sequences of intervals (e.g. simulated studies).
+
+  Attributes:
+    n: `[...]` int, seeds at the stop.
+    reason: `[...]` int, index into `REASONS` (never 0: a sequence that never fires stops at
+      its last row with `"max_seeds"`).
+    interval: `stats.Interval` with fields `[...]`: the sequence's row at the stop.
+  """
+
+  n: np.ndarray
+  reason: np.ndarray
+  interval: stats.Interval
+
+
+def first_stop(seq: stats.Interval, halfwidth: float | None = None, null: float | None = None,
+               batch: int = 16) -> StopResult:
+  """Applies the batched rule of `stop_when` to sequences of intervals, all looks at once.
+
+  The rule looks after `batch, 2 batch, ...` seeds and after the last row (the budget), and stops
+  at the first look where it fires. Used to simulate many studies in one call; pass any interval
+  sequence (a `confidence_sequence`, or a `fixed_n_sequence` to see what peeking does).
+
+  Args:
+    seq: `stats.Interval` with fields `[n, ...]` (row t - 1 after t seeds); n is the budget.
+    halfwidth, null, batch: as in `stop_when`.
+
+  Returns:
+    `StopResult` with the shape of `seq` without its first axis.
+  """
+  low, high, est = (np.asarray(v, np.float64) for v in (seq.low, seq.high, seq.estimate))
+  if low.ndim < 1:
+    raise ValueError(f"seq must have a seeds axis first, got shape {low.shape}")
+  n = low.shape[0]
+  halfwidth, null, batch, _ = _check_rule(halfwidth, null, batch, n)
+  t = np.arange(1, n + 1).reshape((n,) + (1,) * (low.ndim - 1))
+  looks = (t % batch == 0) | (t == n)
+  fire = (_rule_code(low, high, t, halfwidth, null, n) > 0) & looks
+  idx = np.argmax(fire, axis=0)  # The last row always fires (max_seeds), so argmax finds one.
+  take = lambda v: np.take_along_axis(v, idx[None], axis=0)[0]
+  code = take(_rule_code(low, high, t, halfwidth, null, n))
+  f = jnp.result_type(float)
+  interval = stats.Interval(jnp.asarray(take(est), f), jnp.asarray(take(low), f),
+                            jnp.asarray(take(high), f), seq.level, seq.method)
+  return StopResult(idx + 1, code, interval)
+
+
+# ------------------------------------------------------------------------------------------------
+# Planning
+
+
+def seeds_for_halfwidth(pilot, halfwidth: float, level: float = 0.95,
+                        bound: str = "normal") -> int:
+  """Seeds for a fixed-n normal interval of half-width `halfwidth`: `ceil((z sd / h)^2)`.
+
+  `bound="normal"` takes `sd` from the pilot (ddof=1) and assumes the normal approximation of
+  the mean holds at the returned n and that the pilot's spread is the real one (a small pilot
+  underestimates it about half the time: the half-width misses the target by the ratio of the
+  two sds). `bound="bounded"` uses the largest standard deviation of scores in [0, 1], 1/2 (a
+  Bernoulli(1/2)), so the half-width is at most the target whatever the distribution (up to the
+  normal approximation); the pilot is then only checked to lie in [0, 1].
+
+  This plans a fixed-n study. A confidence sequence is wider at the same n (see
+  docs/studies_precision.md), so a sequential study stopping at this half-width runs longer.
+
+  Args:
+    pilot: `[m]` pilot scores (m >= 2 for "normal").
+    halfwidth: target half-width > 0, in the units of the scores.
+    level: coverage in (0, 1).
+    bound: `"normal"` or `"bounded"`.
+
+  Returns:
+    Seeds n >= 2.
+  """
+  halfwidth = _positive("halfwidth", halfwidth)
+  level = _level(level)
+  z = scipy.stats.norm.ppf((1.0 + level) / 2.0)
+  if bound == "normal":
+    p = np.asarray(pilot, np.float64).reshape(-1)
+    if p.size < 2 or not np.isfinite(p).all():
+      raise ValueError(f"pilot must hold >= 2 finite scores, got {p.size}")
+    sd = float(np.std(p, ddof=1))
+  elif bound == "bounded":
+    _scores("pilot", pilot)
+    sd = 0.5
+  else:
+    raise ValueError(f"bound must be one of ('normal', 'bounded'), got {bound!r}")
+  return max(2, math.ceil((z * sd / halfwidth) ** 2 - 1e-9))
+
+
+def _pilot(name: str, v) -> np.ndarray:
+  p = np.asarray(v, np.float64).reshape(-1)
+  if p.size < 2 or not np.isfinite(p).all():
+    raise ValueError(f"{name} must hold >= 2 finite scores, got {p.size}")
+  return p
+
+
+def _welch_reject(mx, vx, my, vy, n, alpha):
+  """Two-sided Welch t-test at `alpha` with n seeds per arm (arrays of sample moments).
+
+  Resamples without spread (e.g. all successes at small n) reject iff their means differ.
+  """
+  se2 = (vx + vy) / n
+  spread = se2 > 0
+  safe = np.where(spread, se2, 1.0)
+  df = safe ** 2 / np.maximum(((vx / n) ** 2 + (vy / n) ** 2) / (n - 1), 1e-300)
+  t = np.abs(mx - my) / np.sqrt(safe)
+  crit = scipy.stats.t.ppf(1.0 - alpha / 2.0, np.maximum(df, 1.0))
+  return np.where(spread, t > crit, mx != my)
+
+
+def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
+                         alpha: float = 0.05, test: str = "welch",
+                         num_simulations: int = 2000, max_seeds: int = 100_000,
+                         key: jax.Array | None = None) -> int:
+  """Seeds per arm for a two-sided test at `alpha` to detect a difference of means `delta`.
+
+  Colas, Sigaud & Oudeyer (2018), "How many random seeds?": with pilot variances `s_x^2`,
+  `s_y^2`, `n = (s_x^2 + s_y^2) (t_{1 - alpha/2, nu} + t_{power, nu})^2 / delta^2`, iterated on
+  the degrees of freedom nu (starting from the normal quantiles) until n is stable:
+
+  * `test="welch"`: Welch's nu for equal n, `(n - 1) (s_x^2 + s_y^2)^2 / (s_x^4 + s_y^4)`;
+  * `test="t"`: Student's pooled t-test, `nu = 2 n - 2`;
+  * `test="bootstrap"`: no formula: the pilots, shifted so their means differ by `delta`, are
+    resampled (`num_simulations` experiments of n seeds per arm) and the Welch test's rejection
+    rate is the power; the smallest n with simulated power >= `power` is found by doubling then
+    bisection. Keeps the pilots' shape (skew, mass at 0 and 1) instead of assuming normality;
+    reproducible with `key` (default `PRNGKey(0)`).
+
+  The formulas ignore the far tail and assume normal means (CLT) and pilot variances equal to
+  the real ones; a small pilot's variance is itself noisy.
+
+  Args:
+    pilot_x, pilot_y: `[m]` pilot scores of each arm (m >= 2).
+    delta: difference of means to detect, > 0 (units of the scores).
+    power: target power in (0, 1).
+    alpha: two-sided test level in (0, 1).
+    test: `"welch"`, `"t"` or `"bootstrap"`.
+    num_simulations: simulated experiments per candidate n (`"bootstrap"`).
+    max_seeds: the search's upper end (`"bootstrap"`); ValueError if not enough.
+    key: JAX PRNG key for `"bootstrap"`.
+
+  Returns:
+    Seeds per arm n >= 2.
+  """
+  px, py = _pilot("pilot_x", pilot_x), _pilot("pilot_y", pilot_y)
+  delta = _positive("delta", delta)
+  power = _fraction("power", power)
+  alpha = _fraction("alpha", alpha)
+  vx, vy = float(np.var(px, ddof=1)), float(np.var(py, ddof=1))
+  if test in ("welch", "t"):
+    n = None
+    seen = set()
+    for _ in range(100):
+      if n is None:
+        q = scipy.stats.norm.ppf(1.0 - alpha / 2.0) + scipy.stats.norm.ppf(power)
+      else:
+        if test == "welch":
+          nu = (n - 1) * (vx + vy) ** 2 / max(vx ** 2 + vy ** 2, 1e-300)
+        else:
+          nu = 2 * n - 2
+        q = scipy.stats.t.ppf(1.0 - alpha / 2.0, nu) + scipy.stats.t.ppf(power, nu)
+      new = max(2, math.ceil((vx + vy) * q ** 2 / delta ** 2 - 1e-9))
+      if new == n or new in seen:  # Converged, or cycling between neighbours: take the larger.
+        return max(new, n)
+      seen.add(new)
+      n = new
+    return n
+  if test != "bootstrap":
+    raise ValueError(f"test must be one of ('welch', 't', 'bootstrap'), got {test!r}")
+  num_simulations = _positive_int("num_simulations", num_simulations)
+  max_seeds = _positive_int("max_seeds", max_seeds, minimum=2)
+  key = jax.random.PRNGKey(0) if key is None else key
+  py = py - py.mean() + px.mean() - delta  # Means differ by exactly delta; shapes kept.
+
+  # One NumPy generator per candidate n, seeded from the key: reproducible, and NumPy draws
+  # arrays of a new shape without a compile per n.
+  seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
+
+  def simulated_power(n):
+    rng = np.random.default_rng([seed, n])
+    sx = px[rng.integers(0, px.size, (num_simulations, n))]
+    sy = py[rng.integers(0, py.size, (num_simulations, n))]
+    reject = _welch_reject(sx.mean(1), sx.var(1, ddof=1), sy.mean(1), sy.var(1, ddof=1), n,
+                           alpha)
+    return float(reject.mean())
+
+  lo, hi = 1, 2  # Invariant: power(lo) < target (n = 1 has no test), power(hi) unknown.
+  while simulated_power(hi) < power:
+    lo, hi = hi, 2 * hi
+    if lo >= max_seeds:
+      raise ValueError(f"power {power} needs more than max_seeds={max_seeds} seeds per arm")
+    hi = min(hi, max_seeds)
+  while hi - lo > 1:
+    mid = (lo + hi) // 2
+    if simulated_power(mid) >= power:
+      hi = mid
+    else:
+      lo = mid
+  return hi

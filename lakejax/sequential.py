@@ -16,15 +16,19 @@ independent with a common mean `mu` (i.i.d. seeds suffice). Two CSs are implemen
 Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by betting", JRSS-B:
 
 * `method="betting"` (default, narrower): the hedged capital process
-  `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i^+-(m)
-  (x_i - m))`, predictable plug-in bets `lambda_i = sqrt(2 log(2 / alpha) / (sigma2_{i-1} i
-  log(1 + i)))` truncated at `c / m` (for `+`) and `c / (1 - m)` (for `-`) with `c = 1/2`, and
-  `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 + sum (x_i - mu_hat_i)^2) / (t + 1)`.
-  `K_t(mu)` is a nonnegative martingale with `K_0 = 1`, so by Ville's inequality
+  `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i
+  (x_i - m))`, predictable plug-in bets `lambda_i = min(sqrt(2 log(2 / alpha) / (sigma2_{i-1} i
+  log(1 + i))), c)` with `c = 1/2`, and `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 +
+  sum (x_i - mu_hat_i)^2) / (t + 1)`. `K_t(mu)` is a nonnegative martingale with `K_0 = 1`
+  (every factor is >= 1 - c > 0 and has mean 1 at m = mu), so by Ville's inequality
   `C_t = {m : K_t(m) < 1 / alpha}` is a CS. Each factor is nonincreasing in `m` for `K^+` and
   nondecreasing for `K^-`, so `C_t` is an interval; its ends are found on a grid of `grid_size +
   1` values of `m` in [0, 1] and rounded outward to the grid (conservative by at most
-  `1 / grid_size` at each end).
+  `1 / grid_size` at each end). The paper truncates the bets at `c / m` (for `+`) and
+  `c / (1 - m)` (for `-`) instead of `c`; that allows bets near 2 early on at m = 0.74, whose
+  losses stay in the capital: on Bernoulli(0.744) seeds it measured 22% wider at 1600 seeds
+  (mean width 0.0873 against 0.0718 with the cap at c, 100 studies; EB: 0.0846). Any
+  predictable bets in [0, 1/2] keep the guarantee.
 * `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
   `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
   with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at
@@ -176,15 +180,13 @@ def _betting_counts(x, lam, alpha, grid_size):
   """
   threshold = math.log(2.0 / alpha)
   m = jnp.arange(grid_size + 1, dtype=x.dtype) / grid_size
-  cap_plus = TRUNCATION / m  # m = 0: inf, no truncation needed (the factor is >= 1 there).
-  cap_minus = TRUNCATION / (1.0 - m)
 
   def step(carry, xl):
     log_plus, log_minus = carry  # [k, G + 1]
     xt, lt = xl  # [k]
-    d = xt[:, None] - m[None, :]
-    log_plus = log_plus + jnp.log1p(jnp.minimum(lt[:, None], cap_plus) * d)
-    log_minus = log_minus + jnp.log1p(-jnp.minimum(lt[:, None], cap_minus) * d)
+    bet = lt[:, None] * (xt[:, None] - m[None, :])
+    log_plus = log_plus + jnp.log1p(bet)
+    log_minus = log_minus + jnp.log1p(-bet)
     counts = ((log_plus >= threshold).sum(axis=1, dtype=jnp.int32),
               (log_minus >= threshold).sum(axis=1, dtype=jnp.int32))
     return (log_plus, log_minus), counts
@@ -196,6 +198,7 @@ def _betting_counts(x, lam, alpha, grid_size):
 
 def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None):
   lam, _ = _plugin_bets(x, alpha, optimize_at)
+  lam = np.minimum(lam, TRUNCATION)
   f = jnp.result_type(float)
   step = max(1, _MAX_BLOCK // (grid_size + 1))  # Columns per scan, bounding the carried state.
   lows, highs = [], []
@@ -531,6 +534,9 @@ def seeds_for_halfwidth(pilot, halfwidth: float, level: float = 0.95,
     if p.size < 2 or not np.isfinite(p).all():
       raise ValueError(f"pilot must hold >= 2 finite scores, got {p.size}")
     sd = float(np.std(p, ddof=1))
+    if sd == 0.0:
+      raise ValueError("pilot has no spread (all scores equal), so it says nothing about the "
+                       "seeds needed; use a larger pilot or bound='bounded'")
   elif bound == "bounded":
     _scores("pilot", pilot)
     sd = 0.5
@@ -599,6 +605,8 @@ def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
   power = _fraction("power", power)
   alpha = _fraction("alpha", alpha)
   vx, vy = float(np.var(px, ddof=1)), float(np.var(py, ddof=1))
+  if vx + vy == 0.0:
+    raise ValueError("pilot_x and pilot_y have no spread (all scores equal); use larger pilots")
   if test in ("welch", "t"):
     n = None
     seen = set()
@@ -607,7 +615,7 @@ def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
         q = scipy.stats.norm.ppf(1.0 - alpha / 2.0) + scipy.stats.norm.ppf(power)
       else:
         if test == "welch":
-          nu = (n - 1) * (vx + vy) ** 2 / max(vx ** 2 + vy ** 2, 1e-300)
+          nu = (n - 1) * (vx + vy) ** 2 / (vx ** 2 + vy ** 2)
         else:
           nu = 2 * n - 2
         q = scipy.stats.t.ppf(1.0 - alpha / 2.0, nu) + scipy.stats.t.ppf(power, nu)

@@ -105,21 +105,23 @@ def peeking_studies():
   return reps, sq.fixed_n_sequence(x, level=LEVEL), sq.confidence_sequence(x, method="eb")
 
 
-@pytest.mark.parametrize("halfwidth,null", [(0.02, P_4X4), (0.05, None)],
-                         ids=["narrow_or_excludes_truth", "narrow_only"])
+@pytest.mark.parametrize("halfwidth,batch", [(0.02, 8), (0.05, 32)],
+                         ids=["pm0.02_every_8", "pm0.05_every_32"])
 def test_peeking_at_a_fixed_n_interval_fails_where_the_cs_does_not(peeking_studies, halfwidth,
-                                                                   null):
-  # The classic inflation: the fixed-n normal interval checked after every batch. Stopping when
-  # it excludes the true value (an optimal agent "differs from the optimum") stops on a lucky
-  # draw in about half the studies. Even stopping on its half-width alone fails for Bernoulli
-  # scores: the half-width z sqrt(p (1 - p) / n) shrinks sooner when p-hat is above the truth
-  # (p > 1/2), so the rule stops preferentially on high estimates.
+                                                                   batch):
+  # The classic inflation: the fixed-n normal interval checked after every batch, stopping when
+  # it is narrow enough or excludes the true value (an optimal agent "differs from the
+  # optimum"): each look is one more chance to stop on a lucky draw. At batches of 32 no first
+  # batch is all successes (0.744^32 < 1e-4), so the failure is the peeking alone. (On
+  # half-width alone the fixed-n interval does about right here, 0.94-0.95 at batches >= 16;
+  # at batches of 8 it fails through the 9% of first batches that are all successes, whose
+  # normal interval is 1 +- 0.)
   reps, naive, cs = peeking_studies
   tol = 3 * _se(LEVEL, reps)
-  naive_cov = _covers(sq.first_stop(naive, halfwidth=halfwidth, null=null, batch=8).interval,
+  naive_cov = _covers(sq.first_stop(naive, halfwidth=halfwidth, null=P_4X4, batch=batch).interval,
                       P_4X4).mean()
   assert naive_cov < LEVEL - tol, naive_cov
-  cs_cov = _covers(sq.first_stop(cs, halfwidth=halfwidth, null=null, batch=8).interval,
+  cs_cov = _covers(sq.first_stop(cs, halfwidth=halfwidth, null=P_4X4, batch=batch).interval,
                    P_4X4).mean()
   assert cs_cov >= LEVEL - tol, cs_cov
 
@@ -168,7 +170,10 @@ def test_paired_difference_covers_and_is_narrower_with_common_random_numbers():
 
 
 def _betting_reference(x, level, grid_size):
-  """Accepted grid points `[n, grid + 1]` from the hedged capital as written in the paper."""
+  """Accepted grid points `[n, grid + 1]` from the hedged capital, products written out.
+
+  The bets are capped at 1/2 (the module's choice; the paper caps at 1/(2m) and 1/(2(1 - m))).
+  """
   alpha = 1.0 - level
   n = len(x)
   t = np.arange(1, n + 1)
@@ -177,8 +182,8 @@ def _betting_reference(x, level, grid_size):
   lam = np.sqrt(2 * math.log(2 / alpha) / (np.r_[0.25, var[:-1]] * t * np.log(1 + t)))
   accepted = np.zeros((n, grid_size + 1), bool)
   for j, m in enumerate(np.arange(grid_size + 1) / grid_size):
-    k_plus = np.cumprod(1 + np.minimum(lam, 0.5 / m if m > 0 else np.inf) * (x - m))
-    k_minus = np.cumprod(1 - np.minimum(lam, 0.5 / (1 - m) if m < 1 else np.inf) * (x - m))
+    k_plus = np.cumprod(1 + np.minimum(lam, 0.5) * (x - m))
+    k_minus = np.cumprod(1 - np.minimum(lam, 0.5) * (x - m))
     accepted[:, j] = np.maximum(k_plus, k_minus) / 2 < 1 / alpha
   return accepted
 
@@ -308,7 +313,8 @@ def test_stop_reasons():
     (lambda: sq.difference_sequence([0.5], [2.0]), r"y must lie in \[0, 1\]"),
     (lambda: sq.stop_when([0.5], halfwidth=0.0), "halfwidth must be a finite number > 0"),
     (lambda: sq.stop_when([0.5], halfwidth=0.1, batch=0), "batch must be an int >= 1"),
-    (lambda: sq.stop_when([0.5, 0.5], halfwidth=0.1, max_seeds=1), "more than max_seeds"),
+    (lambda: sq.stop_when([0.5, 0.5], halfwidth=0.1, max_seeds=1, method="eb"),
+     "more than max_seeds"),
     (lambda: sq.stop_when([0.5]), "at least one of halfwidth, null or max_seeds"),
     (lambda: sq.stop_when(np.ones((2, 2)), halfwidth=0.1), "1-D"),
     (lambda: sq.seeds_for_halfwidth([0.5], 0.1), "pilot must hold >= 2"),
@@ -320,6 +326,8 @@ def test_stop_reasons():
     (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.1, alpha=0), r"alpha must be"),
     (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.1, test="z"), "test must be one of"),
     (lambda: sq.seeds_for_difference([0, 1], [0], 0.1), "pilot_y must hold >= 2"),
+    (lambda: sq.seeds_for_difference([1, 1], [1, 1], 0.1), "no spread"),
+    (lambda: sq.seeds_for_halfwidth([1, 1], 0.1), "no spread"),
 ])
 def test_validation(call, match):
   with pytest.raises(ValueError, match=match):

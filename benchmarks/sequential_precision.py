@@ -1,0 +1,111 @@
+"""What a confidence sequence costs against a fixed-n interval, measured on Bernoulli seeds.
+
+    python benchmarks/sequential_precision.py              # the numbers in docs/studies_precision.md
+    python benchmarks/sequential_precision.py --reps 50    # quicker, noisier
+
+Every simulated study draws per-seed successes at the exact 4x4 optimum (`optimal_success`,
+0.744). Part 1: mean interval width at n = 100, 400, 1600 seeds for the fixed-n normal and
+percentile-bootstrap intervals (`stats.mean_ci`) and for the confidence sequences
+(`sequential.confidence_sequence`, betting and EB, with bets spread over all t or tuned for n),
+and the ratio to the normal width. Part 2: seeds to stop for a +-0.02 and a +-0.05 half-width
+target (batches of 16, `sequential.first_stop`), with the coverage at the stop, against the
+fixed-n plan (`sequential.seeds_for_halfwidth` at the exact standard deviation) and against the
+naive rule that peeks at the fixed-n normal interval. CPU time grows with seeds x reps x grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+import lakejax
+from lakejax import sequential
+from lakejax import stats
+
+
+def _bernoulli(rng, p, shape):
+  return (rng.random(shape) < p).astype(np.float64)
+
+
+def _mean_se(v):
+  v = np.asarray(v, np.float64)
+  return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))
+
+
+def widths(p, reps, rng):
+  print(f"## Mean width of 95% intervals, Bernoulli({p:.4f}), {reps} studies per n")
+  print("| n | method | mean width (+- SE) | ratio to normal |")
+  print("|---|---|---|---|")
+  for n in (100, 400, 1600):
+    x = _bernoulli(rng, p, (n, reps))
+    rows = [("fixed-n normal", stats.mean_ci(x, method="normal")),
+            ("fixed-n bootstrap", stats.mean_ci(x, method="bootstrap"))]
+    for method in ("betting", "eb"):
+      for tuned in (None, n):
+        cs = sequential.confidence_sequence(x, method=method, optimize_at=tuned)
+        label = f"CS {method}" + (f", optimize_at={n}" if tuned else "")
+        last = stats.Interval(cs.estimate[-1], cs.low[-1], cs.high[-1], cs.level, cs.method)
+        rows.append((label, last))
+    normal = float(np.mean(rows[0][1].high - rows[0][1].low))
+    for label, iv in rows:
+      m, se = _mean_se(np.asarray(iv.high) - np.asarray(iv.low))
+      print(f"| {n} | {label} | {m:.4f} +- {se:.4f} | {m / normal:.3f} |")
+  print()
+
+
+def seeds_to_stop(p, reps, rng, batch=16):
+  print(f"## Seeds to stop at a half-width target, Bernoulli({p:.4f}), batches of {batch}")
+  print("| target | rule | studies | mean seeds (+- SE) | x fixed-n plan | coverage at stop |")
+  print("|---|---|---|---|---|---|")
+  sd = math.sqrt(p * (1 - p))
+  for h in (0.05, 0.02):
+    # The fixed-n plan at the exact sd (a pilot of 1000 seeds with exactly p successes).
+    pilot = np.r_[np.ones(round(1000 * p)), np.zeros(1000 - round(1000 * p))]
+    n0 = sequential.seeds_for_halfwidth(pilot, h)
+    budget_spread = int(8 * n0)  # Bets spread over all t need about 5x n0 at these targets.
+    budget_tuned = int(3 * n0)
+    rules = [("naive: peek at fixed-n normal", None, None, budget_tuned)]
+    for method in ("betting", "eb"):
+      rules.append((f"CS {method}", method, None, budget_spread))
+      rules.append((f"CS {method}, optimize_at={n0}", method, n0, budget_tuned))
+      rules.append((f"CS {method}, optimize_at={round(1.5 * n0)}", method, round(1.5 * n0),
+                    budget_tuned))
+    print(f"| +-{h} | fixed-n plan (seeds_for_halfwidth, sd {sd:.3f}) | - | {n0} | 1.00 | "
+          f"0.95 nominal |")
+    for label, method, tuned, budget in rules:
+      # Betting costs seeds x studies x grid; cap its studies to keep the run to minutes.
+      cost = budget * (sequential.DEFAULT_GRID_SIZE + 1 if method == "betting" else 1)
+      r = min(reps, max(20, int(2e9 // cost)))
+      x = _bernoulli(rng, p, (budget, r))
+      t0 = time.time()
+      if method is None:
+        seq = sequential.fixed_n_sequence(x)
+      else:
+        seq = sequential.confidence_sequence(x, method=method, optimize_at=tuned)
+      stop = sequential.first_stop(seq, halfwidth=h, batch=batch)
+      hit_budget = int((stop.reason == sequential.REASONS.index("max_seeds")).sum())
+      m, se = _mean_se(stop.n)
+      cov = float(((stop.interval.low <= p) & (p <= stop.interval.high)).mean())
+      cov_se = math.sqrt(max(cov * (1 - cov), 0.95 * 0.05) / r)
+      note = f" ({hit_budget} hit the budget {budget})" if hit_budget else ""
+      print(f"| +-{h} | {label}{note} | {r} | {m:.0f} +- {se:.0f} | {m / n0:.2f} | "
+            f"{cov:.3f} +- {cov_se:.3f} |  <!-- {time.time() - t0:.0f} s -->")
+  print()
+
+
+def main(argv=None):
+  parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  parser.add_argument("--reps", type=int, default=400, help="simulated studies per row")
+  parser.add_argument("--seed", type=int, default=0)
+  args = parser.parse_args(argv)
+  p = float(lakejax.optimal_success(lakejax.make("FrozenLake-v1")).success)
+  rng = np.random.default_rng(args.seed)
+  widths(p, args.reps, rng)
+  seeds_to_stop(p, args.reps, rng)
+
+
+if __name__ == "__main__":
+  main()

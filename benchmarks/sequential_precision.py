@@ -10,7 +10,10 @@ percentile-bootstrap intervals (`stats.mean_ci`) and for the confidence sequence
 and the ratio to the normal width. Part 2: seeds to stop for a +-0.02 and a +-0.05 half-width
 target (batches of 16, `sequential.first_stop`), with the coverage at the stop, against the
 fixed-n plan (`sequential.seeds_for_halfwidth` at the exact standard deviation) and against the
-naive rule that peeks at the fixed-n normal interval. CPU time grows with seeds x reps x grid.
+naive rule that peeks at the fixed-n normal interval. Part 3: coverage when the rule also stops
+as soon as the interval excludes the true value (the classic peeking inflation). Betting rows
+cap their studies so that seeds x studies x grid stays under 4e9 (the studies column says how
+many); about 10 minutes on one loaded CPU core.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 import lakejax
 from lakejax import sequential
 from lakejax import stats
+
+_MAX_WORK = 4e9  # Seeds x studies x grid points per betting row: minutes of CPU at most.
 
 
 def _bernoulli(rng, p, shape):
@@ -69,16 +74,18 @@ def seeds_to_stop(p, reps, rng, batch=16):
     budget_tuned = int(3 * n0)
     rules = [("naive: peek at fixed-n normal", None, None, budget_tuned)]
     for method in ("betting", "eb"):
+      # EB is cheap: give every EB rule the large budget, so none is cut short.
+      tuned_budget = budget_tuned if method == "betting" else budget_spread
       rules.append((f"CS {method}", method, None, budget_spread))
-      rules.append((f"CS {method}, optimize_at={n0}", method, n0, budget_tuned))
+      rules.append((f"CS {method}, optimize_at={n0}", method, n0, tuned_budget))
       rules.append((f"CS {method}, optimize_at={round(1.5 * n0)}", method, round(1.5 * n0),
-                    budget_tuned))
+                    tuned_budget))
     print(f"| +-{h} | fixed-n plan (seeds_for_halfwidth, sd {sd:.3f}) | - | {n0} | 1.00 | "
           f"0.95 nominal |")
     for label, method, tuned, budget in rules:
       # Betting costs seeds x studies x grid; cap its studies to keep the run to minutes.
       cost = budget * (sequential.DEFAULT_GRID_SIZE + 1 if method == "betting" else 1)
-      r = min(reps, max(20, int(2e9 // cost)))
+      r = min(reps, max(20, int(_MAX_WORK // cost)))
       x = _bernoulli(rng, p, (budget, r))
       t0 = time.time()
       if method is None:
@@ -96,6 +103,24 @@ def seeds_to_stop(p, reps, rng, batch=16):
   print()
 
 
+def peeking(p, reps, rng):
+  print(f"## Coverage when the rule also stops as soon as the interval excludes the truth {p:.4f}")
+  print("| rule | batch | budget | studies | coverage at stop (+- SE) | mean seeds |")
+  print("|---|---|---|---|---|---|")
+  budget = 2048
+  for h, batch in ((0.02, 8), (0.05, 32)):
+    for label, method in (("naive: fixed-n normal", None), ("CS eb", "eb"), ("CS betting", "betting")):
+      r = reps * 5 if method != "betting" else min(reps * 5, int(_MAX_WORK // (budget * 2001)))
+      x = _bernoulli(rng, p, (budget, r))
+      seq = (sequential.fixed_n_sequence(x) if method is None
+             else sequential.confidence_sequence(x, method=method))
+      stop = sequential.first_stop(seq, halfwidth=h, null=p, batch=batch)
+      cov = float(((stop.interval.low <= p) & (p <= stop.interval.high)).mean())
+      print(f"| {label}, +-{h} or excludes {p:.3f} | {batch} | {budget} | {r} | {cov:.3f} +- "
+            f"{math.sqrt(max(cov * (1 - cov), 0.95 * 0.05) / r):.3f} | {stop.n.mean():.0f} |")
+  print()
+
+
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   parser.add_argument("--reps", type=int, default=400, help="simulated studies per row")
@@ -105,6 +130,7 @@ def main(argv=None):
   rng = np.random.default_rng(args.seed)
   widths(p, args.reps, rng)
   seeds_to_stop(p, args.reps, rng)
+  peeking(p, args.reps, rng)
 
 
 if __name__ == "__main__":

@@ -199,18 +199,27 @@ def _betting_counts(x, lam, alpha, grid_size):
 def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None):
   lam, _ = _plugin_bets(x, alpha, optimize_at)
   lam = np.minimum(lam, TRUNCATION)
+  n, k = x.shape
+  # Pad seeds to a power of two with zero bets (factors of exactly 1), so that a harness
+  # calling after every batch compiles the scan about log2(n) times rather than once per look;
+  # a last partial block of columns is padded to the block size for the same reason.
+  rows = max(64, 1 << (n - 1).bit_length())
+  block = max(1, _MAX_BLOCK // (grid_size + 1))  # Columns per scan, bounding the carried state.
+  cols = k if k <= block else -(-k // block) * block
+  xp = np.zeros((rows, cols))
+  lp = np.zeros((rows, cols))
+  xp[:n, :k], lp[:n, :k] = x, lam
   f = jnp.result_type(float)
-  step = max(1, _MAX_BLOCK // (grid_size + 1))  # Columns per scan, bounding the carried state.
   lows, highs = [], []
-  for j in range(0, x.shape[1], step):
-    lo_count, hi_count = _betting_counts(jnp.asarray(x[:, j:j + step], f),
-                                         jnp.asarray(lam[:, j:j + step], f), alpha, grid_size)
-    lo_count, hi_count = np.asarray(lo_count), np.asarray(hi_count)
+  for j in range(0, cols, block):
+    lo_count, hi_count = _betting_counts(jnp.asarray(xp[:, j:j + block], f),
+                                         jnp.asarray(lp[:, j:j + block], f), alpha, grid_size)
+    lo_count, hi_count = np.asarray(lo_count)[:n], np.asarray(hi_count)[:n]
     # The end lies between the last rejected and the first accepted grid point: report the
     # rejected one (outward rounding keeps the guarantee).
     lows.append(np.maximum(lo_count - 1, 0) / grid_size)
     highs.append(np.minimum(grid_size - hi_count + 1, grid_size) / grid_size)
-  return np.concatenate(lows, axis=1), np.concatenate(highs, axis=1)
+  return np.concatenate(lows, axis=1)[:, :k], np.concatenate(highs, axis=1)[:, :k]
 
 
 def confidence_sequence(x, level: float = 0.95, method: str = "betting",

@@ -19,9 +19,9 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
   `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i
   (x_i - m))`, predictable plug-in bets `lambda_i = min(sqrt(2 log(2 / alpha) / (sigma2_{i-1} i
   log(1 + i))), c)` with `c = 1/2`, and `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 +
-  sum (x_i - mu_hat_i)^2) / (t + 1)`. `K_t(mu)` is a nonnegative martingale with `K_0 = 1`
-  (every factor is >= 1 - c > 0 and has mean 1 at m = mu), so by Ville's inequality
-  `C_t = {m : K_t(m) < 1 / alpha}` is a CS. Each factor is nonincreasing in `m` for `K^+` and
+  sum (x_i - mu_hat_i)^2) / (t + 1)`. At m = mu every factor is >= 1 - c > 0 with conditional
+  mean 1, so `(K_t^+(mu) + K_t^-(mu)) / 2 >= K_t(mu)` is a nonnegative martingale starting at 1,
+  and by Ville's inequality `C_t = {m : K_t(m) < 1 / alpha}` is a CS. Each factor is nonincreasing in `m` for `K^+` and
   nondecreasing for `K^-`, so `C_t` is an interval; its ends are found on a grid of `grid_size +
   1` values of `m` in [0, 1] and rounded outward to the grid (conservative by at most
   `1 / grid_size` at each end). The paper truncates the bets at `c / m` (for `+`) and
@@ -32,7 +32,11 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
 * `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
   `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
   with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at
-  `c`. Cheaper (no grid) and a little wider than betting.
+  `c`. Cheaper (no grid), and wider than betting (17% at 1600 Bernoulli(0.744) seeds).
+
+The bets above spread the width over all t; `optimize_at=n*` sizes them for n* seeds instead,
+which on Bernoulli(0.744) seeds brought the betting CS from 1.71x to 1.22x the fixed-n normal
+width at 1600 seeds (docs/studies_precision.md has the measured costs and a recipe).
 
 Both take the running intersection by default (`C_t` intersected with every earlier interval),
 which keeps the guarantee and makes the ends monotone. If the running intersection is ever empty

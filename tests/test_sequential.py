@@ -151,6 +151,16 @@ def test_independent_arms_difference_false_decisions_at_most_alpha():
   np.testing.assert_allclose(seq.estimate[-1], x.mean(0) - y.mean(0), atol=1e-6)
 
 
+def test_independent_arms_difference_covers_a_real_difference_at_the_stop():
+  reps, budget, delta = 1000, 1024, 0.1
+  rng = np.random.default_rng(17)
+  x, y = _bernoulli(P_4X4)(rng, (budget, reps)), _bernoulli(P_4X4 - delta)(rng, (budget, reps))
+  seq = sq.difference_sequence(x, y, method="eb")
+  stop = sq.first_stop(seq, halfwidth=0.05, null=delta, batch=8)  # null = truth: adversarial
+  coverage = _covers(stop.interval, delta).mean()
+  assert coverage >= LEVEL - 3 * _se(LEVEL, reps), coverage
+
+
 def test_paired_difference_covers_and_is_narrower_with_common_random_numbers():
   # Common random numbers: one uniform per seed drives both arms, so x - y is in {0, 1} with
   # mean 0.1 and far less variance than two independent arms.

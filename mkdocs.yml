@@ -49,7 +49,9 @@ nav:
   - The environment: environment.md
   - The agents: agents.md
   - Runs, sweeps, devices and hosts: runs.md
-  - Studies: studies.md
+  - Studies:
+      - studies.md
+      - studies_precision.md
   - Experiments:
       - experiments/index.md
       - experiments/paper.md

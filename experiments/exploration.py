@@ -54,11 +54,11 @@ class ExplorationConfig(study.Launch):
   maps: tuple[str, ...] = ("4x4", "8x8")
   """maps: 4x4 (FrozenLake-v1, 100 steps), 8x8 (FrozenLake8x8-v1, 200 steps)"""
   seeds_4x4: int = 256
-  """seeds per arm (per swept value) on 4x4"""
+  """seeds per arm (per swept value) on 4x4; for the unswept arms, the most seeds"""
   episodes_4x4: int = 1_000
   """episodes per seed on 4x4"""
   seeds_8x8: int = 32
-  """seeds per arm (per swept value) on 8x8"""
+  """seeds per arm (per swept value) on 8x8; for the unswept arms, the most seeds"""
   episodes_8x8: int = 200
   """episodes per seed on 8x8"""
   log_every: int = 10
@@ -71,6 +71,9 @@ class ExplorationConfig(study.Launch):
   """PSRL: Dirichlet prior concentration per support tile"""
   ucbvi_c: float = 0.003
   """UCBVI: bonus constant c"""
+  regret_halfwidth: float = 0.01
+  """the unswept arms (Q-learning, PSRL, UCBVI) add seeds in batches of a quarter of their most
+  seeds until their regret per episode over the run is known to this half-width"""
   threshold: float = 0.95
   """'episodes to threshold': first evaluation whose exact greedy success reaches this fraction
   of the optimum"""
@@ -91,6 +94,8 @@ class ExplorationConfig(study.Launch):
       raise ValueError(f"psrl_prior must be finite and > 0, got {self.psrl_prior}")
     if not np.isfinite(self.ucbvi_c) or self.ucbvi_c < 0:
       raise ValueError(f"ucbvi_c must be finite and >= 0, got {self.ucbvi_c}")
+    if not 0 < self.regret_halfwidth < 1:
+      raise ValueError(f"regret_halfwidth must be in (0, 1), got {self.regret_halfwidth}")
     if not 0 < self.threshold <= 1:
       raise ValueError(f"threshold must be in (0, 1], got {self.threshold}")
 
@@ -114,10 +119,13 @@ def make_study(config: ExplorationConfig) -> study.Study:
         "psrl": (agents.psrl(prior=config.psrl_prior), None),
         "ucbvi": (agents.ucbvi(c=config.ucbvi_c), None),
     }
+    until = study.Until(config.regret_halfwidth, "mean_regret", max_seeds=seeds,
+                        batch=max(1, seeds // 4))
     for algo in ALGORITHMS:
       agent, sweep = made[algo]
       arms.append(study.Arm(
-          f"{map_name}_{algo}", agent, env, study.Budget(seeds, episodes, config.log_every),
+          f"{map_name}_{algo}", agent, env,
+          study.Budget(seeds if sweep else until, episodes, config.log_every),
           label=f"{LABELS[algo]} {map_name}", tags={"map": map_name, "algorithm": algo},
           sweep=sweep, regret=True,
           key_path=(list(study.ENV_IDS).index(map_name),)))  # a map's arms share seed keys
@@ -219,13 +227,13 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
         if t["median"]["estimate"] is None else
         f"{ci(t['median'], 0, thousands=True)} ({t['fraction_reached']:.0%} reached)")
     lines += ["", f"## {map_name}: regret and success per arm", "",
-              f"{series[0].block['num_seeds']} seeds x {layout.num_episodes:,} episodes; exact "
+              f"{layout.num_episodes:,} episodes per seed; exact "
               f"optimum {optimum:.4f}; the uniformly random policy's regret is {random_rate:.3f} "
               f"per episode ({random_rate * layout.num_episodes:,.0f} over the run).", ""]
     lines += study.table(
-        ["arm", "cumulative regret", "final regret (last 10%)", "exact greedy success",
+        ["arm", "seeds", "cumulative regret", "final regret (last 10%)", "exact greedy success",
          f"episodes to {fraction:.0%} of the optimum (greedy; median)"],
-        [[r["label"], ci(r["cumulative_regret"], 1), ci(r["final_regret"]),
+        [[r["label"], r["cumulative_regret"]["n"], ci(r["cumulative_regret"], 1), ci(r["final_regret"]),
           ci(r["greedy_success"]), episodes_text(r["episodes_to_threshold"])] for r in rows])
     lines += ["", "Episodes to threshold: the first exact evaluation of the greedy policy at or "
               "above the threshold, median over seeds (a seed that never reaches it counts as "

@@ -42,8 +42,14 @@ class PaperConfig(study.Launch):
   """seeds for Q-learning and Optimized MCTS"""
   episodes: int = 100_000
   """episodes per seed for Q-learning and Optimized MCTS"""
-  policy_seeds: int = 256
-  """seeds for MCTS with Policy (it plans `simulations` rollouts before every real step)"""
+  policy_seeds: int = 512
+  """the most seeds for MCTS with Policy (it plans `simulations` rollouts before every real
+  step); it runs in batches until its final success is known to `policy_halfwidth`"""
+  policy_halfwidth: float | None = 0.04
+  """target half-width of MCTS with Policy's final success (a confidence sequence, valid at
+  the stopping time); None: run all `policy_seeds`"""
+  policy_batch: int | None = None
+  """seeds added to MCTS with Policy per look (default min(32, policy_seeds))"""
   policy_episodes: int = 100
   """episodes per seed for MCTS with Policy"""
   map_name: str = "4x4"
@@ -77,6 +83,12 @@ class PaperConfig(study.Launch):
     if not self.algorithms or not set(self.algorithms) <= set(ALGORITHMS):
       raise ValueError(f"algorithms must be a non-empty subset of {list(ALGORITHMS)}, got "
                        f"{list(self.algorithms)}")
+    if self.policy_halfwidth is not None and not 0 < self.policy_halfwidth < 1:
+      raise ValueError(f"policy_halfwidth must be in (0, 1) or None, got {self.policy_halfwidth!r}")
+    if self.policy_batch is not None and (not isinstance(self.policy_batch, int)
+                                          or not 1 <= self.policy_batch <= self.policy_seeds):
+      raise ValueError(f"policy_batch must be an int in [1, policy_seeds = {self.policy_seeds}], "
+                       f"got {self.policy_batch!r}")
     if not self.baseline_seconds > 0:
       raise ValueError(f"baseline_seconds must be > 0, got {self.baseline_seconds!r}")
 
@@ -97,7 +109,9 @@ def make_study(config: PaperConfig) -> study.Study:
                                   key_path=(1,)),
       "mcts_with_policy": study.Arm(
           "mcts_with_policy", agents.mcts_with_policy(config.c, config.simulations), env,
-          study.Budget(config.policy_seeds, config.policy_episodes, config.policy_log_every),
+          study.Budget(study.Until(config.policy_halfwidth, max_seeds=config.policy_seeds,
+                                   batch=config.policy_batch or min(32, config.policy_seeds)),
+                       config.policy_episodes, config.policy_log_every),
           LABELS["mcts_with_policy"], tags={"algorithm": "mcts_with_policy"}, key_path=(2,)),
   }
   # The paper's figure numbers; fig5 (execution time beside the paper's and the plain loop's)

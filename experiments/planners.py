@@ -8,14 +8,15 @@ search with the exact leaf values `V*[t, s]`, with and without the root rule, at
 Every arm of a map uses the same seed keys (common random numbers; a map's keys do not depend on
 which other maps run).
 
-The budgets are sized for 95% intervals of about +-0.02 on the final success (the last 10% of
-episodes, 5 per seed at 50 episodes): 640 seeds per comparison arm give 3200 final episodes, a
-binomial half-width of 0.017 at p = 0.5 (a learning agent's spread between seeds widens it);
-the oracle arms run 400 x 5 episodes (+-0.019 at p = 0.74). 8x8 runs 8 and 32 simulations:
-MCTS with Policy's cost per seed-episode grows with the simulations and the map.
+The question at each count is "which planner is best, and by how much?". Seeds are sized by
+it: every comparison arm gets seeds in batches of 64 (up to 640, the fixed design this replaces,
+sized for +-0.02 by a binomial calculation) until the paired confidence sequence of MCTS with
+Policy's difference from it excludes 0 (`study.Decide`): a wide margin is decided in one batch,
+a close one takes more seeds. The oracle arms keep a fixed 400 x 5 episodes (+-0.019 at p =
+0.74). 8x8 runs 8 and 32 simulations: MCTS with Policy's cost grows with both.
 
 Examples:
-  python experiments/planners.py           # the default above (about an hour on 2 cores)
+  python experiments/planners.py           # the default above
   python experiments/planners.py --quick   # a smoke run
 """
 
@@ -57,7 +58,10 @@ class PlannersConfig(study.Launch):
   leaves: tuple[str, ...] = LEAVES
   """mctx leaf values (rollout, learned)"""
   seeds: int = 640
-  """seeds of every comparison arm"""
+  """the most seeds of a comparison arm (its Until budget's max_seeds)"""
+  batch: int | None = None
+  """seeds added to a comparison arm per look until MCTS with Policy's difference from it is
+  decided (its confidence sequence excludes 0); default min(64, seeds)"""
   episodes: int = 50
   """episodes per seed (every comparison arm)"""
   log_every: int = 5
@@ -73,6 +77,8 @@ class PlannersConfig(study.Launch):
 
   def __post_init__(self):
     self.check_positive_ints("seeds", "episodes", "log_every", "oracle_seeds", "oracle_episodes")
+    if self.batch is not None and (not isinstance(self.batch, int) or not 1 <= self.batch <= self.seeds):
+      raise ValueError(f"batch must be an int in [1, seeds = {self.seeds}], got {self.batch!r}")
     self.check_choices("maps", study.ENV_IDS)
     self.check_counts("simulations_4x4")
     self.check_counts("simulations_8x8")
@@ -81,6 +87,10 @@ class PlannersConfig(study.Launch):
     self.check_choices("leaves", LEAVES)
     if self.episodes % self.log_every:
       raise ValueError(f"log_every must divide episodes ({self.episodes}), got {self.log_every}")
+
+  @property
+  def seeds_per_look(self) -> int:
+    return min(64, self.seeds) if self.batch is None else self.batch
 
   def simulations(self, map_name: str) -> tuple[int, ...]:
     return tuple(sorted(getattr(self, f"simulations_{map_name}")))
@@ -91,11 +101,12 @@ PRESETS = {"quick": dict(maps=("4x4",), simulations_4x4=(4,), seeds=2, episodes=
 
 
 def make_study(config: PlannersConfig) -> study.Study:
-  arms, comparisons = [], []
+  arms, comparisons, decide = [], [], []
   for map_name in config.maps:
     env = lakejax.make(study.ENV_IDS[map_name])
     key_path = (list(study.ENV_IDS).index(map_name),)  # seed keys by map, not by position
-    budget = study.Budget(config.seeds, config.episodes, config.log_every)
+    budget = study.Budget(study.Until(max_seeds=config.seeds, batch=config.seeds_per_look),
+                          config.episodes, config.log_every)
     for sims in config.simulations(map_name):
       tags = {"map": map_name, "simulations": sims, "family": "comparison"}
       policy = study.Arm(f"{map_name}_mcts_with_policy_{sims}",
@@ -112,6 +123,7 @@ def make_study(config: PlannersConfig) -> study.Study:
               label=f"{map_name} {planner}, {sims} sims", tags={**tags, "planner": planner},
               key_path=key_path))
           comparisons.append((policy.name, arms[-1].name))
+          decide.append(study.Decide(policy.name, arms[-1].name, paired=True))
     oracle = study.Budget(config.oracle_seeds, config.oracle_episodes, config.oracle_episodes)
     for sims in sorted(config.oracle_simulations):
       for rule, rule_id in RULES.items():
@@ -124,10 +136,13 @@ def make_study(config: PlannersConfig) -> study.Study:
             key_path=key_path))
   counts = {m: list(config.simulations(m)) for m in config.maps}
   return study.Study(
-      "planners", tuple(arms), comparisons=tuple(comparisons), seed=config.seed,
+      "planners", tuple(arms), comparisons=tuple(comparisons), decide=tuple(decide),
+      seed=config.seed,
       title="Planners at equal simulations per move: MCTS with Policy vs mctx",
-      intro=(f"Simulations per move: {counts}. {config.seeds} seeds x {config.episodes} episodes "
-             "per arm; every arm of a map with the same seed keys. mctx builds a fresh tree per "
+      intro=(f"Simulations per move: {counts}. Seeds are added {config.seeds_per_look} at a time (up to "
+             f"{config.seeds}, {config.episodes} episodes each) until MCTS with Policy's "
+             "difference from each mctx arm at its count is decided; every arm of a map with "
+             "the same seed keys, so the differences are paired. mctx builds a fresh tree per "
              "move; MCTS with Policy keeps its tables across moves and episodes. Oracle arms: the "
              f"stochastic search with the exact leaf values, {config.oracle_seeds} seeds x "
              f"{config.oracle_episodes} episodes."),
@@ -244,11 +259,7 @@ def map_tables(map_name, optimum, rows, counts, out) -> list[str]:
               "95% CI). Simulated steps count sampled env steps only; the exact expectations of "
               "learned leaves and chance nodes cost tree work instead, which the wall time "
               "includes."]
-  lines += ["", f"## {map_name}: wall time per arm (s, compile excluded; in brackets us per real "
-            "step)", ""] + study.pivot(
-                "planner", rows, "simulations", lambda a: f"{a.block['wall_time_s']:.1f} "
-                f"({wall_us_per_step(a.block):.0f})")
-  return lines
+  return lines  # wall times: the arms' table above
 
 
 def map_figures(out_dir, map_name, done, arms) -> None:

@@ -39,7 +39,11 @@ def test_study_arms_budgets_and_comparisons():
   assert ("4x4_mcts_with_policy_32", "4x4_gumbel_muzero_rollout_32") in s.comparisons
   assert len(s.comparisons) == 3 * 6
   # One budget for every comparison arm, one for the oracle (a single window: it does not learn).
-  assert {a.budget for a in s.arms if "oracle" not in a.name} == {study.Budget(6, 10, 2)}
+  # Comparison arms: seeds in batches (min(64, seeds) = 6 here) until each Decide stops.
+  assert {a.budget for a in s.arms if "oracle" not in a.name} == {
+      study.Budget(study.Until(max_seeds=6, batch=6), 10, 2)}
+  assert len(s.decide) == len(s.comparisons) and all(
+      d.paired and (d.x, d.y) in s.comparisons for d in s.decide)
   assert {a.budget for a in s.arms if "oracle" in a.name} == {study.Budget(7, 3, 3)}
   # Common random numbers within a map, keyed by the map's name: 8x8 alone keeps its keys.
   assert {a.key_path for a in s.arms if a.name.startswith("8x8")} == {(1,)}

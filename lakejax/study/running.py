@@ -10,6 +10,7 @@ left, bit for bit; a finished study reruns in seconds. One study runs per output
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import fractions
 import json
@@ -191,7 +192,8 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
       `summary.provenance()` of this process).
 
   Returns:
-    The `StudyResult` (`summary` is what `summary.json` holds, before `analyse`'s part).
+    The `StudyResult`; its `summary` is what `summary.json` holds (`analyse` saw it without its
+    own part).
   """
   check_study(study)
   writer = experiment.writes_files()
@@ -236,7 +238,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
       checkpoint.atomic_write_text(os.path.join(out, "REPORT.md"),
                                    report_lib.build_report(done) + extra.report)
       print(f"wrote {out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
-  return done
+  return dataclasses.replace(done, summary={**summary, **extra.summary})
 
 
 def _print_arm(a: ArmResult) -> None:

@@ -52,7 +52,8 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _TAG_TYPES = (str, int, float, bool)
 
 
-METRICS = ("final_success", "greedy_success", "final_regret")  # per-seed scores in [0, 1]
+# Per-seed scores in [0, 1] a precision target can be on (`summary.final_scores`).
+METRICS = ("final_success", "greedy_success", "final_regret", "mean_regret")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +71,8 @@ class Until:
   Attributes:
     halfwidth: the target half-width of the metric's confidence sequence, or None (the arm then
       runs until its `Decide`s stop, or to `max_seeds`).
-    metric: `final_success`, `greedy_success` or (with regret) `final_regret`.
+    metric: `final_success`, `greedy_success` or, with regret, `final_regret` or `mean_regret`
+      (the run's cumulative regret per episode).
     max_seeds: the most seeds the arm may run (fixes its keys).
     batch: seeds added per look (static: one compile serves every batch).
     level: the sequence's time-uniform coverage.
@@ -263,8 +265,8 @@ def _check_until(arm: Arm) -> None:
   where = f"arm {arm.name!r}: budget.num_seeds (Until)"
   if u.halfwidth is not None and not (isinstance(u.halfwidth, (int, float)) and 0 < u.halfwidth < 1):
     raise ValueError(f"{where}: halfwidth must be a number in (0, 1) or None, got {u.halfwidth!r}")
-  if u.metric not in METRICS or (u.metric == "final_regret" and not arm.regret):
-    raise ValueError(f"{where}: metric must be one of {list(METRICS)} (final_regret needs "
+  if u.metric not in METRICS or (u.metric.endswith("_regret") and not arm.regret):
+    raise ValueError(f"{where}: metric must be one of {list(METRICS)} (the regrets need "
                      f"regret=True), got {u.metric!r}")
   for field in ("max_seeds", "batch"):
     if not layout_lib.is_int(getattr(u, field)) or getattr(u, field) < 1:

@@ -1,0 +1,263 @@
+"""Confidence intervals over seeds: means, IQM, medians, differences, P(X > Y).
+
+Inputs are plain arrays (NumPy or JAX) with seeds on `axis` (0 by default), such as the runner's
+`[seeds, windows]` window means or `[seeds]` final scores. Outputs are `Interval`s of JAX arrays
+whose `to_dict()` is the one interval schema of the project's JSON.
+
+Conventions:
+
+* Percentile bootstrap (`method="bootstrap"`, the default): `num_resamples` resamples of the
+  seeds with replacement; the interval is the `(1 - level) / 2` and `(1 + level) / 2` quantiles
+  (linear interpolation) of the resampled statistic. The key defaults to `PRNGKey(0)`, so every
+  call is reproducible. For curves `[seeds, windows]` a resample draws whole curves: all windows
+  share the same resampled seeds, which makes `mean_ci` of many curves one matrix product. The
+  band is pointwise (each window's interval covers that window's mean at `level`).
+* Normal approximation (`method="normal"`): `mean +- z * s / sqrt(n)` with `s` the sample
+  standard deviation (ddof=1) and `z` the standard normal quantile. It assumes n large enough for
+  the central limit theorem (hundreds of seeds); the result's `method` field records which was
+  used.
+* A single seed (n = 1) gives a zero-width interval at the point estimate: there is no spread to
+  estimate.
+* rliable's definitions: the interquartile mean (IQM) is `scipy.stats.trim_mean(x, 0.25)`, the
+  mean of the middle 50% after dropping `int(0.25 n)` values at each end; the probability of
+  improvement is `P(X > Y) + 0.5 P(X = Y)` over all pairs of seeds (the Mann-Whitney U / (n m)).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lakejax.stats import _bootstrap
+from lakejax.stats import _checks
+from lakejax.stats._bootstrap import DEFAULT_NUM_RESAMPLES
+from lakejax.stats._bootstrap import DEFAULT_SEED
+from lakejax.stats._checks import METHODS
+
+__all__ = (
+    "DEFAULT_NUM_RESAMPLES",
+    "DEFAULT_SEED",
+    "METHODS",
+    "Interval",
+    "bootstrap_ci",
+    "cohens_d",
+    "difference_ci",
+    "iqm",
+    "iqm_ci",
+    "mean_ci",
+    "median_ci",
+    "probability_of_improvement",
+)
+
+
+class Interval(NamedTuple):
+  """A point estimate with a confidence interval (each field broadcast to one shape).
+
+  `to_dict()` is THE interval schema: exactly the keys `estimate, low, high, level, method`.
+  summary.json's intervals use these keys, plus `n` where over seeds.
+
+  Attributes:
+    estimate: `[...]`, the statistic on the data.
+    low: `[...]`, lower end of the interval.
+    high: `[...]`, upper end of the interval.
+    level: nominal coverage, e.g. 0.95.
+    method: `"bootstrap"` (percentile) or `"normal"` (normal approximation).
+  """
+
+  estimate: jax.Array
+  low: jax.Array
+  high: jax.Array
+  level: float
+  method: str
+
+  def to_dict(self) -> dict:
+    """JSON-ready: floats or (nested) lists of floats; NaN and infinities become `None`."""
+    return {k: _checks.json_value(v) for k, v in self._asdict().items()}
+
+
+
+
+def mean_ci(x, axis: int = 0, level: float = 0.95, method: str = "bootstrap",
+            num_resamples: int = DEFAULT_NUM_RESAMPLES, key: jax.Array | None = None) -> Interval:
+  """Mean over seeds with a confidence interval, for one or many curves at once.
+
+  Args:
+    x: `[seeds, ...]` (seeds on `axis`), e.g. `[seeds, windows]` window means.
+    axis: the seeds axis.
+    level: nominal coverage in (0, 1).
+    method: `"bootstrap"` (percentile bootstrap over seeds) or `"normal"` (mean +- z s / sqrt(n)).
+    num_resamples: bootstrap resamples (ignored by `"normal"`).
+    key: bootstrap key; `PRNGKey(0)` when None.
+
+  Returns:
+    `Interval` whose fields have the shape of `x` without `axis` (e.g. `[windows]`).
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  axis = _checks.check_axis(axis, x.ndim)
+  level = _checks.check_level(level)
+  method = _checks.check_method(method)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  cols, rest = _checks.to_columns(x, axis)
+  if method == "normal":
+    est, low, high = _bootstrap.mean_normal(cols, level)
+  else:
+    est, low, high = _bootstrap.mean_bootstrap(_bootstrap.key_or_default(key), cols, level, num_resamples)
+  return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, method)
+
+
+def bootstrap_ci(x, statistic: Callable[[jax.Array], jax.Array], axis: int = 0,
+                 level: float = 0.95, num_resamples: int = DEFAULT_NUM_RESAMPLES,
+                 key: jax.Array | None = None) -> Interval:
+  """Percentile-bootstrap interval of any statistic over seeds, per column.
+
+  Args:
+    x: `[seeds, ...]` with seeds on `axis`.
+    statistic: jittable `[seeds] -> []` (e.g. `jnp.median`); pass a module-level function, not
+      a fresh lambda, so that the compiled code is reused between calls.
+    axis, level, num_resamples, key: as in `mean_ci`.
+
+  Returns:
+    `Interval` with the shape of `x` without `axis`.
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  axis = _checks.check_axis(axis, x.ndim)
+  level = _checks.check_level(level)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  if not callable(statistic):
+    raise ValueError(f"statistic must be a callable [n] -> [], got {statistic!r}")
+  cols, rest = _checks.to_columns(x, axis)
+  est, low, high = _bootstrap.columns_bootstrap(_bootstrap.key_or_default(key), cols, level, statistic, num_resamples)
+  return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
+
+
+def iqm(x, axis: int | None = 0) -> jax.Array:
+  """Interquartile mean over `axis` (None: over all elements): `scipy.stats.trim_mean(x, 0.25)`."""
+  x = _checks.check_array("x", x)
+  if axis is None:
+    x, axis = x.reshape(-1), 0
+  else:
+    if x.ndim == 0:
+      raise ValueError("x must have at least 1 dimension when axis is given, got a scalar")
+    axis = _checks.check_axis(axis, x.ndim)
+  cols, rest = _checks.to_columns(x, axis)
+  return jax.vmap(_bootstrap.iqm_1d, in_axes=1)(cols).reshape(rest)
+
+
+
+def iqm_ci(x, axis: int = 0, level: float = 0.95, num_resamples: int = DEFAULT_NUM_RESAMPLES,
+           key: jax.Array | None = None) -> Interval:
+  """Interquartile mean over seeds with a percentile-bootstrap interval (rliable's estimator).
+
+  Args:
+    x: `[seeds, ...]` with seeds on `axis` (all columns share the resampled seeds).
+    axis, level, num_resamples, key: as in `mean_ci`.
+
+  Returns:
+    `Interval` with the shape of `x` without `axis`.
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  axis = _checks.check_axis(axis, x.ndim)
+  level = _checks.check_level(level)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  cols, rest = _checks.to_columns(x, axis)
+  est, low, high = _bootstrap.trimmed_mean_bootstrap(_bootstrap.key_or_default(key), cols, level, 0.25, num_resamples)
+  return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
+
+
+def median_ci(x, axis: int = 0, level: float = 0.95, num_resamples: int = DEFAULT_NUM_RESAMPLES,
+              key: jax.Array | None = None) -> Interval:
+  """Median over seeds with a percentile-bootstrap interval."""
+  return bootstrap_ci(x, jnp.median, axis=axis, level=level, num_resamples=num_resamples, key=key)
+
+
+
+def probability_of_improvement(x, y, axis: int = 0, level: float = 0.95,
+                               num_resamples: int = DEFAULT_NUM_RESAMPLES,
+                               key: jax.Array | None = None) -> Interval:
+  """`P(X > Y) + 0.5 P(X = Y)` for a random seed of X against a random seed of Y.
+
+  rliable's probability of improvement on one task: the Mann-Whitney U statistic of `x` over
+  `(n m)`. 0.5 means neither tends to score higher. The interval resamples the seeds of `x` and
+  of `y` independently (percentile bootstrap); extra columns (e.g. windows) share the resamples.
+
+  Args:
+    x: `[n, ...]` per-seed scores of algorithm X (e.g. `[n]` final success), seeds on `axis`.
+    y: `[m, ...]` per-seed scores of algorithm Y, same shape as `x` apart from the seeds axis.
+    axis, level, num_resamples, key: as in `mean_ci`.
+
+  Returns:
+    `Interval` with the shape of `x` without `axis` (scalars for 1-D inputs).
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  y = _checks.check_array("y", y, min_ndim=1)
+  cx, rest = _checks.to_columns(x, _checks.check_axis(axis, x.ndim))
+  cy, rest_y = _checks.to_columns(y, _checks.check_axis(axis, y.ndim))
+  if rest != rest_y:
+    raise ValueError(f"x and y must have the same shape apart from the seeds axis, got {x.shape} "
+                     f"and {y.shape}")
+  level = _checks.check_level(level)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  dtype = jnp.result_type(cx.dtype, cy.dtype)
+  est, low, high = _bootstrap.poi_bootstrap(_bootstrap.key_or_default(key), cx.astype(dtype), cy.astype(dtype), level,
+                                  num_resamples)
+  return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
+
+
+
+def difference_ci(x, y, axis: int = 0, level: float = 0.95, method: str = "bootstrap",
+                  num_resamples: int = DEFAULT_NUM_RESAMPLES,
+                  key: jax.Array | None = None) -> Interval:
+  """Difference of means `mean(x) - mean(y)` between two independent groups of seeds.
+
+  The bootstrap resamples the seeds of each group independently; `"normal"` uses the unpooled
+  (Welch) standard error `sqrt(s_x^2 / n + s_y^2 / m)`.
+
+  Args:
+    x: `[n, ...]` and `y: [m, ...]` with seeds on `axis` and equal shapes otherwise.
+    axis, level, method, num_resamples, key: as in `mean_ci`.
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  y = _checks.check_array("y", y, min_ndim=1)
+  axis_x = _checks.check_axis(axis, x.ndim)
+  axis_y = _checks.check_axis(axis, y.ndim)
+  level = _checks.check_level(level)
+  method = _checks.check_method(method)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  cx, rest = _checks.to_columns(x, axis_x)
+  cy, rest_y = _checks.to_columns(y, axis_y)
+  if rest != rest_y:
+    raise ValueError(f"x and y must have the same shape apart from the seeds axis, got {x.shape} "
+                     f"and {y.shape}")
+  dtype = jnp.result_type(cx.dtype, cy.dtype)
+  cx, cy = cx.astype(dtype), cy.astype(dtype)
+  if method == "normal":
+    est, low, high = _bootstrap.difference_normal(cx, cy, level)
+  else:
+    est, low, high = _bootstrap.difference_bootstrap(_bootstrap.key_or_default(key), cx, cy, level, num_resamples)
+  return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, method)
+
+
+def cohens_d(x, y, axis: int = 0) -> jax.Array:
+  """Standardised mean difference `(mean(x) - mean(y)) / s_pooled` (Cohen's d).
+
+  `s_pooled = sqrt(((n - 1) s_x^2 + (m - 1) s_y^2) / (n + m - 2))` with ddof=1 variances; needs
+  `n + m > 2`. When both groups have zero spread the result is +-inf (or NaN for equal means).
+  """
+  x = _checks.check_array("x", x, min_ndim=1)
+  y = _checks.check_array("y", y, min_ndim=1)
+  cx, rest = _checks.to_columns(x, _checks.check_axis(axis, x.ndim))
+  cy, rest_y = _checks.to_columns(y, _checks.check_axis(axis, y.ndim))
+  if rest != rest_y:
+    raise ValueError(f"x and y must have the same shape apart from the seeds axis, got {x.shape} "
+                     f"and {y.shape}")
+  n, m = cx.shape[0], cy.shape[0]
+  if n + m <= 2:
+    raise ValueError(f"cohens_d needs more than 2 seeds in all, got n={n} and m={m}")
+  ss = ((cx - cx.mean(0)) ** 2).sum(0) + ((cy - cy.mean(0)) ** 2).sum(0)
+  pooled = jnp.sqrt(ss / (n + m - 2))
+  return ((cx.mean(0) - cy.mean(0)) / pooled).reshape(rest)
+
+

@@ -273,5 +273,113 @@ class DifferenceAndEffectSizeTest(absltest.TestCase):
       stats.cohens_d(np.ones(1), np.ones(1))
 
 
+class BinomialCiTest(parameterized.TestCase):
+
+  def test_matches_scipy_clopper_pearson(self):
+    # Every k of small n (k = 0 and k = n included), and the ends and middle of larger n.
+    grid = [(k, n) for n in (1, 2, 3, 5, 10, 17) for k in range(n + 1)]
+    grid += [(k, n) for n in (100, 1000, 64_000) for k in (0, 1, 2, n // 3, n // 2, n - 1, n)]
+    for level in (0.95, 0.5):
+      k, n = np.array(grid).T
+      ci = stats.binomial_ci(k, n, level=level)
+      self.assertEqual((ci.level, ci.method), (level, "clopper_pearson"))
+      want = np.array([tuple(scipy.stats.binomtest(int(a), int(b)).proportion_ci(
+          confidence_level=level, method="exact")) for a, b in grid])
+      np.testing.assert_allclose(ci.low, want[:, 0], rtol=0, atol=1e-6)
+      np.testing.assert_allclose(ci.high, want[:, 1], rtol=0, atol=1e-6)
+      np.testing.assert_allclose(ci.estimate, k / n, rtol=1e-6)
+
+  def test_the_ends_in_closed_form(self):
+    # k = 0: [0, 1 - (alpha / 2)^(1 / n)]; k = n: [(alpha / 2)^(1 / n), 1].
+    for n in (1, 7, 40, 5000):
+      ci = stats.binomial_ci(np.array([0, n]), n)
+      np.testing.assert_array_equal([ci.low[0], ci.high[1]], [0.0, 1.0])
+      np.testing.assert_allclose([ci.high[0], ci.low[1]],
+                                 [1.0 - 0.025 ** (1.0 / n), 0.025 ** (1.0 / n)], rtol=1e-6)
+
+  def test_all_seeds_zero_gives_an_informative_interval(self):
+    # Where every seed's success rate is 0 the bootstrap over seeds is [0, 0]; pooled episodes
+    # give the exact one-sided-looking [0, 1 - 0.025^(1/n)].
+    boot = stats.mean_ci(np.zeros(64))
+    self.assertEqual((float(boot.low), float(boot.high)), (0.0, 0.0))
+    ci = stats.binomial_ci(0, 64 * 100)
+    self.assertEqual(float(ci.low), 0.0)
+    self.assertAlmostEqual(float(ci.high), 1.0 - 0.025 ** (1 / 6400), delta=1e-7)
+
+  def test_shapes_broadcast_and_json(self):
+    ci = stats.binomial_ci(np.array([[0, 5], [10, 3]]), 10)
+    chex.assert_shape((ci.estimate, ci.low, ci.high), (2, 2))
+    d = ci.to_dict()
+    self.assertEqual(set(d), {"estimate", "low", "high", "level", "method"})
+    json.dumps(d, allow_nan=False)
+    self.assertIsInstance(stats.binomial_ci(3, 10).to_dict()["low"], float)
+    # Whole-valued floats (e.g. summed success indicators) are counts.
+    np.testing.assert_array_equal(stats.binomial_ci(np.float32(3.0), 10.0).low,
+                                  stats.binomial_ci(3, 10).low)
+
+  def test_coverage_is_at_least_the_level(self):
+    # Exact: P(low <= p <= high) summed over the binomial pmf, for p on a grid.
+    n = 30
+    ci = stats.binomial_ci(np.arange(n + 1), n)
+    low, high = np.asarray(ci.low, np.float64), np.asarray(ci.high, np.float64)
+    for p in np.linspace(0.01, 0.99, 25):
+      pmf = scipy.stats.binom.pmf(np.arange(n + 1), n, p)
+      self.assertGreaterEqual(pmf[(low <= p) & (p <= high)].sum(), 0.95 - 1e-9, p)
+
+  @parameterized.named_parameters(
+      ("negative", dict(successes=-1, trials=3), "successes"),
+      ("above_trials", dict(successes=4, trials=3), "successes"),
+      ("fraction", dict(successes=1.5, trials=3), "successes"),
+      ("nan", dict(successes=np.nan, trials=3), "successes"),
+      ("empty", dict(successes=[], trials=3), "successes"),
+      ("zero_trials", dict(successes=0, trials=0), "trials"),
+      ("strings", dict(successes=1, trials="3"), "trials"),
+      ("shapes", dict(successes=[1, 2], trials=[3, 4, 5]), "broadcast"),
+      ("level", dict(successes=1, trials=3, level=1.0), "level"),
+  )
+  def test_validation(self, kwargs, word):
+    with self.assertRaisesRegex(ValueError, word):
+      stats.binomial_ci(**kwargs)
+
+
+class FormatTest(absltest.TestCase):
+
+  def test_intervals_and_dicts(self):
+    ci = stats.Interval(jnp.float32(0.615), jnp.float32(0.6), jnp.float32(0.63), 0.95,
+                        "bootstrap")
+    self.assertEqual(stats.format_interval(ci), "0.615 [0.600, 0.630]")
+    self.assertEqual(stats.format_interval(ci.to_dict()), "0.615 [0.600, 0.630]")
+    self.assertEqual(stats.format_interval(ci, digits=1), "0.6 [0.6, 0.6]")
+    d = {"estimate": 0.5734, "low": 0.5512, "high": 0.594}
+    self.assertEqual(stats.format_difference(d), "+0.573 [+0.551, +0.594]")
+    d = {"estimate": -0.02, "low": -0.05, "high": 0.01, "n": 64}  # extra keys are ignored
+    self.assertEqual(stats.format_difference(d, 2), "-0.02 [-0.05, +0.01]")
+    self.assertEqual(stats.format_interval(stats.mean_ci(np.array([1.0, 1.0]))),
+                     "1.000 [1.000, 1.000]")
+
+  def test_non_finite(self):
+    # An episodes-to-threshold median whose upper end falls on never-reached seeds.
+    r = stats.episodes_to_threshold(np.array([[0.0, 1.0], [1.0, 1.0], [0.0, 0.0]]), 0.5,
+                                    episodes_per_window=10)
+    self.assertEqual(stats.format_interval(r.median, 0), "20 [10, inf]")
+    self.assertEqual(stats.format_interval(r.median.to_dict(), 0), "20 [10, inf]")
+    self.assertEqual(stats.format_interval({"estimate": None, "low": None, "high": None}),
+                     "- [-, inf]")
+    self.assertEqual(stats.format_difference({"estimate": None, "low": 0.1, "high": None}),
+                     "- [+0.100, +inf]")
+    self.assertEqual(stats.format_interval({"estimate": float("nan"), "low": -math.inf,
+                                            "high": math.inf}), "- [-inf, inf]")
+
+  def test_validation(self):
+    with self.assertRaisesRegex(ValueError, "scalar"):
+      stats.format_interval(stats.mean_ci(np.ones((3, 2))))
+    with self.assertRaisesRegex(ValueError, "missing"):
+      stats.format_interval({"estimate": 1.0, "low": 0.0})
+    with self.assertRaisesRegex(ValueError, "Interval or a dict"):
+      stats.format_interval((1.0, 0.0, 2.0))
+    with self.assertRaisesRegex(ValueError, "digits"):
+      stats.format_interval({"estimate": 1.0, "low": 0.0, "high": 2.0}, digits=-1)
+
+
 if __name__ == "__main__":
   absltest.main()

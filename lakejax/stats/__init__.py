@@ -1,7 +1,7 @@
 """Statistics over seeds and over maps: confidence intervals, rliable's aggregates, curves.
 
 * `lakejax.stats.intervals`: `Interval` (the one interval schema) and intervals over seeds:
-  means, IQM, medians, differences, probability of improvement, effect size.
+  means, IQM, medians, differences, probability of improvement, effect size, exact binomial.
 * `lakejax.stats.aggregates`: scores over many maps, rliable-style (normalised scores,
   performance profiles, IQM / mean / median / optimality gap).
 * `lakejax.stats.curves`: learning curves (smoothing, tails, episodes to a threshold,
@@ -26,9 +26,12 @@ from lakejax.stats.intervals import DEFAULT_NUM_RESAMPLES
 from lakejax.stats.intervals import DEFAULT_SEED
 from lakejax.stats.intervals import METHODS
 from lakejax.stats.intervals import Interval
+from lakejax.stats.intervals import binomial_ci
 from lakejax.stats.intervals import bootstrap_ci
 from lakejax.stats.intervals import cohens_d
 from lakejax.stats.intervals import difference_ci
+from lakejax.stats.intervals import format_difference
+from lakejax.stats.intervals import format_interval
 from lakejax.stats.intervals import iqm
 from lakejax.stats.intervals import iqm_ci
 from lakejax.stats.intervals import mean_ci
@@ -44,11 +47,14 @@ __all__ = (
     "ScoreAggregates",
     "ThresholdResult",
     "aggregate_scores",
+    "binomial_ci",
     "bootstrap_ci",
     "cohens_d",
     "cumulative_regret",
     "difference_ci",
     "episodes_to_threshold",
+    "format_difference",
+    "format_interval",
     "iqm",
     "iqm_ci",
     "mean_ci",

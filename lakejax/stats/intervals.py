@@ -1,4 +1,4 @@
-"""Confidence intervals over seeds: means, IQM, medians, differences, P(X > Y).
+"""Confidence intervals over seeds: means, IQM, medians, differences, P(X > Y), binomial.
 
 Inputs are plain arrays (NumPy or JAX) with seeds on `axis` (0 by default), such as the runner's
 `[seeds, windows]` window means or `[seeds]` final scores. Outputs are `Interval`s of JAX arrays
@@ -21,10 +21,13 @@ Conventions:
 * rliable's definitions: the interquartile mean (IQM) is `scipy.stats.trim_mean(x, 0.25)`, the
   mean of the middle 50% after dropping `int(0.25 n)` values at each end; the probability of
   improvement is `P(X > Y) + 0.5 P(X = Y)` over all pairs of seeds (the Mann-Whitney U / (n m)).
+* `binomial_ci` is exact (Clopper-Pearson) rather than resampled: for pooled Bernoulli trials
+  such as episodes, where every seed scoring 0 (or 1) makes the bootstrap degenerate.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Callable, NamedTuple
 
 import jax
@@ -42,9 +45,12 @@ __all__ = (
     "DEFAULT_SEED",
     "METHODS",
     "Interval",
+    "binomial_ci",
     "bootstrap_ci",
     "cohens_d",
     "difference_ci",
+    "format_difference",
+    "format_interval",
     "iqm",
     "iqm_ci",
     "mean_ci",
@@ -64,7 +70,8 @@ class Interval(NamedTuple):
     low: `[...]`, lower end of the interval.
     high: `[...]`, upper end of the interval.
     level: nominal coverage, e.g. 0.95.
-    method: `"bootstrap"` (percentile) or `"normal"` (normal approximation).
+    method: `"bootstrap"` (percentile), `"normal"` (normal approximation) or
+      `"clopper_pearson"` (exact binomial, `binomial_ci`).
   """
 
   estimate: jax.Array
@@ -261,3 +268,164 @@ def cohens_d(x, y, axis: int = 0) -> jax.Array:
   return ((cx.mean(0) - cy.mean(0)) / pooled).reshape(rest)
 
 
+
+# ------------------------------------------------------------------------------------------------
+# Exact binomial interval (Clopper-Pearson), in float64 Python: scipy is a test-only dependency.
+
+
+def _betainc(a: float, b: float, x: float) -> float:
+  """The regularized incomplete beta function `I_x(a, b)`, `a, b > 0`, to float64 precision.
+
+  Its continued fraction (evaluated by the modified Lentz method) converges fast for
+  `x < (a + 1) / (a + b + 2)`; above, `I_x(a, b) = 1 - I_{1 - x}(b, a)`.
+  """
+  if x <= 0.0:
+    return 0.0
+  if x >= 1.0:
+    return 1.0
+  if x > (a + 1.0) / (a + b + 2.0):
+    return 1.0 - _betainc(b, a, 1.0 - x)
+  log_front = (a * math.log(x) + b * math.log1p(-x) + math.lgamma(a + b) - math.lgamma(a)
+               - math.lgamma(b) - math.log(a))
+  tiny = 1e-300
+  f, c, d = 1.0, 1.0, 0.0  # The fraction 1 + d_1 / (1 + d_2 / (1 + ...)), by modified Lentz.
+  for j in range(1, 100_000 + int(100 * math.sqrt(a + b))):
+    m = j // 2
+    if j % 2:
+      coef = -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))
+    else:
+      coef = m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m))
+    d = 1.0 + coef * d
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    c = 1.0 + coef / c
+    c = c if abs(c) > tiny else tiny
+    f *= c * d
+    if abs(c * d - 1.0) < 1e-16:
+      break
+  return math.exp(log_front) / f
+
+
+def _beta_ppf(q: float, a: float, b: float) -> float:
+  """The `q`-quantile of Beta(a, b), by bisection on the increasing `_betainc(a, b, .)`."""
+  lo, hi = 0.0, 1.0
+  for _ in range(2000):  # Ends when the bracket is two adjacent floats.
+    mid = 0.5 * (lo + hi)
+    if mid in (lo, hi):
+      break
+    if _betainc(a, b, mid) < q:
+      lo = mid
+    else:
+      hi = mid
+  return 0.5 * (lo + hi)
+
+
+def _clopper_pearson(k: int, n: int, level: float) -> tuple[float, float]:
+  alpha = 1.0 - level
+  low = 0.0 if k == 0 else _beta_ppf(alpha / 2.0, k, n - k + 1)
+  high = 1.0 if k == n else _beta_ppf(1.0 - alpha / 2.0, k + 1, n - k)
+  return low, high
+
+
+def _check_counts(name: str, x) -> np.ndarray:
+  a = np.asarray(x)
+  if a.dtype.kind not in "iuf" or a.size == 0:
+    raise ValueError(f"{name} must be a non-empty array of whole numbers, got {a.dtype} of shape "
+                     f"{a.shape}")
+  if a.dtype.kind == "f" and not (np.isfinite(a).all() and (a == np.round(a)).all()):
+    raise ValueError(f"{name} must hold whole numbers, got {a.ravel()[:5]}")
+  return a.astype(np.int64)
+
+
+def binomial_ci(successes, trials, level: float = 0.95) -> Interval:
+  """`successes / trials` with the exact (Clopper-Pearson) binomial interval.
+
+  The interval's ends are the `(1 - level) / 2` quantile of Beta(k, n - k + 1) and the
+  `(1 + level) / 2` quantile of Beta(k + 1, n - k) (0 when k = 0, 1 when k = n). Its coverage is
+  at least `level` for every success probability. For successes pooled over independent trials
+  (e.g. all episodes of all seeds), where a percentile bootstrap over seeds that all score 0 (or
+  1) collapses to [0, 0]; the pooled count treats episodes as independent, so it suits
+  success probabilities shared by the seeds (as with a fixed policy on a fixed map).
+
+  Args:
+    successes: `[...]` whole numbers `k` in `[0, trials]`.
+    trials: `[...]` whole numbers `n >= 1`, broadcast with `successes`.
+    level: nominal coverage in (0, 1).
+
+  Returns:
+    `Interval` of the broadcast shape, `method="clopper_pearson"`.
+  """
+  k = _check_counts("successes", successes)
+  n = _check_counts("trials", trials)
+  level = _checks.check_level(level)
+  try:
+    k, n = np.broadcast_arrays(k, n)
+  except ValueError:
+    raise ValueError(f"successes and trials must broadcast, got shapes {k.shape} and "
+                     f"{n.shape}") from None
+  if (n < 1).any():
+    raise ValueError(f"trials must be >= 1, got {int(n.min())}")
+  if (k < 0).any() or (k > n).any():
+    raise ValueError("successes must be in [0, trials], got successes "
+                     f"{k.ravel()[:5]} for trials {n.ravel()[:5]}")
+  ends = np.array([_clopper_pearson(int(a), int(b), level) for a, b in zip(k.ravel(), n.ravel())],
+                  np.float64).reshape(k.shape + (2,))
+  dtype = jnp.result_type(float)
+  return Interval(jnp.asarray(k / n, dtype), jnp.asarray(ends[..., 0], dtype),
+                  jnp.asarray(ends[..., 1], dtype), level, "clopper_pearson")
+
+
+# ------------------------------------------------------------------------------------------------
+# Text
+
+
+def _scalar_fields(x) -> tuple:
+  """`(estimate, low, high)` of a scalar `Interval` or of a dict with those keys."""
+  if isinstance(x, Interval):
+    values = (x.estimate, x.low, x.high)
+    if any(np.size(v) != 1 for v in values):
+      raise ValueError(f"x must be a scalar Interval, got shape {np.shape(x.estimate)}")
+    return tuple(float(np.asarray(v).reshape(())) for v in values)
+  if isinstance(x, dict):
+    missing = {"estimate", "low", "high"} - set(x)
+    if missing:
+      raise ValueError(f"x must have keys estimate, low and high; missing {sorted(missing)}")
+    return tuple(None if x[k] is None else float(x[k]) for k in ("estimate", "low", "high"))
+  raise ValueError(f"x must be an Interval or a dict with keys estimate, low, high, got "
+                   f"{type(x).__name__}")
+
+
+def _format(x, digits, sign: bool) -> str:
+  if not isinstance(digits, (int, np.integer)) or isinstance(digits, bool) or digits < 0:
+    raise ValueError(f"digits must be an int >= 0, got {digits!r}")
+  plus = "+" if sign else ""
+
+  def one(v, end):
+    # `to_dict` writes non-finite values as None, losing the sign: in these intervals a missing
+    # upper end is +inf (e.g. a median of episodes past never-reached seeds); elsewhere "-".
+    if v is None:
+      return plus + "inf" if end == "high" else "-"
+    if math.isnan(v):
+      return "-"
+    if math.isinf(v):
+      return (plus if v > 0 else "-") + "inf"
+    return f"{v:{plus}.{int(digits)}f}"
+
+  estimate, low, high = _scalar_fields(x)
+  return f"{one(estimate, 'estimate')} [{one(low, 'low')}, {one(high, 'high')}]"
+
+
+def format_interval(x, digits: int = 3) -> str:
+  """`"0.615 [0.600, 0.630]"`: estimate and interval with `digits` decimals.
+
+  Args:
+    x: a scalar `Interval`, or a dict with keys `estimate, low, high` (e.g. its `to_dict()`).
+      Infinities render as `inf` / `-inf` and NaN as `-`; a `None` (a non-finite value in
+      `to_dict`) as `inf` for the upper end and `-` for the others.
+    digits: decimals, an int >= 0.
+  """
+  return _format(x, digits, sign=False)
+
+
+def format_difference(x, digits: int = 3) -> str:
+  """`"+0.573 [+0.551, +0.594]"`: as `format_interval`, every number signed (for differences)."""
+  return _format(x, digits, sign=True)

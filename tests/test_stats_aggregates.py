@@ -49,19 +49,20 @@ NOISE = 0.2  # score = map mean + N(0, NOISE^2)
 class PerformanceProfileTest(parameterized.TestCase):
 
   def test_hand_made_resampling_maps(self):
-    # Map 0 scores {0, 0.5, 1}, map 1 {0.2, 0.6, 0.6}: per-map fractions >= tau, then their mean.
+    # Map 0 scores {0, 0.5, 1}, map 1 {0.2, 0.6, 0.6}: per-map fractions > tau, then their mean.
     scores = np.array([[0.0, 0.5, 1.0], [0.2, 0.6, 0.6]])
     taus = np.array([-1.0, 0.0, 0.5, 0.6, 1.0, 1.5])
     ci = stats.performance_profile(scores, taus)
     chex.assert_shape((ci.estimate, ci.low, ci.high), (6,))
-    np.testing.assert_allclose(ci.estimate, [1, 1, 2 / 3, 1 / 2, 1 / 6, 0], atol=1e-6)
-    # At tau = 0.6 the maps' fractions are 1/3 and 2/3; a resample of two maps is both map 0
+    np.testing.assert_allclose(ci.estimate, [1, 5 / 6, 1 / 2, 1 / 6, 0, 0], atol=1e-6)
+    # At tau = 0.5 the maps' fractions are 1/3 and 2/3; a resample of two maps is both map 0
     # (probability 1/4, mean 1/3), both map 1 (1/4, 2/3) or one of each (1/2, 1/2), so the 2.5%
-    # and 97.5% quantiles of 2000 resamples are 1/3 and 2/3. At tau = 0.5 both maps have 2/3.
-    np.testing.assert_allclose(ci.low, [1, 1, 2 / 3, 1 / 3, 0, 0], atol=1e-6)
-    np.testing.assert_allclose(ci.high, [1, 1, 2 / 3, 2 / 3, 1 / 3, 0], atol=1e-6)
+    # and 97.5% quantiles of 2000 resamples are 1/3 and 2/3. Likewise 2/3 and 1 at tau = 0 and
+    # 1/3 and 0 at tau = 0.6; at tau = 1 no run is above and both maps have 0.
+    np.testing.assert_allclose(ci.low, [1, 2 / 3, 1 / 3, 0, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(ci.high, [1, 1, 2 / 3, 1 / 3, 0, 0], atol=1e-6)
     # The same as the mean over maps of the per-map fractions, resampled by `mean_ci`.
-    per_map = (scores[:, :, None] >= taus).mean(axis=1)
+    per_map = (scores[:, :, None] > taus).mean(axis=1)
     same = stats.mean_ci(per_map)
     np.testing.assert_array_equal(ci.low, same.low)
     np.testing.assert_array_equal(ci.high, same.high)
@@ -86,16 +87,17 @@ class PerformanceProfileTest(parameterized.TestCase):
     runs = np.array([0.0, 1.0, 0.3, 0.9])
     for resample in ("maps", "seeds"):
       ci = stats.performance_profile(runs, [0.5], resample=resample)
-      ref = stats.mean_ci((runs >= 0.5).astype(float))
+      ref = stats.mean_ci((runs > 0.5).astype(float))
       self.assertAlmostEqual(float(ci.estimate[0]), 0.5, places=6)
       self.assertEqual((float(ci.low[0]), float(ci.high[0])), (float(ref.low), float(ref.high)))
 
   @parameterized.named_parameters(("maps", "maps"), ("seeds", "seeds"))
   def test_all_equal_and_taus_beyond_the_range(self, resample):
-    ci = stats.performance_profile(np.full((4, 3), 0.7), [-5.0, 0.7, 0.70001, 9.0],
+    # A tau at the common score counts no run: rliable's profile is strictly above tau.
+    ci = stats.performance_profile(np.full((4, 3), 0.7), [-5.0, 0.69999, 0.7, 0.70001, 9.0],
                                    resample=resample)
     for field in (ci.estimate, ci.low, ci.high):
-      np.testing.assert_array_equal(field, [1.0, 1.0, 0.0, 0.0])
+      np.testing.assert_array_equal(field, [1.0, 1.0, 0.0, 0.0, 0.0])
 
   def test_fixed_default_key_and_explicit_key(self):
     x = np.random.default_rng(0).random((30, 20))
@@ -120,7 +122,7 @@ class PerformanceProfileTest(parameterized.TestCase):
   def test_maps_band_covers_the_population_profile(self):
     # Each study draws 100 maps (as many as `experiments/random_maps.py`) with mean mu ~ U(0, 1),
     # 5 seeds each. The population profile is
-    # P(mu + e >= tau) = E_mu[Phi((mu - tau) / NOISE)], by a fine midpoint rule over mu.
+    # P(mu + e > tau) = E_mu[Phi((mu - tau) / NOISE)], by a fine midpoint rule over mu.
     mu = (np.arange(100_000) + 0.5) / 100_000
     truth = scipy.stats.norm.cdf((mu[:, None] - PROFILE_TAUS) / NOISE).mean(axis=0)
     draw = lambda rng: rng.random((100, 1)) + NOISE * rng.normal(size=(100, 5))
@@ -205,17 +207,21 @@ class AggregateScoresTest(absltest.TestCase):
     self.assertAlmostEqual(float(agg.iqm.estimate), (0.5 + 0.6 + 0.6 + 0.9) / 4, places=6)
     self.assertAlmostEqual(float(agg.mean.estimate), 4.9 / 8, places=6)
     self.assertAlmostEqual(float(agg.mean_over_maps.estimate), (0.6 + 0.625) / 2, places=6)
-    self.assertAlmostEqual(float(agg.median.estimate), 0.6, places=6)
+    # The median over maps of the two per-map means (0.6, 0.625), and the median of the runs.
+    self.assertAlmostEqual(float(agg.median.estimate), (0.6 + 0.625) / 2, places=6)
+    self.assertAlmostEqual(float(agg.median_of_runs.estimate), 0.6, places=6)
     self.assertAlmostEqual(float(agg.optimality_gap.estimate), (1 + 0.5 + 0.1 + 0.8 + 0.4 + 0.4)
                            / 8, places=6)
     for got, want in [(agg.iqm, stats.iqm_ci(runs)), (agg.mean, stats.mean_ci(runs)),
                       (agg.mean_over_maps, stats.mean_ci(scores.mean(axis=1))),
-                      (agg.median, stats.median_ci(runs)),
+                      (agg.median, stats.median_ci(scores.mean(axis=1))),
+                      (agg.median_of_runs, stats.median_ci(runs)),
                       (agg.optimality_gap, stats.optimality_gap(runs))]:
       chex.assert_trees_all_equal(tuple(got), tuple(want))
     d = agg.to_dict()
     json.dumps(d, allow_nan=False)
-    self.assertEqual(set(d), {"iqm", "mean", "mean_over_maps", "median", "optimality_gap"})
+    self.assertEqual(set(d), {"iqm", "mean", "mean_over_maps", "median", "median_of_runs",
+                              "optimality_gap"})
     self.assertIsInstance(d["iqm"]["low"], float)
 
   def test_key_and_validation(self):
@@ -229,6 +235,102 @@ class AggregateScoresTest(absltest.TestCase):
       stats.aggregate_scores(scores, optimum=np.nan)
     with self.assertRaisesRegex(ValueError, "level"):
       stats.aggregate_scores(scores, level=2.0)
+
+
+# rliable's estimators (google-research/rliable, rliable/metrics.py and rliable/library.py),
+# written out independently on its `[runs, tasks]` layout: the transpose of `[maps, seeds]`.
+
+
+def rliable_score_distribution(scores, taus):
+  return np.array([np.mean(scores > tau) for tau in taus])  # strictly above tau
+
+
+def rliable_iqm(scores):
+  return scipy.stats.trim_mean(scores, 0.25, axis=None)
+
+
+def rliable_mean(scores):
+  return np.mean(np.mean(scores, axis=0))  # mean over tasks of the per-task means
+
+
+def rliable_median(scores):
+  return np.median(np.mean(scores, axis=0))  # median over tasks of the per-task means
+
+
+def rliable_optimality_gap(scores, gamma=1.0):
+  return gamma - np.mean(np.minimum(scores, gamma))
+
+
+def rliable_probability_of_improvement(scores_x, scores_y):
+  per_task = []
+  for task in range(scores_x.shape[1]):
+    x, y = scores_x[:, task], scores_y[:, task]
+    if np.array_equal(x, y):
+      per_task.append(0.5)
+    else:
+      u = scipy.stats.mannwhitneyu(x, y, alternative="greater").statistic
+      per_task.append(u / (x.size * y.size))
+  return np.mean(per_task)
+
+
+def _tied_scores(seed, num_maps=11, num_seeds=8, p=0.6):
+  """`[maps, seeds]` of exact 0s and 1s (the common case: success of a greedy policy that
+  reaches the goal or not), a map of all 0s, one of all 1s and a few exact halves."""
+  rng = np.random.default_rng(seed)
+  s = (rng.random((num_maps, num_seeds)) < p).astype(np.float64)
+  s[0], s[1] = 0.0, 1.0
+  s[2, :3] = 0.5
+  return s
+
+
+class RliableDefinitionsTest(parameterized.TestCase):
+  """Every rliable-style estimator equals rliable's definition on tied scores."""
+
+  @parameterized.named_parameters(("maps", "maps"), ("seeds", "seeds"))
+  def test_performance_profile_is_the_fraction_strictly_above(self, resample):
+    scores = _tied_scores(0)
+    taus = np.array([0.0, 0.25, 0.5, 0.75, 1.0])  # ties at 0, 0.5 and 1
+    ci = stats.performance_profile(scores, taus, resample=resample)
+    np.testing.assert_allclose(ci.estimate, rliable_score_distribution(scores.T, taus),
+                               rtol=0, atol=1e-6)
+    # No run is above 1, and a run at 0 is not above 0.
+    self.assertEqual(float(ci.estimate[-1]), 0.0)
+    self.assertLess(float(ci.estimate[0]), 1.0)
+
+  def test_aggregates(self):
+    differs = []
+    for seed in range(3):
+      scores = _tied_scores(seed)
+      agg = stats.aggregate_scores(scores)
+      for got, want in [(agg.iqm, rliable_iqm(scores.T)), (agg.mean, rliable_mean(scores.T)),
+                        (agg.median, rliable_median(scores.T)),
+                        (agg.optimality_gap, rliable_optimality_gap(scores.T))]:
+        self.assertAlmostEqual(float(got.estimate), want, places=6)
+        self.assertTrue(float(got.low) <= float(got.estimate) <= float(got.high))
+      differs.append(abs(float(agg.median.estimate) - float(np.median(scores))) > 1e-3)
+      self.assertAlmostEqual(float(agg.median_of_runs.estimate), float(np.median(scores)),
+                             places=6)
+      gap = stats.aggregate_scores(scores, optimum=0.75).optimality_gap
+      self.assertAlmostEqual(float(gap.estimate), rliable_optimality_gap(scores.T, 0.75), places=6)
+    # The data tell the two medians apart (seed 0: 0.5625 over maps, 1.0 over runs).
+    self.assertTrue(any(differs), differs)
+
+  def test_probability_of_improvement(self):
+    x, y = _tied_scores(1, p=0.7), _tied_scores(2, num_seeds=5, p=0.5)
+    x[3] = y[3, 0]  # a map where both always score alike
+    y[4] = x[4, :5]
+    for xs, ys in [(x, y), (y, x), (x, x)]:
+      ci = stats.aggregate_probability_of_improvement(xs, ys)
+      self.assertAlmostEqual(float(ci.estimate), rliable_probability_of_improvement(xs.T, ys.T),
+                             places=6)
+      self.assertTrue(float(ci.low) <= float(ci.estimate) <= float(ci.high))
+      # Per map, rliable's per-task probability is `probability_of_improvement` of that map.
+      per_map = stats.probability_of_improvement(xs.T, ys.T)
+      self.assertAlmostEqual(float(np.mean(per_map.estimate)), float(ci.estimate), places=6)
+    with self.assertRaisesRegex(ValueError, "same maps"):
+      stats.aggregate_probability_of_improvement(np.ones((3, 2)), np.ones((2, 2)))
+    with self.assertRaisesRegex(ValueError, "y"):
+      stats.aggregate_probability_of_improvement(np.ones((3, 2)), np.full((3, 2), np.nan))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 * `lakejax.stats.intervals`: `Interval` (the one interval schema) and intervals over seeds:
   means, IQM, medians, differences, probability of improvement, effect size, exact binomial.
 * `lakejax.stats.aggregates`: scores over many maps, rliable-style (normalised scores,
-  performance profiles, IQM / mean / median / optimality gap).
+  performance profiles, IQM / mean / median / optimality gap, probability of improvement).
 * `lakejax.stats.curves`: learning curves (smoothing, tails, episodes to a threshold,
   cumulative regret, the modal greedy policy).
 
@@ -12,6 +12,7 @@ Every public name is re-exported here: `from lakejax import stats; stats.mean_ci
 
 from lakejax.stats.aggregates import RESAMPLE
 from lakejax.stats.aggregates import ScoreAggregates
+from lakejax.stats.aggregates import aggregate_probability_of_improvement
 from lakejax.stats.aggregates import aggregate_scores
 from lakejax.stats.aggregates import normalized_scores
 from lakejax.stats.aggregates import optimality_gap
@@ -46,6 +47,7 @@ __all__ = (
     "RESAMPLE",
     "ScoreAggregates",
     "ThresholdResult",
+    "aggregate_probability_of_improvement",
     "aggregate_scores",
     "binomial_ci",
     "bootstrap_ci",

@@ -39,6 +39,7 @@ from lakejax.stats.intervals import median_ci
 __all__ = (
     "RESAMPLE",
     "ScoreAggregates",
+    "aggregate_probability_of_improvement",
     "aggregate_scores",
     "normalized_scores",
     "optimality_gap",
@@ -101,9 +102,11 @@ def _stratified_fraction_bootstrap(key, hit, level, num_resamples):
 def performance_profile(scores, taus, resample: str = "maps", level: float = 0.95,
                         num_resamples: int = DEFAULT_NUM_RESAMPLES,
                         key: jax.Array | None = None) -> Interval:
-  """Fraction of runs whose score is `>= tau`, for each tau, with a percentile-bootstrap band.
+  """Fraction of runs whose score is above `tau` (`> tau`), for each tau, with a bootstrap band.
 
-  rliable's score distribution (performance profile). Every map has the same number of seeds, so
+  rliable's score distribution (performance profile), `mean(scores > tau)`: strictly above, so on
+  scores of exact 0s and 1s the profile at tau = 0 is the fraction of runs that score at all
+  and at tau = 1 it is 0 (no run beats the optimum). Every map has the same number of seeds, so
   the mean over maps of each map's fraction is the fraction over all runs. The band is pointwise
   (each tau's interval has coverage `level`) and all taus share the resamples. What is resampled:
 
@@ -117,7 +120,7 @@ def performance_profile(scores, taus, resample: str = "maps", level: float = 0.9
 
   Args:
     scores: `[maps, seeds]` (e.g. from `normalized_scores`) or `[runs]`.
-    taus: `[T]` thresholds; any finite values (a tau above every score gives 0, one at or below
+    taus: `[T]` thresholds; any finite values (a tau at or above every score gives 0, one below
       every score gives 1).
     resample: `"maps"` or `"seeds"`, as above.
     level, num_resamples, key: as in `mean_ci`.
@@ -137,13 +140,13 @@ def performance_profile(scores, taus, resample: str = "maps", level: float = 0.9
   num_resamples = _checks.check_num_resamples(num_resamples)
   if s.ndim == 1:
     s, resample = s[:, None], "maps"  # each run its own map: runs resampled
-  hit = s[:, :, None] >= t[None, None, :]  # [M, N, T]
+  hit = s[:, :, None] > t[None, None, :]  # [M, N, T]
   if resample == "maps":
     return mean_ci(hit.mean(axis=1), level=level, num_resamples=num_resamples, key=key)
   hit = jnp.asarray(hit, jnp.result_type(float))
-  low, high = _stratified_fraction_bootstrap(_bootstrap.key_or_default(key), hit, level, num_resamples)
+  low, high = _stratified_fraction_bootstrap(_bootstrap.key_or_default(key), hit, level,
+                                             num_resamples)
   return Interval(hit.mean(axis=(0, 1)), low, high, level, "bootstrap")
-
 
 
 def optimality_gap(x, optimum: float = 1.0, axis: int = 0, level: float = 0.95,
@@ -172,19 +175,29 @@ def optimality_gap(x, optimum: float = 1.0, axis: int = 0, level: float = 0.95,
 class ScoreAggregates(NamedTuple):
   """Aggregates of `[maps, seeds]` scores (rliable's set), each an `Interval` of shape `[]`.
 
+  The point estimates are rliable's (see the module docstring). "Runs resampled": all
+  maps x seeds runs with replacement as one sample; "maps resampled": the per-map means.
+
   Attributes:
-    iqm: interquartile mean over all runs (maps x seeds); runs resampled.
-    mean: mean over all runs; runs resampled.
-    mean_over_maps: mean over maps of each map's mean over seeds; maps resampled (the
-      uncertainty of the mean score on a new map from the same distribution).
-    median: median over all runs; runs resampled.
-    optimality_gap: mean over runs of `max(optimum - score, 0)`; runs resampled.
+    iqm: interquartile mean over all runs (maps x seeds), rliable's `aggregate_iqm`; runs
+      resampled.
+    mean: mean over all runs, which with equal seeds per map is rliable's `aggregate_mean` (the
+      mean over maps of the per-map means); runs resampled.
+    mean_over_maps: the same mean with maps resampled (the uncertainty of the mean score on a
+      new map from the same distribution).
+    median: median over maps of each map's mean over seeds, rliable's `aggregate_median`; maps
+      resampled.
+    median_of_runs: median over all runs (not rliable's: on scores of 0s and 1s it is 0 or 1);
+      runs resampled.
+    optimality_gap: mean over runs of `max(optimum - score, 0)`, rliable's
+      `aggregate_optimality_gap`; runs resampled.
   """
 
   iqm: Interval
   mean: Interval
   mean_over_maps: Interval
   median: Interval
+  median_of_runs: Interval
   optimality_gap: Interval
 
   def to_dict(self) -> dict:
@@ -194,11 +207,12 @@ class ScoreAggregates(NamedTuple):
 def aggregate_scores(scores, optimum: float = 1.0, level: float = 0.95,
                      num_resamples: int = DEFAULT_NUM_RESAMPLES,
                      key: jax.Array | None = None) -> ScoreAggregates:
-  """IQM, mean, mean over maps, median and optimality gap of `[maps, seeds]` scores, with CIs.
+  """rliable's IQM, mean, median and optimality gap of `[maps, seeds]` scores, with CIs.
 
-  Each is the public function of this module on the flattened runs (`iqm_ci`, `mean_ci`,
-  `median_ci`, `optimality_gap`) or on the per-map means (`mean_ci`), all percentile bootstraps
-  with the same `key` (so with `key=None` each equals that function's own default call).
+  Each is a public function of `lakejax.stats` on the flattened runs (`iqm_ci`, `mean_ci`,
+  `median_ci`, `optimality_gap`) or on the per-map means (`mean_ci`, `median_ci`), all
+  percentile bootstraps with the same `key` (so with `key=None` each equals that function's own
+  default call).
 
   Args:
     scores: `[maps, seeds]`, e.g. `normalized_scores(...)`; a `[runs]` array is one map per run.
@@ -216,8 +230,63 @@ def aggregate_scores(scores, optimum: float = 1.0, level: float = 0.95,
   per_map = s.mean(axis=1) if s.ndim == 2 else s
   kw = dict(level=level, num_resamples=num_resamples, key=key)
   return ScoreAggregates(iqm=iqm_ci(runs, **kw), mean=mean_ci(runs, **kw),
-                         mean_over_maps=mean_ci(per_map, **kw), median=median_ci(runs, **kw),
+                         mean_over_maps=mean_ci(per_map, **kw), median=median_ci(per_map, **kw),
+                         median_of_runs=median_ci(runs, **kw),
                          optimality_gap=optimality_gap(runs, optimum, **kw))
+
+
+@functools.partial(jax.jit, static_argnames=("num_resamples",))
+def _poi_over_maps_bootstrap(key, x, y, level, num_resamples):
+  """`x: [M, n]`, `y: [M, m]` -> mean over maps of each map's P(X > Y) + 0.5 P(X = Y), with
+  the seeds of x and of y resampled within each map (map m with `fold_in(key, m)`)."""
+  num_maps, n = x.shape
+  m = y.shape[1]
+
+  def one_map(args):
+    index, xm, ym = args
+    key_x, key_y = jax.random.split(jax.random.fold_in(key, index))
+    cx = _bootstrap.resample_counts(key_x, num_resamples, n, x.dtype)
+    cy = _bootstrap.resample_counts(key_y, num_resamples, m, x.dtype)
+    return _bootstrap.poi_column(xm, ym, cx, cy)
+
+  batch_size = max(1, min(num_maps, _bootstrap.MAX_BATCH_ELEMENTS // (num_resamples * (n + m))))
+  est, boot = jax.lax.map(one_map, (jnp.arange(num_maps), x, y), batch_size=batch_size)
+  low, high = _bootstrap.quantiles(boot.mean(axis=0), level)
+  return est.mean(), low, high
+
+
+def aggregate_probability_of_improvement(x, y, level: float = 0.95,
+                                         num_resamples: int = DEFAULT_NUM_RESAMPLES,
+                                         key: jax.Array | None = None) -> Interval:
+  """rliable's probability of improvement of X over Y over many maps, with an interval.
+
+  The mean over maps of each map's `P(X > Y) + 0.5 P(X = Y)` (its Mann-Whitney U / (n m),
+  `lakejax.stats.probability_of_improvement` of that map), for a random seed of X against a
+  random seed of Y on the same map. Not the probability over the pooled runs: a map where both
+  always fail counts 0.5, as does every other map. The interval is rliable's stratified
+  bootstrap: within each map the seeds of X and of Y with replacement, independently, the maps
+  fixed.
+
+  Args:
+    x: `[maps, n]` scores of X (e.g. `normalized_scores(...)`); a `[n]` array is one map.
+    y: `[maps, m]` scores of Y on the same maps.
+    level, num_resamples, key: as in `mean_ci`.
+
+  Returns:
+    `Interval` of shape `[]`.
+  """
+  x = _checks.check_numpy("x", x, min_ndim=1)
+  y = _checks.check_numpy("y", y, min_ndim=1)
+  x, y = (a[None] if a.ndim == 1 else a for a in (x, y))
+  if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
+    raise ValueError(f"x and y must be [maps, seeds] with the same maps, got shapes {x.shape} "
+                     f"and {y.shape}")
+  level = _checks.check_level(level)
+  num_resamples = _checks.check_num_resamples(num_resamples)
+  dtype = jnp.result_type(float)
+  est, low, high = _poi_over_maps_bootstrap(_bootstrap.key_or_default(key), jnp.asarray(x, dtype),
+                                            jnp.asarray(y, dtype), level, num_resamples)
+  return Interval(est, low, high, level, "bootstrap")
 
 
 # Cumulative regret (issue 13).

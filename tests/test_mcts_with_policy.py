@@ -79,6 +79,27 @@ def _run_public(num_simulations, keys, env, persistent, num_episodes, c=1.4):
                                          jnp.int32(num_episodes))
 
 
+def _plan_with_slip_words(q_mean, n, c, env, root, key, num_simulations, slip_words):
+  """`mwp.plan` with every simulated step's slip word replaced by `slip_words[depth]`.
+
+  The agent's own pieces (`init_plan`, `model_step`, `finish_plan`) on the bits of `mwp.plan`
+  (`step_bits(key, g)` for model step g), word 0 (the slip) swapped for the word of the step's
+  depth below the root, `slip_words: [T] uint32`. One model step per loop iteration: the
+  agent's chunking does not change results. `(q_mean, n)` after the phase.
+  """
+  raw = rng.raw_key(key)
+
+  def step(p):
+    bits = mwp.step_bits(raw, p.steps)
+    if slip_words is not None:  # None: `mwp.plan` itself (checked below)
+      bits = bits.at[0].set(slip_words[jnp.minimum(p.depth, slip_words.shape[0] - 1)])
+    return mwp.model_step(p, bits, c, env, root, num_simulations)
+
+  p = jax.lax.while_loop(lambda p: p.sim < num_simulations, step,
+                         mwp.init_plan(q_mean, n, env, root, num_simulations))
+  return mwp.finish_plan(p)
+
+
 @functools.lru_cache(maxsize=None)
 def _split_runner(num_simulations):
   """`(keys, env, persistent, cheat, num_episodes) -> (successes, steps)`: the agent's planner
@@ -86,9 +107,10 @@ def _split_runner(num_simulations):
 
   Real step `k` of a seed uses `bits(fold_in(real_key, k), (3,))` (slip, next start, root tie),
   exactly as a simulated step at depth `d` of the planning before real step `k` uses slip word
-  `slip_bits[d]`, shared by all simulations of that move. With `cheat`, `slip_bits[d]` is the real
-  env's own slip word of step `k + d`: the planner sees the future slips, which is what a deepcopy
-  of a gymnasium env (copying its `np_random`) amounts to. Without, `slip_bits` comes from a key of
+  `slip_bits[d]`, shared by all simulations of that move (`_plan_with_slip_words`). With `cheat`,
+  `slip_bits[d]` is the real env's own slip word of step `k + d`: the planner sees the future
+  slips, which is what a deepcopy of a gymnasium env (copying its `np_random`) amounts to.
+  Without, `slip_bits` comes from a key of
   its own: the same sharing across simulations, but independent of the real env (the control).
   """
   agent = mwp.mcts_with_policy(num_simulations=num_simulations)
@@ -106,9 +128,9 @@ def _split_runner(num_simulations):
       keep = st.params.persistent
       q_mean = jnp.where(keep, st.q_mean, 0.0)
       n = jnp.where(keep, st.n, 0)
-      q_mean, n, _ = mwp.plan(q_mean, n, st.params.c, env, st.env_state,
-                              jax.random.fold_in(plan_key, k), num_simulations,
-                              slip_bits=jnp.where(cheat, future, own))
+      q_mean, n = _plan_with_slip_words(q_mean, n, st.params.c, env, st.env_state,
+                                        jax.random.fold_in(plan_key, k), num_simulations,
+                                        jnp.where(cheat, future, own))
       bits = real_bits(k)
       action = base.argmax_random_tie(bits[2], n[st.env_state.pos])
       step = base.real_step(env, st.env_state, st.stats, action, bits[:2])
@@ -525,7 +547,13 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
       assert rate >= 0.15, rate
   # The same planner with the slip bits of its model given explicitly (classic variant): the
   # control, independent of the real env, stays below; the cheat, the real env's future slips,
-  # beats the optimum by far.
+  # beats the optimum by far. The harness's planning loop is the agent's: without replaced slip
+  # words it returns exactly `mwp.plan`'s tables, from a warm start at a later time.
+  q0, n0 = _batched_plan(30)(*_zeros(env), jnp.float32(1.4), env, _root(0), _keys(9, 1))[:2]
+  args = (q0[0], n0[0], jnp.float32(1.4), env, _root(4, 7), jax.random.key(3))
+  chex.assert_trees_all_equal(
+      jax.jit(_plan_with_slip_words, static_argnums=6)(*args, num_sims, None),
+      _plan(*args, num_sims)[:2])
   keys = _keys(8, 256)
   control, _ = _split_runner(num_sims)(keys, env, False, False, 1)
   cheat, _ = _split_runner(num_sims)(keys, env, False, True, 1)

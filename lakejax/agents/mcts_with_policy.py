@@ -75,9 +75,6 @@ from lakejax.agents import uct
 # Results do not depend on it. Measured with the runner at 256 seeds: 32, 128 and 512 within 5%.
 STEPS_PER_CHUNK = 64
 
-# Words of random bits per simulated step: slip, then action choice (UCT tie, untried, rollout).
-BITS_PER_STEP = 2
-
 
 @chex.dataclass(frozen=True)
 class MCTSWithPolicyParams:
@@ -93,7 +90,8 @@ class MCTSWithPolicyParams:
 
 
 # ----------------------------------------------------------------------------------------------
-# Pure pieces, unbatched (one state, one search). Private, but tests build on them.
+# Pure pieces, unbatched (one state, one search): `plan` composes them, the agent runs them in
+# chunks.
 
 
 class PlanState(NamedTuple):
@@ -216,8 +214,7 @@ def init_plan(q_mean: jax.Array, n: jax.Array, env: env_lib.FrozenLake, root: en
 
 
 def model_step(p: PlanState, bits: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
-               root: env_lib.EnvState, num_simulations: int,
-               slip_bits: jax.Array | None = None) -> PlanState:
+               root: env_lib.EnvState, num_simulations: int) -> PlanState:
   """One model step of the simulation in progress; a no-op once all simulations have ended.
 
   Args:
@@ -227,8 +224,6 @@ def model_step(p: PlanState, bits: jax.Array, c: jax.Array, env: env_lib.FrozenL
     c: `[]` exploration weight.
     env, root: the model and the real state every simulation starts from.
     num_simulations: static.
-    slip_bits: for tests only: `[T] uint32` slip words by depth, replacing `bits[0]`. Passing the
-      real env's future slip bits here builds the cheating, deepcopy-style planner.
   """
   active = p.sim < num_simulations
   s = p.state.pos
@@ -237,8 +232,8 @@ def model_step(p: PlanState, bits: jax.Array, c: jax.Array, env: env_lib.FrozenL
   tree_action = uct.select_action(bits[1], q_row, n_row, c)
   rollout_action = (bits[1] >> jnp.uint32(30)).astype(jnp.int32)  # top 2 bits: uniform 0..3
   action = jnp.where(p.in_tree, tree_action, rollout_action)
-  slip = bits[0] if slip_bits is None else slip_bits[jnp.minimum(p.depth, slip_bits.shape[0] - 1)]
-  _, next_state, reward, terminated, truncated = env_lib.step_from_bits(slip, p.state, action, env)
+  _, next_state, reward, terminated, truncated = env_lib.step_from_bits(bits[0], p.state, action,
+                                                                        env)
 
   # A tree edge: settle what an ended simulation left on (s, a), then add this use as pending.
   record = active & p.in_tree
@@ -280,8 +275,7 @@ def step_bits(key: jax.Array, step: jax.Array) -> jax.Array:
 
 
 def plan(q_mean: jax.Array, n: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
-         root: env_lib.EnvState, key: jax.Array, num_simulations: int,
-         slip_bits: jax.Array | None = None):
+         root: env_lib.EnvState, key: jax.Array, num_simulations: int):
   """`num_simulations` simulations from `root`, each backed up before the next starts.
 
   Model step `g` of the phase (counting over all its simulations) uses `step_bits(key, g)`:
@@ -295,28 +289,25 @@ def plan(q_mean: jax.Array, n: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
     env, root: the model and the real state (with its elapsed time).
     key: the phase's key; it must be independent of the real env's bits.
     num_simulations: static int.
-    slip_bits: tests only (see `model_step`).
 
   Returns:
     `(q_mean, n, model_steps)`, `model_steps: [] int32` the model steps taken.
   """
   p = jax.lax.while_loop(
       lambda p: p.sim < num_simulations,
-      lambda p: plan_chunk(p, key, c, env, root, num_simulations, slip_bits),
+      lambda p: plan_chunk(p, key, c, env, root, num_simulations),
       init_plan(q_mean, n, env, root, num_simulations))
   q_mean, n = finish_plan(p)
   return q_mean, n, p.steps
 
 
 def plan_chunk(p: PlanState, key: jax.Array, c: jax.Array, env: env_lib.FrozenLake,
-               root: env_lib.EnvState, num_simulations: int,
-               slip_bits: jax.Array | None = None) -> PlanState:
+               root: env_lib.EnvState, num_simulations: int) -> PlanState:
   """`STEPS_PER_CHUNK` model steps of a phase (those after its last simulation are no-ops)."""
   key = rng.raw_key(key)
   return jax.lax.fori_loop(
       0, STEPS_PER_CHUNK,
-      lambda _, p: model_step(p, step_bits(key, p.steps), c, env, root, num_simulations,
-                              slip_bits), p)
+      lambda _, p: model_step(p, step_bits(key, p.steps), c, env, root, num_simulations), p)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -10,8 +10,8 @@ apart), and the table gives simulated (model) steps per second, real moves per s
 steps per real move. MCTS with Policy counts every simulated step (tree and rollout);
 mctx_planner counts each expansion's sampled step and every rollout step (see its docstring).
 
-Part 2, where the time goes: one search from `--seeds` states (`jit(vmap(search))`, the states
-mid-episode), timed per call for each search at several simulation counts, with exact leaves
+Part 2, where the time goes: one `update` (one search, then one real step) from `--seeds`
+states (`jit(vmap(update))`, the states mid-episode), timed per call for each search at several simulation counts, with exact leaves
 (tree work only) and with rollout leaves. mctx allocates `[B, num_simulations + 1, A]` tree
 arrays per search and walks the tree from the root in every simulation, so its cost per
 simulation grows with the simulation count.
@@ -78,15 +78,13 @@ def throughput_rows(args, env):
 
 
 def profile_rows(args, env):
-  import importlib
-
   import jax
   import jax.numpy as jnp
   import numpy as np
 
+  import lakejax
   from lakejax import env as env_lib
 
-  mp = importlib.import_module("lakejax.agents.mctx_planner")
   # Start states spread over the live tiles and elapsed times, as mid-episode.
   terminal = np.asarray(env_lib.terminal_mask(env))
   live = np.flatnonzero(~terminal)
@@ -98,15 +96,13 @@ def profile_rows(args, env):
   for leaf in ("optimal", "rollout"):
     for search in ("stochastic_muzero", "muzero", "gumbel_muzero"):
       for sims in args.profile_simulations:
-        names = mp.params_read(search, leaf)
-        agent, run_search = mp._make(search, leaf, sims, None, 16,
-                                     {n: mp.DEFAULTS[n] for n in names})
+        agent = lakejax.agents.mctx_planner(search, leaf, num_simulations=sims)
         state = agent.init(jax.random.PRNGKey(0), env)
 
-        def one(p, t, k, state=state, run_search=run_search):
+        # One `update`: the search, then one real step (negligible beside it).
+        def one(p, t, k, state=state, agent=agent):
           st = state.replace(env_state=env_lib.EnvState(pos=p, time=t))
-          _, _, _, steps, _ = run_search(st, k)
-          return steps
+          return agent.update(st, k).model_steps - st.model_steps
 
         fn = jax.jit(jax.vmap(one))
         jax.block_until_ready(fn(pos, elapsed, keys))  # compile and warm up

@@ -25,12 +25,6 @@ mp = importlib.import_module("lakejax.agents.mctx_planner")
 NUM_SE = 3.5  # statistical bounds: this many standard errors
 
 
-def _make(search, leaf_value, num_simulations, **knobs):
-  names = mp.params_read(search, leaf_value)
-  values = {n: knobs.get(n, mp.DEFAULTS[n]) for n in names}
-  return mp._make(search, leaf_value, num_simulations, None, 16, values)
-
-
 def _keys(seed, n):
   return jax.random.split(jax.random.key(seed), n)
 
@@ -115,10 +109,10 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
   env = lakejax.make()
   horizon = env.max_episode_steps
   sample_step_fn, decision_fn, chance_fn = mp._make_fns("rollout")[2:5]
-  agent, _ = _make("stochastic_muzero", "rollout", 4)
+  agent = lakejax.agents.mctx_planner("stochastic_muzero", "rollout", num_simulations=4)
   state = agent.init(jax.random.PRNGKey(0), env)
   m = mp._Model(env=env, chance=lakejax.chance_model(env), prior_logits=state.prior_logits,
-                value=state.value, optimal_values=state.optimal_values, root_time=jnp.int32(0))
+                value=state.value, optimal_values=state.optimal_values)
   false = jnp.asarray(False)
 
   @jax.jit
@@ -173,16 +167,18 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
 
 @functools.lru_cache(maxsize=None)
 def _decisions(num_simulations):
-  """`(pos [N], time [N], keys [N], expand_root_first) -> actions [N]`: one stochastic search
-  with exact leaves from each real state."""
-  agent, run_search = _make("stochastic_muzero", "optimal", num_simulations)
+  """`(pos [N], time [N], keys [N], expand_root_first) -> actions [N]`: the real move of one
+  `update` (one stochastic search with exact leaves) from each real state, read back from the
+  greedy policy (the move last chosen at each state)."""
+  agent = lakejax.agents.mctx_planner("stochastic_muzero", "optimal",
+                                      num_simulations=num_simulations)
   env = lakejax.make()
   state = agent.init(jax.random.PRNGKey(0), env)
 
   def one(pos, time, key, expand_root_first):
     st = state.replace(env_state=env_lib.EnvState(pos=pos, time=time),
                        params=state.params.replace(expand_root_first=expand_root_first))
-    return run_search(st, key)[0]
+    return agent.greedy_policy(agent.update(st, key))[pos]
 
   return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None)))
 
@@ -240,17 +236,36 @@ def test_optimal_leaves_success_equals_the_optimum():
 # Honesty: the search never sees the real env's random numbers.
 
 
+def _lookahead_move(env, v_star, state, slip_words, tie_word):
+  """The move of muzero with exact leaves, 4 simulations and the root rule, written out from the
+  module docstring: each root action `a` expanded once by one model step with its own slip word
+  `slip_words[a]`, valued `r + V*[t + 1, s']` (0 once the episode is over), the best taken (exact
+  ties uniformly with `tie_word`)."""
+
+  def q(action, slip):
+    _, nxt, reward, terminated, truncated = env_lib.step_from_bits(slip, state, action, env)
+    t = jnp.minimum(nxt.time, env.max_episode_steps)
+    return reward + jnp.where(terminated | truncated, 0.0, v_star[t, nxt.pos])
+
+  qs = jax.vmap(q)(jnp.arange(env.num_actions), slip_words)
+  return env_lib.choose_index(tie_word, qs == qs.max())
+
+
 def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
   # muzero with exact leaves and 4 simulations, the root rule on: each root edge samples one
-  # slip outcome. Given the real env's own future slip words (what a deepcopy of a gymnasium env
-  # amounts to), the sampled outcome of every root action is the one the real step will produce,
-  # so the planner steers a lake that no longer slips and beats the optimum by far; given
-  # independent words (the control) it cannot. Measured with 256 each: control 0.043, cheat 1.000.
-  # Like MCTS with Policy's test, both share one slip word per depth across a move's edges.
+  # slip outcome with a word of the search's own key. The agent itself (public API) cannot beat
+  # the optimum. The reference search `_lookahead_move` (the same move rule) given independent
+  # words (the control) plans as the agent does, so it succeeds as often; given the real env's
+  # own next slip word for every root edge (what a deepcopy of a gymnasium env amounts to), the
+  # sampled outcome of every root action is the one the real step will produce, so it steers a
+  # lake that no longer slips and beats the optimum by far. Measured with these 128 seeds: agent
+  # 0.023, control 0.078, cheat 1.000; with 2048 others, agent 0.041 and control 0.034 (s.e. of
+  # the difference 0.006).
   env = lakejax.make()
-  optimum = float(lakejax.optimal_success(env).success)
-  agent, run_search = _make("muzero", "optimal", 4)
-  horizon = env.max_episode_steps
+  opt = lakejax.optimal_success(env)
+  optimum, v_star = float(opt.success), opt.values
+  n = 128
+  agent_success, _, _ = _public_runner("muzero", "optimal", 4)(_keys(4, n), env, 1)
 
   @jax.jit
   @jax.vmap
@@ -258,25 +273,32 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
     init_key, real_key, slip_key = jax.random.split(key, 3)
 
     def real_bits(k):
-      return jax.random.bits(jax.random.fold_in(real_key, k), (2,), jnp.uint32)
+      return jax.random.bits(jax.random.fold_in(real_key, k), (3,), jnp.uint32)
 
     def episodes(cheat):
       def update(st, k):
-        future = jax.vmap(lambda d: real_bits(k + d)[0])(jnp.arange(horizon))
-        own = jax.random.bits(jax.random.fold_in(slip_key, k), (horizon,), jnp.uint32)
-        action, *_ = run_search(st, jax.random.fold_in(init_key, k),
-                                slip_bits=future if cheat else own)
-        step = base.real_step(env, st.env_state, st.stats, action, real_bits(k))
+        bits = real_bits(k)  # slip, next start, move tie
+        own = jax.random.bits(jax.random.fold_in(slip_key, k), (env.num_actions,), jnp.uint32)
+        words = jnp.where(cheat, jnp.broadcast_to(bits[0], own.shape), own)
+        action = _lookahead_move(env, v_star, st.env_state, words, bits[2])
+        step = base.real_step(env, st.env_state, st.stats, action, bits[:2])
         return st.replace(env_state=step.next_env_state, stats=step.stats)
 
-      return _episode_loop(update, agent.init(init_key, env), 1)[0]
+      state = lakejax.agents.mctx_planner("muzero", "optimal", num_simulations=4).init(init_key,
+                                                                                         env)
+      return _episode_loop(update, state, 1)[0]
 
     return episodes(False), episodes(True)
 
-  n = 128
   control, cheat = run(_keys(4, n))
   bound = optimum + NUM_SE * _se(optimum, n)
-  assert float(control.mean()) <= bound, float(control.mean())
+  agent_rate, control_rate = float(agent_success.mean()), float(control.mean())
+  assert agent_rate <= bound, agent_rate
+  assert control_rate <= bound, control_rate
+  # The reference is the agent's move rule: the two rates agree within their standard errors.
+  p = (agent_rate + control_rate) / 2
+  assert abs(agent_rate - control_rate) <= NUM_SE * math.sqrt(2) * _se(max(p, 1 / n), n), (
+      agent_rate, control_rate)
   assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
 
 
@@ -314,46 +336,60 @@ def test_seed_alone_equals_seed_in_a_batch_and_never_beats_the_optimum():
   assert rate <= optimum + NUM_SE * _se(optimum, n), rate
 
 
-def test_update_is_a_search_on_one_key_half_then_the_real_step_and_table_updates():
-  # `update(state, key)` is exactly: search with `split(key)[1]`, then the real step (slip, next
-  # start; gumbel_muzero takes mctx's move, no tie word) with the bits of `split(key)[0]`, an independent key, so the search never shares a
-  # random word with the real env; then the learned tables' documented SGD steps.
+def test_update_is_a_search_then_the_real_step_on_the_other_key_half_and_table_updates():
+  # `update(state, key)`: a search with `split(key)[1]`, then the real step (slip, next start;
+  # gumbel_muzero takes mctx's move, no tie word) with the bits of `split(key)[0]`, then the
+  # learned tables' documented SGD steps towards the search's targets. Through the public API:
+  # the real step is `base.real_step` of the move chosen (read from `last_action`) on exactly
+  # those bits. The search does not read the step sizes, so two agents that differ only in them
+  # make the same move and, recovered from each one's SGD step, the same targets: a policy target
+  # that is a distribution over the actions and a value target that is a success probability.
+  # (That the search's bits are independent of the real step's: the bounds by the optimum, above
+  # and in the honesty test.)
   env = lakejax.make()
-  agent, run_search = _make("gumbel_muzero", "learned", 8, prior_step_size=0.5,
-                            value_step_size=0.25)
   num = 8
-  states = jax.vmap(agent.init, in_axes=(0, None))(_keys(2, num), env)
-  states = states.replace(prior_logits=states.prior_logits.at[:, :, 3].set(1.0),
-                          value=jnp.broadcast_to(jnp.linspace(0.0, 0.5, env.num_states),
-                                                 states.value.shape))
+  updated = []
+  for prior_step_size, value_step_size in [(0.5, 0.25), (0.2, 0.6)]:
+    agent = lakejax.agents.mctx_planner("gumbel_muzero", "learned", num_simulations=8,
+                                        prior_step_size=prior_step_size,
+                                        value_step_size=value_step_size)
+    states = jax.vmap(agent.init, in_axes=(0, None))(_keys(2, num), env)
+    states = states.replace(prior_logits=states.prior_logits.at[:, :, 3].set(1.0),
+                            value=jnp.broadcast_to(jnp.linspace(0.0, 0.5, env.num_states),
+                                                   states.value.shape))
+    after = jax.jit(jax.vmap(agent.update))(states, _keys(3, num))
+    updated.append((prior_step_size, value_step_size, after))
 
-  @jax.jit
-  @jax.vmap
-  def both(state, key):
-    real_key, plan_key = jax.random.split(key)
-    action, weights, root_value, steps, _ = run_search(state, plan_key)
-    bits = jax.random.bits(real_key, (3,), jnp.uint32)  # slip, next start, move tie
-    step = base.real_step(env, state.env_state, state.stats, action, bits[:2])
-    by_hand = (action, weights, root_value, state.model_steps + steps, step.next_env_state,
-               step.stats)
-    return by_hand, agent.update(state, key)
-
-  (action, weights, root_value, model_steps, env_state, stats), after = both(states, _keys(3, num))
-  chex.assert_trees_all_equal((after.model_steps, after.env_state, after.stats),
-                              (model_steps, env_state, stats))
   rows = jnp.arange(num)
   s = states.env_state.pos
-  np.testing.assert_array_equal(after.last_action[rows, s], action)
-  # One sampled model step per expansion (8 simulations, none from a finished node here).
-  np.testing.assert_array_equal(model_steps, 8)
+  action = updated[0][2].last_action[rows, s]
+  real_bits = jax.vmap(lambda k: jax.random.bits(jax.random.split(k)[0], (3,), jnp.uint32))(
+      _keys(3, num))
+  step = jax.vmap(lambda st, es, a, b: base.real_step(env, es, st, a, b[:2]))(
+      states.stats, states.env_state, action, real_bits)
   logits = states.prior_logits[rows, s]
-  np.testing.assert_allclose(after.prior_logits[rows, s],
-                             logits + 0.5 * (weights - jax.nn.softmax(logits)), rtol=1e-6)
   v = states.value[rows, s]
-  np.testing.assert_allclose(after.value[rows, s], v + 0.25 * (root_value - v), rtol=1e-6)
-  changed = np.zeros((num, env.num_states), bool)
-  changed[np.arange(num), np.asarray(s)] = True
-  np.testing.assert_array_equal(np.asarray(after.prior_logits)[~changed],
-                                np.asarray(states.prior_logits)[~changed])
-  np.testing.assert_array_equal(jax.vmap(agent.greedy_policy)(after),
-                                np.argmax(after.prior_logits, -1))
+  targets = []
+  for prior_step_size, value_step_size, after in updated:
+    chex.assert_trees_all_equal((after.env_state, after.stats), (step.next_env_state, step.stats))
+    np.testing.assert_array_equal(after.last_action[rows, s], action)
+    # One sampled model step per expansion (8 simulations, none from a finished node here).
+    np.testing.assert_array_equal(after.model_steps, 8)
+    policy_target = jax.nn.softmax(logits) + (after.prior_logits[rows, s] - logits) / prior_step_size
+    value_target = v + (after.value[rows, s] - v) / value_step_size
+    targets.append((policy_target, value_target))
+    changed = np.zeros((num, env.num_states), bool)
+    changed[np.arange(num), np.asarray(s)] = True
+    np.testing.assert_array_equal(np.asarray(after.prior_logits)[~changed],
+                                  np.asarray(states.prior_logits)[~changed])
+    np.testing.assert_array_equal(np.asarray(after.value)[~changed],
+                                  np.asarray(states.value)[~changed])
+    np.testing.assert_array_equal(jax.vmap(agent.greedy_policy)(after),
+                                  np.argmax(after.prior_logits, -1))
+  (policy_a, value_a), (policy_b, value_b) = targets
+  np.testing.assert_allclose(policy_a, policy_b, atol=1e-5)
+  np.testing.assert_allclose(value_a, value_b, atol=1e-5)
+  np.testing.assert_allclose(policy_a.sum(-1), 1.0, atol=1e-5)
+  assert (policy_a >= -1e-5).all() and (value_a >= -1e-5).all() and (value_a <= 1 + 1e-5).all()
+  # The targets are informative: the search moved the prior away from its start at every seed.
+  assert (np.abs(policy_a - jax.nn.softmax(logits)).max(-1) > 1e-3).all()

@@ -304,11 +304,6 @@ class _Model(NamedTuple):
   prior_logits: jax.Array  # [S, A] or a [1, A] placeholder
   value: jax.Array  # [S] or a [1] placeholder
   optimal_values: jax.Array  # [T + 1, S] or a [1, S] placeholder
-  root_time: jax.Array  # [] int32, the real state's elapsed time
-  # Tests only: `[T] uint32` slip words by depth below the root, replacing the sampled edges'
-  # own bits (muzero / gumbel_muzero). The real env's future slip words here make the cheating,
-  # deepcopy-style planner of the honesty test.
-  slip_bits: jax.Array | None = None
 
 
 def _make_fns(leaf_value: str):
@@ -344,9 +339,6 @@ def _make_fns(leaf_value: str):
     action = jnp.clip(action, 0, num_actions - 1)
     raw = rng.raw_key(key)
     slip = rng.fold_in(raw, 0)[0]
-    if m.slip_bits is not None:
-      depth = jnp.clip(node.time - m.root_time, 0, m.slip_bits.shape[0] - 1)
-      slip = m.slip_bits[depth]
     _, nxt, reward, terminated, truncated = env_lib.step_from_bits(
         slip, env_lib.EnvState(pos=node.pos, time=node.time), action, m.env)
     done = node.done | terminated | truncated
@@ -481,13 +473,11 @@ def mctx_planner(search: str = "stochastic_muzero", leaf_value: str = "rollout",
                      f"got {max_num_considered_actions!r} with search={search!r}")
   values = {n: DEFAULTS[n] if given[n] is None else given[n] for n in names}
   return _make(search, leaf_value, int(num_simulations), max_depth,
-               int(max_num_considered_actions), values)[0]
+               int(max_num_considered_actions), values)
 
 
 def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_actions, values):
-  """`(agent, run_search)` for validated arguments. `run_search(state, key, slip_bits=None,
-  tie_bits=None)` returns `(action [], action_weights [A], root_value [], model_steps [], PolicyOutput)` of
-  one search from `state.env_state` (unbatched). Private: tests build on it."""
+  """The agent for validated arguments."""
   try:
     import mctx  # pylint: disable=g-import-not-at-top
   except ImportError as e:  # pragma: no cover
@@ -518,13 +508,13 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
         env=env,
     )
 
-  def run_search(state: MctxPlannerState, key: jax.Array, slip_bits=None, tie_bits=None):
-    """One search from the real state (see `_make`). `tie_bits`: `[] uint32`, the word that
-    breaks exact ties of the PUCT searches' move uniformly (None: the lowest index)."""
+  def run_search(state: MctxPlannerState, key: jax.Array, tie_bits: jax.Array):
+    """One search from `state.env_state` (unbatched): `(action [], action_weights [A],
+    root_value [], model_steps [])`. `tie_bits`: `[] uint32`, the word that breaks exact ties of
+    the PUCT searches' move uniformly."""
     env, p = state.env, state.params
     m = _Model(env=env, chance=solve.chance_model(env), prior_logits=state.prior_logits,
-               value=state.value, optimal_values=state.optimal_values,
-               root_time=state.env_state.time, slip_bits=slip_bits)
+               value=state.value, optimal_values=state.optimal_values)
     root_key, search_key = jax.random.split(key)
     pos, time = state.env_state.pos, state.env_state.time
     root_value, root_steps = state_value(root_key, m, pos, time, jnp.asarray(False), True)
@@ -585,16 +575,15 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
            + tree.children_discounts[0, tree.ROOT_INDEX] * tree.children_values[0, tree.ROOT_INDEX])
       score = jnp.where(visits == visits.max(), q, -jnp.inf)
       best = score == score.max()
-      action = (jnp.argmax(best) if tie_bits is None
-                else env_lib.choose_index(tie_bits, best)).astype(jnp.int32)
+      action = env_lib.choose_index(tie_bits, best)
     return (action.astype(jnp.int32), out.action_weights[0], tree.node_values[0, tree.ROOT_INDEX],
-            steps.astype(jnp.int32), out)
+            steps.astype(jnp.int32))
 
   def update(state: MctxPlannerState, key: jax.Array) -> MctxPlannerState:
     # Two independent halves: the real env never shares a bit with the search.
     real_key, plan_key = jax.random.split(key)
     real_bits = jax.random.bits(real_key, (3,), jnp.uint32)  # slip, next start, move tie
-    action, weights, root_value, steps, _ = run_search(state, plan_key, tie_bits=real_bits[2])
+    action, weights, root_value, steps = run_search(state, plan_key, real_bits[2])
     s = state.env_state.pos
     changes = {}
     if leaf_value == "learned":
@@ -614,5 +603,4 @@ def _make(search, leaf_value, num_simulations, max_depth, max_num_considered_act
       return jnp.argmax(state.prior_logits, axis=-1).astype(jnp.int32)
     return state.last_action
 
-  agent = base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="mctx_planner")
-  return agent, run_search
+  return base.Agent(init=init, update=update, greedy_policy=greedy_policy, name="mctx_planner")

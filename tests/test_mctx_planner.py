@@ -302,17 +302,57 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
   assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
 
 
-# muzero with exact leaves is the control of the honesty test above, gumbel_muzero with rollouts
-# is checked through the runner below, stochastic_muzero with exact leaves above.
-@pytest.mark.parametrize("search, leaf_value", [("gumbel_muzero", "learned")])
-def test_no_configuration_beats_the_optimum(search, leaf_value):
+@functools.lru_cache(maxsize=None)
+def _learning_runner(num_episodes):
+  """`(keys [N], env, prior_step_size, value_step_size) -> (successes [N], exact greedy success
+  [N])` of gumbel_muzero with learned leaves (8 simulations), the step sizes traced: one compile
+  for learning on and off."""
+  agent = lakejax.agents.mctx_planner("gumbel_muzero", "learned", num_simulations=8)
+
+  def one(key, env, prior_step_size, value_step_size):
+    init_key, step_key = jax.random.split(key)
+    state = agent.init(init_key, env)
+    state = state.replace(params=state.params.replace(prior_step_size=prior_step_size,
+                                                      value_step_size=value_step_size))
+    succ, _, state = _episode_loop(lambda s, t: agent.update(s, jax.random.fold_in(step_key, t)),
+                                   state, num_episodes)
+    return succ, lakejax.evaluate_policy(env, agent.greedy_policy(state)).success
+
+  return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)))
+
+
+def _learned_something(greedy, reference):
+  """The mean over seeds of the exact greedy success beats `reference` by NUM_SE standard
+  errors (sample standard deviation over seeds)."""
+  greedy = np.asarray(greedy, np.float64)
+  se = greedy.std(ddof=1) / math.sqrt(greedy.size)
+  return greedy.mean() - NUM_SE * se > reference
+
+
+def test_learned_tables_learn_and_never_beat_the_optimum():
+  # gumbel_muzero with learned leaves, 64 seeds x 100 episodes. Above: its success per episode
+  # stays below the optimum. Below: the tables learn. The greedy policy of the learned prior
+  # (`argmax prior_logits`) must beat the uniform random policy's exact success (0.0139) by
+  # NUM_SE standard errors over seeds. Measured (exact greedy success, mean +- s.e. over 64
+  # seeds): 0.215 +- 0.023 on these keys, 0.200 +- 0.019 on others, against 0.0022 after 2
+  # episodes, 0.007 after 10 and 0.051 after 30. The same agent with its learning off (prior
+  # step 0, value step 1e-9: its tables stay at 0, so its greedy policy is "always left",
+  # success 0) fails the bound: the test can fail.
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
-  num_seeds, num_episodes = 64, 2
-  succ, _, _ = _public_runner(search, leaf_value, 8)(_keys(5, num_seeds), env, num_episodes)
+  uniform = float(lakejax.evaluate_policy(
+      env, jnp.full((env.num_states, env.num_actions), 1.0 / env.num_actions)).success)
+  assert abs(uniform - 0.01394) < 1e-4, uniform
+  num_seeds, num_episodes = 64, 100
+  run = _learning_runner(num_episodes)
+  keys = _keys(5, num_seeds)
+  succ, greedy = run(keys, env, jnp.float32(0.1), jnp.float32(0.1))
   n = num_seeds * num_episodes
   rate = float(succ.sum()) / n
-  assert rate <= optimum + NUM_SE * _se(optimum, n), (search, leaf_value, rate)
+  assert rate <= optimum + NUM_SE * _se(optimum, n), rate
+  assert _learned_something(greedy, uniform), (np.mean(greedy), np.std(greedy))
+  _, greedy_off = run(keys, env, jnp.float32(0.0), jnp.float32(1e-9))
+  assert not _learned_something(greedy_off, uniform), np.mean(greedy_off)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 import lakejax
-from lakejax import sequential
+from lakejax.stats import sequential
 from lakejax import stats
 
 _MAX_WORK = 4e9  # Seeds x studies x grid points per betting row: minutes of CPU at most.
@@ -93,7 +93,7 @@ def seeds_to_stop(p, reps, rng, batch=16):
       else:
         seq = sequential.confidence_sequence(x, method=method, optimize_at=tuned)
       stop = sequential.first_stop(seq, halfwidth=h, batch=batch)
-      hit_budget = int((stop.reason == sequential.REASONS.index("max_seeds")).sum())
+      hit_budget = int((stop.reason == sequential.STOP_REASONS.index("max_seeds")).sum())
       m, se = _mean_se(stop.n)
       cov = float(((stop.interval.low <= p) & (p <= stop.interval.high)).mean())
       cov_se = math.sqrt(max(cov * (1 - cov), 0.95 * 0.05) / r)

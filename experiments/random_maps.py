@@ -139,8 +139,9 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
                         "profile": stats.performance_profile(v, taus).to_dict(),
                         "per_map_mean": v.mean(1).tolist()} for m, v in normalised[name].items()}
   full = [n for n, a in done.arms.items() if a.arm.num_maps == config.num_maps]
-  pairs = [{"x": x, "y": y, "metric": m, **study.compare(normalised[x][m].reshape(-1),
-                                                         normalised[y][m].reshape(-1))["poi"]}
+  # rliable's probability of improvement: per map P(X > Y) (ties half), averaged over maps.
+  pairs = [{"x": x, "y": y, "metric": m, **stats.aggregate_probability_of_improvement(
+      normalised[x][m], normalised[y][m]).to_dict()}
            for i, x in enumerate(full) for y in full[i + 1:] for m in METRICS]
   ci = study.format_interval
   lines = ["", "## Normalised scores (each run / its map's exact optimum)", ""] + study.table(
@@ -157,7 +158,7 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
 
     colors = plots.algorithm_colors(list(done.arms))
     label = lambda n: f"{done.arms[n].arm.display} ({done.arms[n].arm.num_maps} maps)"
-    panels = {f"runs with {title} >= tau": {
+    panels = {f"runs with {title} > tau": {
         label(n): (taus, b[m]["profile"]["estimate"], b[m]["profile"]["low"], b[m]["profile"]["high"])
         for n, b in blocks.items()} for m, title in METRICS.items()}
     stem = os.path.join(out, "performance_profile")

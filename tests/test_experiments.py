@@ -238,7 +238,7 @@ def test_exploration_end_to_end(tmp_path, capsys):
                     "--no-progress"])
   summary, report, curves = _outputs(out, [
       "cumulative_regret_4x4", "greedy_curves_4x4", "learning_curves",
-      "cumulative_regret_4x4_optimized_mcts"])
+      "learning_curves_4x4_optimized_mcts"])
   names = {f"4x4_{a}" for a in exploration.ALGORITHMS}
   assert set(summary["arms"]) == names
   assert curves["4x4_psrl/regret"].shape == (4, 4)  # [seeds, windows]

@@ -127,7 +127,7 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert "## 4x4: the oracle" in extra.report
   # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
   zero = arms["4x4_muzero_learned_8"].block["final_success"]
-  assert zero["method"] == "clopper-pearson" and zero["high"] == pytest.approx(0.0092, abs=1e-4)
+  assert zero["method"] == "clopper_pearson" and zero["high"] == pytest.approx(0.0092, abs=1e-4)
   assert "0.000 [0.000, 0.009]<br>" in extra.report
   extra.figures(str(tmp_path))
   assert cheapest["policy_wall_us_per_env_step"] == pytest.approx(1e6 * 2.0 / (200 * 200))

@@ -1,4 +1,4 @@
-"""Tests of lakejax.sequential: confidence sequences valid at the stopping time, by simulation.
+"""Tests of lakejax.stats.sequential: confidence sequences valid at the stopping time, by simulation.
 
 Each column of a `[seeds, repetitions]` array is one simulated study whose true mean is known
 exactly (Bernoulli successes at the DP optimum of 4x4 and 8x8, or bounded scores of known mean).
@@ -20,7 +20,7 @@ import pytest
 import scipy.stats
 
 import lakejax
-from lakejax import sequential as sq
+from lakejax.stats import sequential as sq
 from lakejax import stats
 
 LEVEL = 0.95
@@ -146,7 +146,7 @@ def test_independent_arms_difference_false_decisions_at_most_alpha():
   x, y = (_bernoulli(P_4X4)(rng, (budget, reps)) for _ in range(2))
   seq = sq.difference_sequence(x, y, method="eb")
   stop = sq.first_stop(seq, halfwidth=0.05, null=0.0, batch=8)
-  false_decisions = (stop.reason == sq.REASONS.index("decided")).mean()
+  false_decisions = (stop.reason == sq.STOP_REASONS.index("decided")).mean()
   assert false_decisions <= 1 - LEVEL + 3 * _se(LEVEL, reps), false_decisions
   np.testing.assert_allclose(seq.estimate[-1], x.mean(0) - y.mean(0), atol=1e-6)
 
@@ -291,7 +291,7 @@ def test_stop_when_called_after_each_batch_agrees_with_first_stop():
         break
       assert d.next_n == min(n + batch, budget)
       n = d.next_n
-    assert (n, d.reason) == (whole.n[j], sq.REASONS[whole.reason[j]])
+    assert (n, d.reason) == (whole.n[j], sq.STOP_REASONS[whole.reason[j]])
     assert float(d.interval.low) == pytest.approx(float(whole.interval.low[j]), abs=1e-6)
 
 

@@ -82,7 +82,7 @@ def test_select_and_group_by_tags():
 
 def test_all_zero_success_gets_the_exact_binomial_interval():
   zero = study.rate_interval(np.zeros(40), episodes_per_seed=5)  # 200 episodes, none succeeded
-  assert zero["method"] == "clopper-pearson" and zero["low"] == 0.0
+  assert zero["method"] == "clopper_pearson" and zero["low"] == 0.0
   assert zero["high"] == pytest.approx(1 - 0.025 ** (1 / 200))
   one = study.rate_interval(np.ones(40), episodes_per_seed=5)
   assert one["low"] == pytest.approx(0.025 ** (1 / 200)) and one["high"] == 1.0

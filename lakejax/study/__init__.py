@@ -14,7 +14,7 @@ A study is the methods section of an experiment. The package has one module per 
 `run_study(study, out)` writes into `out`, each file atomically:
 
 * `summary.json`, in one schema. Every interval is `{"estimate", "low", "high", "level",
-  "method", "n"}` (`method`: `"bootstrap"` percentile over seeds, `"clopper-pearson"` exact
+  "method", "n"}` (`method`: `"bootstrap"` percentile over seeds, `"clopper_pearson"` exact
   over the pooled episodes where every seed's success rate is 0 or 1, or `"normal"`). Keys:
   `study`, `config` (the script's flags but where and how it ran), `versions`, `provenance`
   (`command`, `commit`), `arms` (name -> block), `comparisons`, then the study's own analysis.
@@ -58,8 +58,8 @@ from lakejax.study.figures import compute_x
 from lakejax.study.figures import curve_xscale
 from lakejax.study.figures import standard_figures
 from lakejax.study.report import build_report
-from lakejax.study.report import format_difference
-from lakejax.study.report import format_interval
+from lakejax.stats import format_difference
+from lakejax.stats import format_interval
 from lakejax.study.report import pivot
 from lakejax.study.report import table
 from lakejax.study.results import ArmResult

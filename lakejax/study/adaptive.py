@@ -1,7 +1,7 @@
 """Seeds sized by the question: `Until` arms run in batches, `Decide` pairs seeded in step.
 
 Every look adds one batch of seeds to each arm still running, then asks its stopping rules
-(`lakejax.sequential`: time-uniform confidence sequences, valid at whatever look the run stops).
+(`lakejax.stats.sequential`: time-uniform confidence sequences, valid at whatever look the run stops).
 A batch is one `run_experiment` over the next keys of `split(arm key, max_seeds)` with its own
 checkpoint file `OUT/checkpoints/<arm>/seeds_<lo>-<hi>.npz`: a rerun loads the batches on disk,
 resumes a partial one and reaches the same decisions, so an interrupted extension finishes the
@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from lakejax import experiment
-from lakejax import sequential
+from lakejax.stats import sequential
 from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 from lakejax.study import summary as summary_lib

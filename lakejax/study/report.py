@@ -1,5 +1,6 @@
-"""`REPORT.md`: the arms' table, the comparisons, the best swept values, and the formatting every
-study script uses for its own sections (`format_interval`, `format_difference`, `table`)."""
+"""`REPORT.md`: the arms' table, the comparisons, the best swept values, and the tables every
+study script builds its own sections with (`table`, `pivot`; intervals formatted by
+`stats.format_interval` and `stats.format_difference`, re-exported as `study.format_*`)."""
 
 from __future__ import annotations
 
@@ -7,37 +8,13 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ("build_report", "format_interval", "format_difference", "pivot", "table")
+from lakejax import stats
 
+__all__ = ("build_report", "pivot", "table")
 
-def _number(x, digits: int, signed: bool = False) -> str:
-  if x is None:
-    return "inf"
-  if not np.isfinite(x):
-    return ("-inf" if x < 0 else "inf")
-  return f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}"
-
-
-def format_interval(x, digits: int = 3, thousands: bool = False) -> str:
-  """`"0.615 [0.600, 0.630]"` of an interval: a summary dict (`estimate`, `low`, `high`) or a
-  scalar `stats.Interval`. A bound of None (unbounded, e.g. a median past never-reaching seeds)
-  reads `inf`. `thousands`: comma-grouped, for episode counts."""
-  d = x._asdict() if hasattr(x, "_asdict") else x
-  values = [d["estimate"], d["low"], d["high"]]
-  values = [None if v is None else float(np.asarray(v)) for v in values]
-  if thousands:
-    text = ["inf" if v is None or not np.isfinite(v) else f"{v:,.{digits}f}" for v in values]
-  else:
-    text = [_number(v, digits) for v in values]
-  return f"{text[0]} [{text[1]}, {text[2]}]"
-
-
-def format_difference(x, digits: int = 3) -> str:
-  """`"+0.573 [+0.551, +0.594]"`: `format_interval` with signs, for a difference x - y."""
-  d = x._asdict() if hasattr(x, "_asdict") else x
-  values = [None if d[k] is None else float(np.asarray(d[k])) for k in ("estimate", "low", "high")]
-  text = [_number(v, digits, signed=True) for v in values]
-  return f"{text[0]} [{text[1]}, {text[2]}]"
+# One formatter for an interval and one for a difference, in every report: `lakejax.stats`'s.
+format_interval = stats.format_interval
+format_difference = stats.format_difference
 
 
 def table(header: Sequence[str], rows: Sequence[Sequence]) -> list[str]:
@@ -75,7 +52,7 @@ def _stopping_sections(done) -> list[str]:
   lines = ["", "## Seeds sized by precision", "",
            "Each arm ran in batches of seeds until its target was met, its comparisons were "
            "decided, or its `max_seeds`. The confidence sequence (95%, betting or empirical "
-           "Bernstein, `lakejax.sequential`) is valid at the stopping time; the bootstrap interval "
+           "Bernstein, `lakejax.stats.sequential`) is valid at the stopping time; the bootstrap interval "
            "beside it would be valid only at a number of seeds fixed in advance and is shown for "
            "reference. Time saved: the seeds not run against `max_seeds`, at this run's "
            "seconds per seed (an estimate).", ""]

@@ -61,7 +61,7 @@ class Until:
   """Seeds sized by a precision target: run an arm in batches until its answer is known.
 
   After every batch of seeds the arm's per-seed `metric` (a score in [0, 1]) gets a time-uniform
-  confidence sequence (`lakejax.sequential`, valid at whatever batch the run stops); the arm
+  confidence sequence (`lakejax.stats.sequential`, valid at whatever batch the run stops); the arm
   stops when its half-width is at most `halfwidth` ("target_met"), when every `Decide` it is in
   has stopped, or at `max_seeds`. A seed's results do not depend on the batches: the arm's keys
   are the first seeds of `split(key, max_seeds)`, and each batch is its own checkpoint file, so
@@ -76,7 +76,7 @@ class Until:
     max_seeds: the most seeds the arm may run (fixes its keys).
     batch: seeds added per look (static: one compile serves every batch).
     level: the sequence's time-uniform coverage.
-    method: `"betting"` or `"eb"` (see `lakejax.sequential.confidence_sequence`).
+    method: `"betting"` or `"eb"` (see `lakejax.stats.sequential.confidence_sequence`).
   """
 
   halfwidth: float | None = None

@@ -1,6 +1,6 @@
 """Seeds sized by the question: confidence sequences, stopping rules and sample-size planning.
 
-A fixed-n confidence interval (`stats.mean_ci`) is valid only at a number of seeds chosen before
+A fixed-n confidence interval (`lakejax.stats.mean_ci`) is valid only at a number of seeds chosen before
 looking at the data. A study that adds seeds in batches and stops "when the interval is narrow
 enough" or "when it excludes 0" looks many times; a fixed-n interval checked at every look covers
 the mean less often than its level says (each look is one more chance to stop on a lucky draw).
@@ -42,7 +42,7 @@ Both take the running intersection by default (`C_t` intersected with every earl
 which keeps the guarantee and makes the ends monotone. If the running intersection is ever empty
 (only possible on the miscoverage event) the returned `low` exceeds `high`.
 
-Outputs are `stats.Interval`s; `level` is the time-uniform coverage and `method` records the CS.
+Outputs are `Interval`s; `level` is the time-uniform coverage and `method` records the CS.
 Validation raises `ValueError` naming the argument and its allowed range.
 """
 
@@ -57,14 +57,31 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.stats
 
-from lakejax import stats
+from lakejax.stats.intervals import Interval
 
-METHODS = ("betting", "eb")
+__all__ = (
+    "BET_TRUNCATION",
+    "DEFAULT_GRID_SIZE",
+    "Decision",
+    "SEQUENCE_METHODS",
+    "STOP_REASONS",
+    "StopResult",
+    "confidence_sequence",
+    "difference_sequence",
+    "first_stop",
+    "fixed_n_sequence",
+    "seeds_for_difference",
+    "seeds_for_halfwidth",
+    "stop_when",
+    "stop_when_difference",
+)
+
+SEQUENCE_METHODS = ("betting", "eb")
 # Truncation of the bets (W-S & R suggest 1/2 or 3/4): keeps every capital factor >= 1 - c.
-TRUNCATION = 0.5
+BET_TRUNCATION = 0.5
 DEFAULT_GRID_SIZE = 2000
 # The reasons a stopping rule gives, in the order of the integer codes of `first_stop`.
-REASONS = ("continue", "target_met", "decided", "max_seeds")
+STOP_REASONS = ("continue", "target_met", "decided", "max_seeds")
 # Elements of the [columns, grid] log capitals carried by one betting scan.
 _MAX_BLOCK = 1 << 22
 
@@ -105,8 +122,8 @@ def _level(level) -> float:
 
 
 def _method(method) -> str:
-  if method not in METHODS:
-    raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+  if method not in SEQUENCE_METHODS:
+    raise ValueError(f"method must be one of {SEQUENCE_METHODS}, got {method!r}")
   return method
 
 
@@ -165,7 +182,7 @@ def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
 def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
   """PrPl-EB CS ends (no running intersection) for `x: [n, k]`."""
   lam, mu_prev = _plugin_bets(x, alpha, optimize_at)
-  lam = np.minimum(lam, TRUNCATION)
+  lam = np.minimum(lam, BET_TRUNCATION)
   psi = -np.log1p(-lam) - lam
   sum_lam = np.cumsum(lam, axis=0)
   center = np.cumsum(lam * x, axis=0) / sum_lam
@@ -202,7 +219,7 @@ def _betting_counts(x, lam, alpha, grid_size):
 
 def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None):
   lam, _ = _plugin_bets(x, alpha, optimize_at)
-  lam = np.minimum(lam, TRUNCATION)
+  lam = np.minimum(lam, BET_TRUNCATION)
   n, k = x.shape
   # Pad seeds to a power of two with zero bets (factors of exactly 1), so that a harness
   # calling after every batch compiles the scan about log2(n) times rather than once per look;
@@ -228,7 +245,7 @@ def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int 
 
 def confidence_sequence(x, level: float = 0.95, method: str = "betting",
                         running_intersection: bool = True, grid_size: int = DEFAULT_GRID_SIZE,
-                        optimize_at: int | None = None) -> stats.Interval:
+                        optimize_at: int | None = None) -> Interval:
   """Time-uniform confidence sequence for the mean of scores in [0, 1], after every prefix.
 
   Args:
@@ -246,7 +263,7 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
       either way; choose it before seeing the data.
 
   Returns:
-    `stats.Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
+    `Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
     scores; `estimate` is the running sample mean.
   """
   a = _scores("x", x)
@@ -268,14 +285,14 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
   est = np.cumsum(cols, axis=0) / np.arange(1, n + 1)[:, None]
   shape = (n,) + rest
   f = jnp.result_type(float)
-  return stats.Interval(jnp.asarray(est.reshape(shape), f), jnp.asarray(low.reshape(shape), f),
+  return Interval(jnp.asarray(est.reshape(shape), f), jnp.asarray(low.reshape(shape), f),
                         jnp.asarray(high.reshape(shape), f), level, method)
 
 
-def fixed_n_sequence(x, level: float = 0.95) -> stats.Interval:
+def fixed_n_sequence(x, level: float = 0.95) -> Interval:
   """The fixed-n normal interval `mean +- z s / sqrt(t)` after every prefix, for comparison.
 
-  Each row is `stats.mean_ci(x[:t], method="normal")`. It is NOT valid at a data-dependent
+  Each row is `lakejax.stats.mean_ci(x[:t], method="normal")`. It is NOT valid at a data-dependent
   stopping time: checking it after every batch and stopping when it looks good is the "peeking"
   that the confidence sequences above fix. One score gives a zero-width interval.
 
@@ -284,7 +301,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> stats.Interval:
     level: nominal fixed-n coverage in (0, 1).
 
   Returns:
-    `stats.Interval` with fields `[n, ...]`, method `"normal"`.
+    `Interval` with fields `[n, ...]`, method `"normal"`.
   """
   a = np.asarray(x, dtype=np.float64)
   if a.ndim < 1 or a.shape[0] == 0:
@@ -301,14 +318,14 @@ def fixed_n_sequence(x, level: float = 0.95) -> stats.Interval:
   var = np.maximum(s2 - s1 * s1 / t, 0.0) / np.maximum(t - 1.0, 1.0)
   half = scipy.stats.norm.ppf((1.0 + level) / 2.0) * np.sqrt(var / t)
   f = jnp.result_type(float)
-  return stats.Interval(jnp.asarray(mean, f), jnp.asarray(mean - half, f),
+  return Interval(jnp.asarray(mean, f), jnp.asarray(mean - half, f),
                         jnp.asarray(mean + half, f), level, "normal")
 
 
 def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
                         paired: bool = False, running_intersection: bool = True,
                         grid_size: int = DEFAULT_GRID_SIZE,
-                        optimize_at: int | None = None) -> stats.Interval:
+                        optimize_at: int | None = None) -> Interval:
   """Confidence sequence for `mean(x) - mean(y)`, two arms observed in step (prefix t of each).
 
   Independent arms (`paired=False`): a CS for each arm at level `1 - (1 - level) / 2` and the
@@ -325,7 +342,7 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
     level, method, running_intersection, grid_size, optimize_at: as in `confidence_sequence`.
 
   Returns:
-    `stats.Interval` with fields `[n, ...]`, estimate the running difference of means.
+    `Interval` with fields `[n, ...]`, estimate the running difference of means.
   """
   a = _scores("x", x)
   b = _scores("y", y)
@@ -337,12 +354,12 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
             optimize_at=optimize_at)
   if paired:
     cs = confidence_sequence((a - b + 1.0) / 2.0, level=level, **kw)
-    return stats.Interval(2.0 * cs.estimate - 1.0, 2.0 * cs.low - 1.0, 2.0 * cs.high - 1.0,
+    return Interval(2.0 * cs.estimate - 1.0, 2.0 * cs.low - 1.0, 2.0 * cs.high - 1.0,
                           level, cs.method)
   arm_level = 1.0 - (1.0 - level) / 2.0
   cx = confidence_sequence(a, level=arm_level, **kw)
   cy = confidence_sequence(b, level=arm_level, **kw)
-  return stats.Interval(cx.estimate - cy.estimate, cx.low - cy.high, cx.high - cy.low, level,
+  return Interval(cx.estimate - cy.estimate, cx.low - cy.high, cx.high - cy.low, level,
                         cx.method)
 
 
@@ -354,7 +371,7 @@ class Decision(NamedTuple):
   """What a stopping rule says about the data so far.
 
   Attributes:
-    reason: one of `REASONS`: `"decided"` (the interval excludes `null`), `"target_met"` (its
+    reason: one of `STOP_REASONS`: `"decided"` (the interval excludes `null`), `"target_met"` (its
       half-width is <= the target), `"max_seeds"` (the budget is spent), or `"continue"`.
     stop: `reason != "continue"`.
     n: seeds seen.
@@ -366,11 +383,11 @@ class Decision(NamedTuple):
   stop: bool
   n: int
   next_n: int
-  interval: stats.Interval
+  interval: Interval
 
 
 def _rule_code(low, high, n, halfwidth, null, max_seeds):
-  """Integer reason (index into REASONS): decided > target_met > max_seeds > continue."""
+  """Integer reason (index into STOP_REASONS): decided > target_met > max_seeds > continue."""
   code = np.zeros(np.shape(low), np.int32)
   if max_seeds is not None:
     code = np.where(n >= max_seeds, 3, code)
@@ -396,12 +413,12 @@ def _check_rule(halfwidth, null, batch, max_seeds):
   return halfwidth, null, batch, max_seeds
 
 
-def _decide(cs: stats.Interval, n, halfwidth, null, batch, max_seeds) -> Decision:
+def _decide(cs: Interval, n, halfwidth, null, batch, max_seeds) -> Decision:
   if max_seeds is not None and n > max_seeds:
     raise ValueError(f"got {n} seeds, more than max_seeds={max_seeds}")
-  last = stats.Interval(cs.estimate[-1], cs.low[-1], cs.high[-1], cs.level, cs.method)
+  last = Interval(cs.estimate[-1], cs.low[-1], cs.high[-1], cs.level, cs.method)
   code = int(_rule_code(float(last.low), float(last.high), n, halfwidth, null, max_seeds))
-  reason = REASONS[code]
+  reason = STOP_REASONS[code]
   stop = code != 0
   next_n = n if stop else (n + batch if max_seeds is None else min(n + batch, max_seeds))
   return Decision(reason, stop, n, next_n, last)
@@ -470,17 +487,17 @@ class StopResult(NamedTuple):
 
   Attributes:
     n: `[...]` int, seeds at the stop.
-    reason: `[...]` int, index into `REASONS` (never 0: a sequence that never fires stops at
+    reason: `[...]` int, index into `STOP_REASONS` (never 0: a sequence that never fires stops at
       its last row with `"max_seeds"`).
-    interval: `stats.Interval` with fields `[...]`: the sequence's row at the stop.
+    interval: `Interval` with fields `[...]`: the sequence's row at the stop.
   """
 
   n: np.ndarray
   reason: np.ndarray
-  interval: stats.Interval
+  interval: Interval
 
 
-def first_stop(seq: stats.Interval, halfwidth: float | None = None, null: float | None = None,
+def first_stop(seq: Interval, halfwidth: float | None = None, null: float | None = None,
                batch: int = 16) -> StopResult:
   """Applies the batched rule of `stop_when` to sequences of intervals, all looks at once.
 
@@ -489,7 +506,7 @@ def first_stop(seq: stats.Interval, halfwidth: float | None = None, null: float 
   sequence (a `confidence_sequence`, or a `fixed_n_sequence` to see what peeking does).
 
   Args:
-    seq: `stats.Interval` with fields `[n, ...]` (row t - 1 after t seeds); n is the budget.
+    seq: `Interval` with fields `[n, ...]` (row t - 1 after t seeds); n is the budget.
     halfwidth, null, batch: as in `stop_when`.
 
   Returns:
@@ -507,7 +524,7 @@ def first_stop(seq: stats.Interval, halfwidth: float | None = None, null: float 
   take = lambda v: np.take_along_axis(v, idx[None], axis=0)[0]
   code = take(_rule_code(low, high, t, halfwidth, null, n))
   f = jnp.result_type(float)
-  interval = stats.Interval(jnp.asarray(take(est), f), jnp.asarray(take(low), f),
+  interval = Interval(jnp.asarray(take(est), f), jnp.asarray(take(low), f),
                             jnp.asarray(take(high), f), seq.level, seq.method)
   return StopResult(idx + 1, code, interval)
 

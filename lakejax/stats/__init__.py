@@ -1,0 +1,102 @@
+"""Statistics over seeds and over maps: confidence intervals, rliable's aggregates, curves.
+
+* `lakejax.stats.intervals`: `Interval` (the one interval schema) and intervals over seeds:
+  means, IQM, medians, differences, probability of improvement, effect size, exact binomial.
+* `lakejax.stats.aggregates`: scores over many maps, rliable-style (normalised scores,
+  performance profiles, IQM / mean / median / optimality gap, probability of improvement).
+* `lakejax.stats.curves`: learning curves (smoothing, tails, episodes to a threshold,
+  cumulative regret, the modal greedy policy).
+* `lakejax.stats.sequential`: seeds sized by the question: confidence sequences valid at a
+  data-dependent stopping time, stopping rules, and the seeds a half-width or a difference
+  needs (`seeds_for_halfwidth`, `seeds_for_difference`).
+
+Every public name is re-exported here: `from lakejax import stats; stats.mean_ci(...)`.
+"""
+
+from lakejax.stats.aggregates import RESAMPLE
+from lakejax.stats.aggregates import ScoreAggregates
+from lakejax.stats.aggregates import aggregate_probability_of_improvement
+from lakejax.stats.aggregates import aggregate_scores
+from lakejax.stats.aggregates import normalized_scores
+from lakejax.stats.aggregates import optimality_gap
+from lakejax.stats.aggregates import performance_profile
+from lakejax.stats.curves import ThresholdResult
+from lakejax.stats.curves import cumulative_regret
+from lakejax.stats.curves import episodes_to_threshold
+from lakejax.stats.curves import modal_policy
+from lakejax.stats.curves import smooth
+from lakejax.stats.curves import tail_mean
+from lakejax.stats.intervals import DEFAULT_NUM_RESAMPLES
+from lakejax.stats.intervals import DEFAULT_SEED
+from lakejax.stats.intervals import METHODS
+from lakejax.stats.intervals import Interval
+from lakejax.stats.intervals import binomial_ci
+from lakejax.stats.intervals import bootstrap_ci
+from lakejax.stats.intervals import cohens_d
+from lakejax.stats.intervals import difference_ci
+from lakejax.stats.intervals import format_difference
+from lakejax.stats.intervals import format_interval
+from lakejax.stats.intervals import iqm
+from lakejax.stats.intervals import iqm_ci
+from lakejax.stats.intervals import mean_ci
+from lakejax.stats.intervals import median_ci
+from lakejax.stats.intervals import probability_of_improvement
+from lakejax.stats.sequential import BET_TRUNCATION
+from lakejax.stats.sequential import DEFAULT_GRID_SIZE
+from lakejax.stats.sequential import Decision
+from lakejax.stats.sequential import SEQUENCE_METHODS
+from lakejax.stats.sequential import STOP_REASONS
+from lakejax.stats.sequential import StopResult
+from lakejax.stats.sequential import confidence_sequence
+from lakejax.stats.sequential import difference_sequence
+from lakejax.stats.sequential import first_stop
+from lakejax.stats.sequential import fixed_n_sequence
+from lakejax.stats.sequential import seeds_for_difference
+from lakejax.stats.sequential import seeds_for_halfwidth
+from lakejax.stats.sequential import stop_when
+from lakejax.stats.sequential import stop_when_difference
+
+__all__ = (
+    "BET_TRUNCATION",
+    "DEFAULT_GRID_SIZE",
+    "DEFAULT_NUM_RESAMPLES",
+    "DEFAULT_SEED",
+    "Decision",
+    "Interval",
+    "METHODS",
+    "RESAMPLE",
+    "SEQUENCE_METHODS",
+    "STOP_REASONS",
+    "ScoreAggregates",
+    "StopResult",
+    "ThresholdResult",
+    "aggregate_probability_of_improvement",
+    "aggregate_scores",
+    "binomial_ci",
+    "bootstrap_ci",
+    "cohens_d",
+    "confidence_sequence",
+    "cumulative_regret",
+    "difference_ci",
+    "difference_sequence",
+    "episodes_to_threshold",
+    "first_stop",
+    "fixed_n_sequence",
+    "format_difference",
+    "format_interval",
+    "iqm",
+    "iqm_ci",
+    "mean_ci",
+    "median_ci",
+    "modal_policy",
+    "normalized_scores",
+    "optimality_gap",
+    "performance_profile",
+    "probability_of_improvement",
+    "seeds_for_difference",
+    "seeds_for_halfwidth",
+    "smooth",
+    "stop_when",
+    "stop_when_difference",
+    "tail_mean",
+)

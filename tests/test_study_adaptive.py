@@ -104,7 +104,7 @@ def test_a_decide_pair_runs_both_arms_in_step_until_its_difference_is_known(tmp_
 
 @pytest.mark.parametrize("budget, message", [
     (study.Until(halfwidth=1.5), "halfwidth must be a number in"),
-    (study.Until(metric="final_regret"), "the regrets need regret=True"),
+    (study.Until(metric="final_regret"), "metric must be one of .*the regrets need regret=True"),
     (study.Until(batch=0), "batch must be an int >= 1"),
     (study.Until(batch=64, max_seeds=32), "batch \\(64\\) must be at most max_seeds"),
     (study.Until(method="naive"), "method must be"),

@@ -40,6 +40,7 @@ SEARCHES = ("stochastic_muzero", "muzero", "gumbel_muzero")
 LEAVES = ("rollout", "learned")
 POLICY = "MCTS with Policy"
 RULES = {"root rule": "root_rule", "PUCT only": "puct_only"}  # oracle label -> id
+SIMS = lambda s: f"{s} sims"  # a table's column header
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,7 +213,7 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
                 "With the root rule, 4 simulations expand each root action once with its exact "
                 "Q*; more simulations mix in mctx's running means (see `agents.mctx_planner`).",
                 ""] + study.pivot("root", oracle, "simulations", lambda a: study.format_interval(
-                    a.block["final_success"]))
+                    a.block["final_success"]), header=SIMS)
 
   def figures(out_dir):
     for map_name, arms in done.group("map").items():
@@ -233,7 +234,7 @@ def map_tables(map_name, optimum, rows, counts, out) -> list[str]:
            "seeds; under it the exact greedy success (mean [95% CI]) and simulated env steps per "
            "real step.", ""]
   lines += study.pivot("planner", {f"{p} ({r[0].block['num_seeds']} seeds)": r
-                                   for p, r in rows.items()}, "simulations", cell)
+                                   for p, r in rows.items()}, "simulations", cell, header=SIMS)
   widest = max(a.block["final_success"]["high"] - a.block["final_success"]["low"]
                for r in rows.values() for a in r) / 2
   lines += ["", f"Widest 95% half-width of a final success here: {widest:.3f} (exact "

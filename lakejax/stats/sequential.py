@@ -57,6 +57,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.stats
 
+from lakejax.stats._checks import check_int
+from lakejax.stats._checks import check_level
 from lakejax.stats.intervals import Interval
 
 __all__ = (
@@ -111,26 +113,10 @@ def _scores(name: str, x, min_ndim: int = 1) -> np.ndarray:
   return a
 
 
-def _level(level) -> float:
-  try:
-    lv = float(level)
-  except (TypeError, ValueError):
-    raise ValueError(f"level must be a number in (0, 1), got {level!r}") from None
-  if not 0.0 < lv < 1.0:
-    raise ValueError(f"level must be a number in (0, 1), got {level!r}")
-  return lv
-
-
 def _method(method) -> str:
   if method not in SEQUENCE_METHODS:
     raise ValueError(f"method must be one of {SEQUENCE_METHODS}, got {method!r}")
   return method
-
-
-def _positive_int(name: str, v, minimum: int = 1) -> int:
-  if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < minimum:
-    raise ValueError(f"{name} must be an int >= {minimum}, got {v!r}")
-  return int(v)
 
 
 def _positive(name: str, v, allow_none: bool = False):
@@ -267,11 +253,11 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
     scores; `estimate` is the running sample mean.
   """
   a = _scores("x", x)
-  level = _level(level)
+  level = check_level(level)
   method = _method(method)
-  grid_size = _positive_int("grid_size", grid_size, minimum=2)
+  grid_size = check_int("grid_size", grid_size, minimum=2)
   if optimize_at is not None:
-    optimize_at = _positive_int("optimize_at", optimize_at)
+    optimize_at = check_int("optimize_at", optimize_at, 1)
   alpha = 1.0 - level
   n, rest = a.shape[0], a.shape[1:]
   cols = a.reshape(n, -1)
@@ -308,7 +294,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> Interval:
     raise ValueError(f"x must be non-empty with seeds first, got shape {a.shape}")
   if not np.isfinite(a).all():
     raise ValueError("x must be finite numbers")
-  level = _level(level)
+  level = check_level(level)
   n = a.shape[0]
   t = np.arange(1, n + 1, dtype=np.float64).reshape((n,) + (1,) * (a.ndim - 1))
   # Shifted sums keep the running variance accurate (no cancellation of large means).
@@ -349,7 +335,7 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
   if a.shape != b.shape:
     raise ValueError(f"x and y must have the same shape (arms observed in step), got {a.shape} "
                      f"and {b.shape}")
-  level = _level(level)
+  level = check_level(level)
   kw = dict(method=method, running_intersection=running_intersection, grid_size=grid_size,
             optimize_at=optimize_at)
   if paired:
@@ -405,9 +391,9 @@ def _check_rule(halfwidth, null, batch, max_seeds):
       null = float(null)
     except (TypeError, ValueError):
       raise ValueError(f"null must be a number or None, got {null!r}") from None
-  batch = _positive_int("batch", batch)
+  batch = check_int("batch", batch, 1)
   if max_seeds is not None:
-    max_seeds = _positive_int("max_seeds", max_seeds)
+    max_seeds = check_int("max_seeds", max_seeds, 1)
   if halfwidth is None and null is None and max_seeds is None:
     raise ValueError("give at least one of halfwidth, null or max_seeds, or the rule never stops")
   return halfwidth, null, batch, max_seeds
@@ -557,7 +543,7 @@ def seeds_for_halfwidth(pilot, halfwidth: float, level: float = 0.95,
     Seeds n >= 2.
   """
   halfwidth = _positive("halfwidth", halfwidth)
-  level = _level(level)
+  level = check_level(level)
   z = scipy.stats.norm.ppf((1.0 + level) / 2.0)
   if bound == "normal":
     p = np.asarray(pilot, np.float64).reshape(-1)
@@ -657,8 +643,8 @@ def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
     return n
   if test != "bootstrap":
     raise ValueError(f"test must be one of ('welch', 't', 'bootstrap'), got {test!r}")
-  num_simulations = _positive_int("num_simulations", num_simulations)
-  max_seeds = _positive_int("max_seeds", max_seeds, minimum=2)
+  num_simulations = check_int("num_simulations", num_simulations, 1)
+  max_seeds = check_int("max_seeds", max_seeds, minimum=2)
   key = jax.random.PRNGKey(0) if key is None else key
   py = py - py.mean() + px.mean() - delta  # Means differ by exactly delta; shapes kept.
 

@@ -23,13 +23,14 @@ def table(header: Sequence[str], rows: Sequence[Sequence]) -> list[str]:
           + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
 
 
-def pivot(first: str, rows: dict, column: str, cell) -> list[str]:
+def pivot(first: str, rows: dict, column: str, cell, header=None) -> list[str]:
   """A markdown table with one row per `rows` key (a list of arms or series each) and one
-  column per value of the tag `column` (sorted), each cell `cell(item)` ("" where none has it)."""
+  column per value of the tag `column` (sorted): each cell `cell(item)`, "" where no item has
+  that value; `header(value)` names a column (default `"<value> <column>"`)."""
   values = sorted({item.tags[column] for items in rows.values() for item in items})
+  header = header or (lambda v: f"{v} {column}")
   at = lambda items, v: next((i for i in items if i.tags[column] == v), None)
-  return table([first] + [f"{v} {column}" if column != "simulations" else f"{v} sims"
-                          for v in values],
+  return table([first] + [header(v) for v in values],
                [[label] + ["" if at(items, v) is None else cell(at(items, v)) for v in values]
                 for label, items in rows.items()])
 

@@ -9,7 +9,7 @@ percentile-bootstrap intervals (`stats.mean_ci`) and for the confidence sequence
 (`sequential.confidence_sequence`, betting and EB, with bets spread over all t or tuned for n),
 and the ratio to the normal width. Part 2: seeds to stop for a +-0.02 and a +-0.05 half-width
 target (batches of 16, `sequential.first_stop`), with the coverage at the stop, against the
-fixed-n plan (`sequential.seeds_for_halfwidth` at the exact standard deviation) and against the
+fixed-n plan (`stats.seeds_for_halfwidth` at the exact standard deviation) and against the
 naive rule that peeks at the fixed-n normal interval. Part 3: coverage when the rule also stops
 as soon as the interval excludes the true value (the classic peeking inflation). Betting rows
 cap their studies so that seeds x studies x grid stays under 4e9 (the studies column says how
@@ -69,7 +69,7 @@ def seeds_to_stop(p, reps, rng, batch=16):
   for h in (0.05, 0.02):
     # The fixed-n plan at the exact sd (a pilot of 1000 seeds with exactly p successes).
     pilot = np.r_[np.ones(round(1000 * p)), np.zeros(1000 - round(1000 * p))]
-    n0 = sequential.seeds_for_halfwidth(pilot, h)
+    n0 = stats.seeds_for_halfwidth(pilot, h)
     budget_spread = int(8 * n0)  # Bets spread over all t need about 5x n0 at these targets.
     budget_tuned = int(3 * n0)
     rules = [("naive: peek at fixed-n normal", None, None, budget_tuned)]

@@ -327,17 +327,17 @@ def test_stop_reasons():
      "more than max_seeds"),
     (lambda: sq.stop_when([0.5]), "at least one of halfwidth, null or max_seeds"),
     (lambda: sq.stop_when(np.ones((2, 2)), halfwidth=0.1), "1-D"),
-    (lambda: sq.seeds_for_halfwidth([0.5], 0.1), "pilot must hold >= 2"),
-    (lambda: sq.seeds_for_halfwidth([0.5, 0.7], -1), "halfwidth must be"),
-    (lambda: sq.seeds_for_halfwidth([0.5, 0.7], 0.1, bound="x"), "bound must be one of"),
-    (lambda: sq.seeds_for_halfwidth([0.5, 1.7], 0.1, bound="bounded"), r"pilot must lie in"),
-    (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.0), "delta must be"),
-    (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.1, power=1.0), r"power must be .* \(0, 1\)"),
-    (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.1, alpha=0), r"alpha must be"),
-    (lambda: sq.seeds_for_difference([0, 1], [0, 1], 0.1, test="z"), "test must be one of"),
-    (lambda: sq.seeds_for_difference([0, 1], [0], 0.1), "pilot_y must hold >= 2"),
-    (lambda: sq.seeds_for_difference([1, 1], [1, 1], 0.1), "no spread"),
-    (lambda: sq.seeds_for_halfwidth([1, 1], 0.1), "no spread"),
+    (lambda: stats.seeds_for_halfwidth([0.5], 0.1), "pilot must hold >= 2"),
+    (lambda: stats.seeds_for_halfwidth([0.5, 0.7], -1), "halfwidth must be"),
+    (lambda: stats.seeds_for_halfwidth([0.5, 0.7], 0.1, bound="x"), "bound must be one of"),
+    (lambda: stats.seeds_for_halfwidth([0.5, 1.7], 0.1, bound="bounded"), r"pilot must lie in"),
+    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.0), "delta must be"),
+    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, power=1.0), r"power must be .* \(0, 1\)"),
+    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, alpha=0), r"alpha must be"),
+    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, test="z"), "test must be one of"),
+    (lambda: stats.seeds_for_difference([0, 1], [0], 0.1), "pilot_y must hold >= 2"),
+    (lambda: stats.seeds_for_difference([1, 1], [1, 1], 0.1), "no spread"),
+    (lambda: stats.seeds_for_halfwidth([1, 1], 0.1), "no spread"),
 ])
 def test_validation(call, match):
   with pytest.raises(ValueError, match=match):
@@ -351,7 +351,7 @@ def test_validation(call, match):
 def test_seeds_for_halfwidth_gives_the_promised_width_and_coverage():
   h, reps = 0.02, 2000
   pilot = np.r_[np.ones(744), np.zeros(256)]  # Exactly Bernoulli(0.744): the sd is known.
-  n = sq.seeds_for_halfwidth(pilot, h)
+  n = stats.seeds_for_halfwidth(pilot, h)
   assert n == math.ceil((scipy.stats.norm.ppf(0.975) * np.std(pilot, ddof=1) / h) ** 2)
   z = scipy.stats.norm.ppf(0.975)
   # Bernoulli studies of n seeds through their success counts (sufficient for the interval).
@@ -363,7 +363,7 @@ def test_seeds_for_halfwidth_gives_the_promised_width_and_coverage():
   coverage = (np.abs(p_hat - 0.744) <= half).mean()
   assert abs(coverage - LEVEL) <= 3 * _se(LEVEL, reps), coverage
   # The bounded option needs more seeds and meets the target for the worst [0, 1] scores.
-  n_bounded = sq.seeds_for_halfwidth(pilot, h, bound="bounded")
+  n_bounded = stats.seeds_for_halfwidth(pilot, h, bound="bounded")
   assert n_bounded == 2401 and n_bounded > n
   p_hat = np.random.default_rng(14).binomial(n_bounded, 0.5, reps) / n_bounded
   assert np.all(z * np.sqrt(p_hat * (1 - p_hat) / (n_bounded - 1)) <= h * math.sqrt(n_bounded / (n_bounded - 1)))
@@ -377,8 +377,8 @@ def _standard_normal_pilot(size=1000):
 def test_seeds_for_difference_matches_cohens_table():
   # Cohen (1988): two-sided alpha 0.05, power 0.8, d = 0.5 -> 64 seeds per group.
   z = _standard_normal_pilot()
-  assert sq.seeds_for_difference(z, z + 0.5, 0.5, test="t") == 64
-  assert sq.seeds_for_difference(z, z + 0.5, 0.5, test="welch") == 64
+  assert stats.seeds_for_difference(z, z + 0.5, 0.5, test="t") == 64
+  assert stats.seeds_for_difference(z, z + 0.5, 0.5, test="welch") == 64
 
 
 def _welch_power(x, y, alpha=0.05):
@@ -398,7 +398,7 @@ def _welch_power_bernoulli(rng, n, px, py, sims, alpha=0.05):
 def test_welch_seeds_give_the_power_on_unequal_normals():
   sims, delta = 4000, 0.2
   z = _standard_normal_pilot()
-  n = sq.seeds_for_difference(z, 1.5 * z, delta, test="welch")
+  n = stats.seeds_for_difference(z, 1.5 * z, delta, test="welch")
   rng = np.random.default_rng(15)
   power = _welch_power(rng.standard_normal((n, sims)) + delta, 1.5 * rng.standard_normal((n, sims)))
   assert abs(power - 0.8) <= 3 * _se(0.8, sims), (n, power)
@@ -412,12 +412,12 @@ def test_welch_and_bootstrap_seeds_give_the_power_on_bernoulli_arms():
   px = np.r_[np.ones(744), np.zeros(256)]  # Exactly the 4x4 optimum's success...
   py = np.r_[np.ones(644), np.zeros(356)]  # ...and an arm 0.1 below it.
   rng = np.random.default_rng(16)
-  n_welch = sq.seeds_for_difference(px, py, 0.1, test="welch")
+  n_welch = stats.seeds_for_difference(px, py, 0.1, test="welch")
   power = _welch_power_bernoulli(rng, n_welch, 0.744, 0.644, sims)
   assert abs(power - 0.8) <= 3 * _se(0.8, sims), (n_welch, power)
   # The bootstrap's n carries its own simulation error (boot_sims experiments per candidate).
-  n_boot = sq.seeds_for_difference(px, py, 0.1, test="bootstrap", num_simulations=boot_sims)
-  assert n_boot == sq.seeds_for_difference(px, py, 0.1, test="bootstrap",
+  n_boot = stats.seeds_for_difference(px, py, 0.1, test="bootstrap", num_simulations=boot_sims)
+  assert n_boot == stats.seeds_for_difference(px, py, 0.1, test="bootstrap",
                                            num_simulations=boot_sims)  # Deterministic key.
   power = _welch_power_bernoulli(rng, n_boot, 0.744, 0.644, sims)
   tol = 3 * math.hypot(_se(0.8, sims), _se(0.8, boot_sims))

@@ -6,7 +6,7 @@ from absl.testing import absltest
 
 from lakejax import stats
 
-MODULES = ("aggregates", "curves", "intervals", "sequential")
+MODULES = ("aggregates", "curves", "intervals", "planning", "sequential")
 
 
 class PublicApiTest(absltest.TestCase):

@@ -7,8 +7,9 @@
 * `lakejax.stats.curves`: learning curves (smoothing, tails, episodes to a threshold,
   cumulative regret, the modal greedy policy).
 * `lakejax.stats.sequential`: seeds sized by the question: confidence sequences valid at a
-  data-dependent stopping time, stopping rules, and the seeds a half-width or a difference
-  needs (`seeds_for_halfwidth`, `seeds_for_difference`).
+  data-dependent stopping time, and the stopping rules of a study that adds seeds in batches.
+* `lakejax.stats.planning`: the seeds a half-width or a difference needs, from a pilot
+  (`seeds_for_halfwidth`, `seeds_for_difference`).
 
 Every public name is re-exported here: `from lakejax import stats; stats.mean_ci(...)`.
 """
@@ -41,6 +42,8 @@ from lakejax.stats.intervals import iqm_ci
 from lakejax.stats.intervals import mean_ci
 from lakejax.stats.intervals import median_ci
 from lakejax.stats.intervals import probability_of_improvement
+from lakejax.stats.planning import seeds_for_difference
+from lakejax.stats.planning import seeds_for_halfwidth
 from lakejax.stats.sequential import BET_TRUNCATION
 from lakejax.stats.sequential import DEFAULT_GRID_SIZE
 from lakejax.stats.sequential import Decision
@@ -51,8 +54,6 @@ from lakejax.stats.sequential import confidence_sequence
 from lakejax.stats.sequential import difference_sequence
 from lakejax.stats.sequential import first_stop
 from lakejax.stats.sequential import fixed_n_sequence
-from lakejax.stats.sequential import seeds_for_difference
-from lakejax.stats.sequential import seeds_for_halfwidth
 from lakejax.stats.sequential import stop_when
 from lakejax.stats.sequential import stop_when_difference
 

@@ -114,3 +114,46 @@ def to_columns(x: jax.Array, axis: int):
   """`x` with `axis` moved to the front and the rest flattened: `([n, m], rest_shape)`."""
   x = jnp.moveaxis(x, axis, 0)
   return x.reshape(x.shape[0], -1), x.shape[1:]
+
+
+def check_scores(name: str, x, min_ndim: int = 1) -> np.ndarray:
+  try:
+    a = np.asarray(x)
+  except Exception as e:  # pragma: no cover - exotic inputs
+    raise ValueError(f"{name} must be an array of scores in [0, 1], got {type(x).__name__}") from e
+  if a.dtype.kind not in "biuf":
+    raise ValueError(f"{name} must be an array of scores in [0, 1], got dtype {a.dtype}")
+  if a.ndim < min_ndim:
+    raise ValueError(f"{name} must have at least {min_ndim} dimension(s) (seeds first), got "
+                     f"shape {a.shape}")
+  if a.size == 0 or a.shape[0] == 0:
+    raise ValueError(f"{name} must be non-empty, got shape {a.shape}")
+  a = a.astype(np.float64)
+  if np.isnan(a).any():
+    raise ValueError(f"{name} contains NaN; scores must be numbers in [0, 1]")
+  if a.min() < 0.0 or a.max() > 1.0:
+    raise ValueError(f"{name} must lie in [0, 1] (rescale bounded scores first), got values in "
+                     f"[{a.min()}, {a.max()}]")
+  return a
+
+
+def check_positive(name: str, v, allow_none: bool = False):
+  if v is None and allow_none:
+    return None
+  try:
+    f = float(v)
+  except (TypeError, ValueError):
+    raise ValueError(f"{name} must be a number > 0, got {v!r}") from None
+  if not (f > 0.0 and math.isfinite(f)):
+    raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+  return f
+
+
+def check_fraction(name: str, v) -> float:
+  try:
+    f = float(v)
+  except (TypeError, ValueError):
+    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}") from None
+  if not 0.0 < f < 1.0:
+    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}")
+  return f

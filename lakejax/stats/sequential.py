@@ -58,6 +58,8 @@ import numpy as np
 import scipy.stats
 
 from lakejax.stats._checks import check_int
+from lakejax.stats._checks import check_positive
+from lakejax.stats._checks import check_scores
 from lakejax.stats._checks import check_level
 from lakejax.stats.intervals import Interval
 
@@ -72,8 +74,6 @@ __all__ = (
     "difference_sequence",
     "first_stop",
     "fixed_n_sequence",
-    "seeds_for_difference",
-    "seeds_for_halfwidth",
     "stop_when",
     "stop_when_difference",
 )
@@ -92,53 +92,10 @@ _MAX_BLOCK = 1 << 22
 # Validation (concrete inputs only; these functions are not meant to be traced)
 
 
-def _scores(name: str, x, min_ndim: int = 1) -> np.ndarray:
-  try:
-    a = np.asarray(x)
-  except Exception as e:  # pragma: no cover - exotic inputs
-    raise ValueError(f"{name} must be an array of scores in [0, 1], got {type(x).__name__}") from e
-  if a.dtype.kind not in "biuf":
-    raise ValueError(f"{name} must be an array of scores in [0, 1], got dtype {a.dtype}")
-  if a.ndim < min_ndim:
-    raise ValueError(f"{name} must have at least {min_ndim} dimension(s) (seeds first), got "
-                     f"shape {a.shape}")
-  if a.size == 0 or a.shape[0] == 0:
-    raise ValueError(f"{name} must be non-empty, got shape {a.shape}")
-  a = a.astype(np.float64)
-  if np.isnan(a).any():
-    raise ValueError(f"{name} contains NaN; scores must be numbers in [0, 1]")
-  if a.min() < 0.0 or a.max() > 1.0:
-    raise ValueError(f"{name} must lie in [0, 1] (rescale bounded scores first), got values in "
-                     f"[{a.min()}, {a.max()}]")
-  return a
-
-
 def _method(method) -> str:
   if method not in SEQUENCE_METHODS:
     raise ValueError(f"method must be one of {SEQUENCE_METHODS}, got {method!r}")
   return method
-
-
-def _positive(name: str, v, allow_none: bool = False):
-  if v is None and allow_none:
-    return None
-  try:
-    f = float(v)
-  except (TypeError, ValueError):
-    raise ValueError(f"{name} must be a number > 0, got {v!r}") from None
-  if not (f > 0.0 and math.isfinite(f)):
-    raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-  return f
-
-
-def _fraction(name: str, v) -> float:
-  try:
-    f = float(v)
-  except (TypeError, ValueError):
-    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}") from None
-  if not 0.0 < f < 1.0:
-    raise ValueError(f"{name} must be a number in (0, 1), got {v!r}")
-  return f
 
 
 # ------------------------------------------------------------------------------------------------
@@ -252,7 +209,7 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
     `Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
     scores; `estimate` is the running sample mean.
   """
-  a = _scores("x", x)
+  a = check_scores("x", x)
   level = check_level(level)
   method = _method(method)
   grid_size = check_int("grid_size", grid_size, minimum=2)
@@ -330,8 +287,8 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
   Returns:
     `Interval` with fields `[n, ...]`, estimate the running difference of means.
   """
-  a = _scores("x", x)
-  b = _scores("y", y)
+  a = check_scores("x", x)
+  b = check_scores("y", y)
   if a.shape != b.shape:
     raise ValueError(f"x and y must have the same shape (arms observed in step), got {a.shape} "
                      f"and {b.shape}")
@@ -385,7 +342,7 @@ def _rule_code(low, high, n, halfwidth, null, max_seeds):
 
 
 def _check_rule(halfwidth, null, batch, max_seeds):
-  halfwidth = _positive("halfwidth", halfwidth, allow_none=True)
+  halfwidth = check_positive("halfwidth", halfwidth, allow_none=True)
   if null is not None:
     try:
       null = float(null)
@@ -433,7 +390,7 @@ def stop_when(x, halfwidth: float | None = None, null: float | None = None, batc
     `Decision`.
   """
   halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
-  a = _scores("x", x)
+  a = check_scores("x", x)
   if a.ndim != 1:
     raise ValueError(f"x must be 1-D [n] (one arm), got shape {a.shape}")
   cs = confidence_sequence(a, level=level, method=method, grid_size=grid_size,
@@ -460,7 +417,7 @@ def stop_when_difference(x, y, halfwidth: float | None = None, null: float | Non
     `Decision` whose interval is the difference CS.
   """
   halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
-  a, b = _scores("x", x), _scores("y", y)
+  a, b = check_scores("x", x), check_scores("y", y)
   if a.ndim != 1 or a.shape != b.shape:
     raise ValueError(f"x and y must be 1-D [n] of one length, got {a.shape} and {b.shape}")
   cs = difference_sequence(a, b, level=level, method=method, paired=paired, grid_size=grid_size,
@@ -517,159 +474,3 @@ def first_stop(seq: Interval, halfwidth: float | None = None, null: float | None
 
 # ------------------------------------------------------------------------------------------------
 # Planning
-
-
-def seeds_for_halfwidth(pilot, halfwidth: float, level: float = 0.95,
-                        bound: str = "normal") -> int:
-  """Seeds for a fixed-n normal interval of half-width `halfwidth`: `ceil((z sd / h)^2)`.
-
-  `bound="normal"` takes `sd` from the pilot (ddof=1) and assumes the normal approximation of
-  the mean holds at the returned n and that the pilot's spread is the real one (a small pilot
-  underestimates it about half the time: the half-width misses the target by the ratio of the
-  two sds). `bound="bounded"` uses the largest standard deviation of scores in [0, 1], 1/2 (a
-  Bernoulli(1/2)), so the half-width is at most the target whatever the distribution (up to the
-  normal approximation); the pilot is then only checked to lie in [0, 1].
-
-  This plans a fixed-n study. A confidence sequence is wider at the same n (see
-  docs/studies_precision.md), so a sequential study stopping at this half-width runs longer.
-
-  Args:
-    pilot: `[m]` pilot scores (m >= 2 for "normal").
-    halfwidth: target half-width > 0, in the units of the scores.
-    level: coverage in (0, 1).
-    bound: `"normal"` or `"bounded"`.
-
-  Returns:
-    Seeds n >= 2.
-  """
-  halfwidth = _positive("halfwidth", halfwidth)
-  level = check_level(level)
-  z = scipy.stats.norm.ppf((1.0 + level) / 2.0)
-  if bound == "normal":
-    p = np.asarray(pilot, np.float64).reshape(-1)
-    if p.size < 2 or not np.isfinite(p).all():
-      raise ValueError(f"pilot must hold >= 2 finite scores, got {p.size}")
-    sd = float(np.std(p, ddof=1))
-    if sd == 0.0:
-      raise ValueError("pilot has no spread (all scores equal), so it says nothing about the "
-                       "seeds needed; use a larger pilot or bound='bounded'")
-  elif bound == "bounded":
-    _scores("pilot", pilot)
-    sd = 0.5
-  else:
-    raise ValueError(f"bound must be one of ('normal', 'bounded'), got {bound!r}")
-  return max(2, math.ceil((z * sd / halfwidth) ** 2 - 1e-9))
-
-
-def _pilot(name: str, v) -> np.ndarray:
-  p = np.asarray(v, np.float64).reshape(-1)
-  if p.size < 2 or not np.isfinite(p).all():
-    raise ValueError(f"{name} must hold >= 2 finite scores, got {p.size}")
-  return p
-
-
-def _welch_reject(mx, vx, my, vy, n, alpha):
-  """Two-sided Welch t-test at `alpha` with n seeds per arm (arrays of sample moments).
-
-  Resamples without spread (e.g. all successes at small n) reject iff their means differ.
-  """
-  se2 = (vx + vy) / n
-  spread = se2 > 0
-  safe = np.where(spread, se2, 1.0)
-  df = safe ** 2 / np.maximum(((vx / n) ** 2 + (vy / n) ** 2) / (n - 1), 1e-300)
-  t = np.abs(mx - my) / np.sqrt(safe)
-  crit = scipy.stats.t.ppf(1.0 - alpha / 2.0, np.maximum(df, 1.0))
-  return np.where(spread, t > crit, mx != my)
-
-
-def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
-                         alpha: float = 0.05, test: str = "welch",
-                         num_simulations: int = 2000, max_seeds: int = 100_000,
-                         key: jax.Array | None = None) -> int:
-  """Seeds per arm for a two-sided test at `alpha` to detect a difference of means `delta`.
-
-  Colas, Sigaud & Oudeyer (2018), "How many random seeds?": with pilot variances `s_x^2`,
-  `s_y^2`, `n = (s_x^2 + s_y^2) (t_{1 - alpha/2, nu} + t_{power, nu})^2 / delta^2`, iterated on
-  the degrees of freedom nu (starting from the normal quantiles) until n is stable:
-
-  * `test="welch"`: Welch's nu for equal n, `(n - 1) (s_x^2 + s_y^2)^2 / (s_x^4 + s_y^4)`;
-  * `test="t"`: Student's pooled t-test, `nu = 2 n - 2`;
-  * `test="bootstrap"`: no formula: the pilots, shifted so their means differ by `delta`, are
-    resampled (`num_simulations` experiments of n seeds per arm) and the Welch test's rejection
-    rate is the power; the smallest n with simulated power >= `power` is found by doubling then
-    bisection. Keeps the pilots' shape (skew, mass at 0 and 1) instead of assuming normality;
-    reproducible with `key` (default `PRNGKey(0)`).
-
-  The formulas ignore the far tail and assume normal means (CLT) and pilot variances equal to
-  the real ones; a small pilot's variance is itself noisy.
-
-  Args:
-    pilot_x, pilot_y: `[m]` pilot scores of each arm (m >= 2).
-    delta: difference of means to detect, > 0 (units of the scores).
-    power: target power in (0, 1).
-    alpha: two-sided test level in (0, 1).
-    test: `"welch"`, `"t"` or `"bootstrap"`.
-    num_simulations: simulated experiments per candidate n (`"bootstrap"`).
-    max_seeds: the search's upper end (`"bootstrap"`); ValueError if not enough.
-    key: JAX PRNG key for `"bootstrap"`.
-
-  Returns:
-    Seeds per arm n >= 2.
-  """
-  px, py = _pilot("pilot_x", pilot_x), _pilot("pilot_y", pilot_y)
-  delta = _positive("delta", delta)
-  power = _fraction("power", power)
-  alpha = _fraction("alpha", alpha)
-  vx, vy = float(np.var(px, ddof=1)), float(np.var(py, ddof=1))
-  if vx + vy == 0.0:
-    raise ValueError("pilot_x and pilot_y have no spread (all scores equal); use larger pilots")
-  if test in ("welch", "t"):
-    n = None
-    seen = set()
-    for _ in range(100):
-      if n is None:
-        q = scipy.stats.norm.ppf(1.0 - alpha / 2.0) + scipy.stats.norm.ppf(power)
-      else:
-        if test == "welch":
-          nu = (n - 1) * (vx + vy) ** 2 / (vx ** 2 + vy ** 2)
-        else:
-          nu = 2 * n - 2
-        q = scipy.stats.t.ppf(1.0 - alpha / 2.0, nu) + scipy.stats.t.ppf(power, nu)
-      new = max(2, math.ceil((vx + vy) * q ** 2 / delta ** 2 - 1e-9))
-      if new == n or new in seen:  # Converged, or cycling between neighbours: take the larger.
-        return max(new, n)
-      seen.add(new)
-      n = new
-    return n
-  if test != "bootstrap":
-    raise ValueError(f"test must be one of ('welch', 't', 'bootstrap'), got {test!r}")
-  num_simulations = check_int("num_simulations", num_simulations, 1)
-  max_seeds = check_int("max_seeds", max_seeds, minimum=2)
-  key = jax.random.PRNGKey(0) if key is None else key
-  py = py - py.mean() + px.mean() - delta  # Means differ by exactly delta; shapes kept.
-
-  # One NumPy generator per candidate n, seeded from the key: reproducible, and NumPy draws
-  # arrays of a new shape without a compile per n.
-  seed = int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
-
-  def simulated_power(n):
-    rng = np.random.default_rng([seed, n])
-    sx = px[rng.integers(0, px.size, (num_simulations, n))]
-    sy = py[rng.integers(0, py.size, (num_simulations, n))]
-    reject = _welch_reject(sx.mean(1), sx.var(1, ddof=1), sy.mean(1), sy.var(1, ddof=1), n,
-                           alpha)
-    return float(reject.mean())
-
-  lo, hi = 1, 2  # Invariant: power(lo) < target (n = 1 has no test), power(hi) unknown.
-  while simulated_power(hi) < power:
-    lo, hi = hi, 2 * hi
-    if lo >= max_seeds:
-      raise ValueError(f"power {power} needs more than max_seeds={max_seeds} seeds per arm")
-    hi = min(hi, max_seeds)
-  while hi - lo > 1:
-    mid = (lo + hi) // 2
-    if simulated_power(mid) >= power:
-      hi = mid
-    else:
-      lo = mid
-  return hi

@@ -1,18 +1,42 @@
-"""Shared test helpers: gymnasium's FrozenLake as dense NumPy float64 reference arrays.
+"""Shared test helpers: gymnasium's FrozenLake as dense NumPy float64 reference arrays, and the
+test session's persistent JAX compilation cache.
 
 The reference model is read from gymnasium's own `env.unwrapped.P`, never from lakejax, so tests
 comparing against it are independent of lakejax's transition code. Use through the `gym_ref`
 fixture (a namespace of the functions below), so test files need not import this module.
+
+Compilation cache: every program that takes at least `_CACHE_MIN_COMPILE_S` to compile is written
+to `.pytest_cache/jax-compilation-cache` in the checkout (set here, before any test module
+imports jax, and in the environment, so the worker processes that tests start share it). A
+fresh clone starts cold; within one run the cache still serves a program compiled again by
+another test, by the other pytest-xdist worker or by a subprocess, and a rerun (`make check`
+in the edit loop) reads back most of the suite's compiles. A cache hit returns the executable
+XLA wrote for the same program, so results are the same bit for bit. Set
+`JAX_COMPILATION_CACHE_DIR` yourself to use another folder, or to "" (empty) to turn it off.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import types
 
-import gymnasium as gym
-import numpy as np
-import pytest
+_CACHE_MIN_COMPILE_S = "0.5"
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".pytest_cache",
+                 "jax-compilation-cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", _CACHE_MIN_COMPILE_S)
+
+import gymnasium as gym  # noqa: E402
+import jax  # noqa: E402  (after the environment above: jax reads it on import)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+# Also if something imported jax before this file: the cache is set up at the first compile.
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"] or None)
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 @dataclasses.dataclass
@@ -110,3 +134,41 @@ def gym_ref():
   """Namespace: `model_of(gym_env)`, `optimal_success(model, T)`, `evaluate(model, pi, T)`."""
   return types.SimpleNamespace(model_of=model_of, optimal_success=optimal_success,
                                evaluate=evaluate, make=gym.make)
+
+
+# ------------------------------------------------------------------------------------------------
+# CPU seconds per test: `LAKEJAX_TEST_CPU_LOG=path pytest ...` appends one line per test phase,
+# "<nodeid>\t<phase>\t<wall s>\t<cpu s of this process>\t<cpu s of finished child processes>",
+# a ranking that, unlike `--durations`, does not depend on how busy the machine is.
+
+_CPU_LOG = os.environ.get("LAKEJAX_TEST_CPU_LOG")
+
+
+def _cpu_times():
+  import resource  # pylint: disable=g-import-not-at-top
+  import time  # pylint: disable=g-import-not-at-top
+  children = resource.getrusage(resource.RUSAGE_CHILDREN)
+  return time.perf_counter(), time.process_time(), children.ru_utime + children.ru_stime
+
+
+if _CPU_LOG:
+
+  @pytest.hookimpl(hookwrapper=True)
+  def pytest_runtest_setup(item):
+    yield from _log_cpu(item, "setup")
+
+  @pytest.hookimpl(hookwrapper=True)
+  def pytest_runtest_call(item):
+    yield from _log_cpu(item, "call")
+
+  @pytest.hookimpl(hookwrapper=True)
+  def pytest_runtest_teardown(item):
+    yield from _log_cpu(item, "teardown")
+
+  def _log_cpu(item, phase):
+    start = _cpu_times()
+    yield
+    end = _cpu_times()
+    with open(_CPU_LOG, "a") as f:
+      f.write(f"{item.nodeid}\t{phase}\t" + "\t".join(f"{b - a:.3f}" for a, b in zip(start, end))
+              + "\n")

@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?= -n 2
 
-.PHONY: test paper bench clean
+.PHONY: test check paper bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -16,8 +16,14 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# The whole suite, as CI runs it; --durations=25 lists where the time went.
 test: $(STAMP)
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest $(PYTEST_ARGS) --durations=25
+
+# The edit loop: every test not marked slow. Reruns read compiled programs back from the
+# persistent compilation cache in .pytest_cache/ (see tests/conftest.py).
+check: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS) -m "not slow"
 
 paper: $(STAMP)
 	$(BIN)/python experiments/paper.py $(ARGS)

@@ -19,6 +19,7 @@ import time
 import jax
 import numpy as np
 import optax
+import pytest
 from absl.testing import absltest
 from absl.testing import parameterized
 
@@ -29,6 +30,8 @@ from lakejax.agents import q_learning
 from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
+# Under pytest-xdist the file's tests share one worker: `ConfigMismatchTest`'s run is made once.
+pytestmark = pytest.mark.xdist_group("test_checkpoint")
 POOL = jax.random.split(jax.random.PRNGKey(0), 64)  # the worker's keys: POOL[:seeds]
 
 

@@ -17,6 +17,9 @@ from lakejax.agents.optimized_mcts import optimized_mcts
 from agreement import assert_agree
 from lakejax import plain_loops as reference_loops
 
+# Under pytest-xdist the file's tests share one worker, so the module fixture `runs` (200 seeds x
+# 2000 episodes of each variant, and their reference loops) is computed once.
+pytestmark = pytest.mark.xdist_group("test_optimized_mcts")
 NUM_DRAWS = 4000  # selections per frequency check
 # A uniform choice among k actions is checked per action at 4 binomial standard errors.
 Z = 4.0

@@ -31,6 +31,17 @@ ENV = lakejax.make()
 AGENT = q_learning(alpha=ALPHA, num_episodes=NUM_EPISODES)
 KEYS = jax.random.split(jax.random.PRNGKey(0), 64)
 FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps")
+# Under pytest-xdist the file's tests share one worker, so `train8` runs (and compiles) once.
+pytestmark = pytest.mark.xdist_group("test_run")
+
+
+@jax.jit
+def _exact_greedy_success(env, q_learning_states):
+  """Exact success of each seed's final greedy policy (`AGENT.greedy_policy` per seed), one
+  compiled program for all seeds, instead of one eager `evaluate_policy` (a fresh scan
+  compile) per seed."""
+  return jax.vmap(lambda s: lakejax.evaluate_policy(env, AGENT.greedy_policy(s)).success)(
+      q_learning_states)
 
 
 def _seed(result, i):
@@ -87,11 +98,10 @@ class TrainLayoutTest(absltest.TestCase):
 
   def test_greedy_success_is_exact_value_of_final_greedy_policy(self):
     r = train8()
+    exact = np.asarray(_exact_greedy_success(ENV, r.agent_state))
+    self.assertEqual(exact.shape, (8,))
     for i in range(8):
-      state = _seed(r.agent_state, i)
-      policy = AGENT.greedy_policy(state)
-      exact = float(lakejax.evaluate_policy(ENV, policy).success)
-      np.testing.assert_allclose(r.greedy_success[i, -1], exact, rtol=0, atol=1e-6)
+      np.testing.assert_allclose(r.greedy_success[i, -1], exact[i], rtol=0, atol=1e-6)
     self.assertTrue(np.all(r.greedy_success >= 0.0))
 
   def test_eval_every_changes_only_the_evaluations(self):
@@ -221,12 +231,14 @@ def test_train_on_maps_equals_vmap_of_train_bitwise():
   assert got.success.shape == (3, 4, 2)
   # Each map's runs are scored on that map: the exact value of their greedy policy there (a run
   # scored on another map would differ, the maps' optima range widely).
+  # (One compiled program for the 3 x 4 evaluations, each on its own map.)
+  exact = jax.jit(jax.vmap(jax.vmap(
+      lambda e, s: lakejax.evaluate_policy(e, agent.greedy_policy(s)).success,
+      in_axes=(None, 0))))(envs, got.agent_state)
+  assert exact.shape == (3, 4)
   for m in range(3):
-    env_m = jax.tree.map(lambda x: x[m], envs)
     for i in range(4):
-      state = jax.tree.map(lambda x: x[m, i], got.agent_state)
-      exact = lakejax.evaluate_policy(env_m, agent.greedy_policy(state)).success
-      np.testing.assert_allclose(got.greedy_success[m, i, -1], exact, atol=1e-6)
+      np.testing.assert_allclose(got.greedy_success[m, i, -1], exact[m, i], atol=1e-6)
   with pytest.raises(ValueError, match="keys"):
     lakejax.train_on_maps(agent, envs, keys[:2], 200)
   with pytest.raises(ValueError, match="envs"):

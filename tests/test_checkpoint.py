@@ -214,6 +214,7 @@ KILL_RUN = dict(seeds=8, episodes=8000, log_every=100, chunk_episodes=200, alpha
 NUM_CHUNKS = KILL_RUN["episodes"] // KILL_RUN["chunk_episodes"]
 
 
+@pytest.mark.slow  # three worker processes, 8 seeds x 8000 episodes
 class KillAndResumeTest(absltest.TestCase):
 
   def _run_until_killed(self, proc, path, rng, min_new_chunks, max_delay_s, loads):

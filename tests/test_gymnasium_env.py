@@ -236,6 +236,7 @@ def test_vector_env_frequencies(gym_ref):
   assert chi_square(counts, np.roll(model.probs, -1, axis=1))[0] < SIGNIFICANCE
 
 
+@pytest.mark.slow  # 2000 episodes stepped one call at a time from Python
 def test_q_learning_written_for_gymnasium_learns():
   """Plain tabular Q-learning against the gymnasium API, unchanged from any tutorial."""
   env = gym.make("lakejax/FrozenLake-v1")
@@ -277,6 +278,7 @@ def test_registration_idempotent_and_bad_input():
     gym.make_vec("lakejax/FrozenLake-v1", num_envs=0, vectorization_mode="vector_entry_point")
 
 
+@pytest.mark.slow  # a fresh Python process importing jax
 def test_core_imports_and_registers_without_gymnax():
   """`import lakejax` never imports gymnax; `lakejax.gymnax_env` says what is missing."""
   code = "\n".join([

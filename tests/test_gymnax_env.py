@@ -166,6 +166,7 @@ def make_train(config):
   return train
 
 
+@pytest.mark.slow  # 4 seeds x 1500 updates x 32 envs
 def test_purejaxrl_style_training_learns():
   config = {"LAKE": lakejax.make("FrozenLake-v1"), "NUM_ENVS": 32, "NUM_UPDATES": 1500,
             "LR": 0.1, "GAMMA": 0.99, "EPSILON": 0.2}

@@ -46,6 +46,9 @@ def _wait(procs, timeout=300):
 
 
 @pytest.mark.slow
+# Its own waits add up to 10 minutes (a checkpoint within 300 s, then the relaunched pair within
+# 300 s), on top of the in-process reference study: above the suite's 300 s default.
+@pytest.mark.timeout(900)
 def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, compile_cache):  # noqa: F811
   """Process 1 is killed once the first arm has saved a chunk; process 0 then fails (or is
   stopped) as on a lost host. The pair relaunched finishes from process 0's checkpoints, and the

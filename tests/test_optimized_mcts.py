@@ -329,6 +329,7 @@ def runs():
   return get
 
 
+@pytest.mark.slow  # the `runs` fixture: 2 x 200 seeds x 2000 episodes, 50 reference loops
 @pytest.mark.parametrize("first_visit", [False, True])
 def test_agrees_with_gymnasium_loop(runs, first_visit):
   r = runs(first_visit)
@@ -336,6 +337,7 @@ def test_agrees_with_gymnasium_loop(runs, first_visit):
   assert_agree(r["jax_length"], r["ref_length"], "mean episode length")
 
 
+@pytest.mark.slow
 def test_agreement_test_has_power(runs):
   # Every-visit and first-visit backups are different algorithms; the comparison must tell them
   # apart (else it could not catch a bug of that size).
@@ -345,6 +347,7 @@ def test_agreement_test_has_power(runs):
       assert_agree(every[f"jax_{what}"], first[f"ref_{what}"], what)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("first_visit", [False, True])
 def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
   # The exact success of each seed's final greedy policy, the reference's taken from its own
@@ -355,6 +358,7 @@ def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
   assert_agree(r["greedy"][:, -1], r["ref_greedy"], "final greedy success")
 
 
+@pytest.mark.slow
 def test_runs_on_8x8():
   # A smoke test of the larger map (8x8, 200 steps): finite results, and some seed's greedy
   # policy already reaches the goal after 500 episodes. After so few episodes the greedy success

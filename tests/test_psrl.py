@@ -89,6 +89,7 @@ def test_posterior_sample_is_dirichlet():
   np.testing.assert_allclose(np.asarray(p).sum(-1), 1.0, atol=1e-6)
 
 
+@pytest.mark.slow  # 32 seeds x 150 episodes, a posterior sample and plan per episode
 def test_exact_regret_falls():
   keys = jax.random.split(jax.random.PRNGKey(4), 32)
   r = lakejax.train(agents.psrl(), ENV, keys, 150, log_every=50, regret=True)

@@ -144,6 +144,7 @@ def test_bad_hyperparameters_raise(kwargs, field):
     q_learning(**kwargs)
 
 
+@pytest.mark.slow  # two programs (batched, single), five runs
 def test_vmap_over_alpha_is_one_compile_and_matches_single_runs():
   env = lakejax.make()
   keys = jax.random.split(jax.random.PRNGKey(7), 4)
@@ -177,6 +178,7 @@ FINAL = NUM_EPISODES // 5  # last 20% of episodes (epsilon is 0.01 there)
 LOG_EVERY = 100
 
 
+@pytest.mark.slow  # 200 seeds x 2000 episodes, 25 reference loops
 def test_agrees_with_gymnasium_loop():
   env = lakejax.make()
   keys = jax.random.split(jax.random.PRNGKey(11), 200)
@@ -197,6 +199,7 @@ def test_agrees_with_gymnasium_loop():
                "final greedy success")
 
 
+@pytest.mark.slow  # 64 seeds x 10,000 episodes
 def test_greedy_policy_approaches_best_stationary_policy():
   # With alpha = 0.05, gamma = 0.99 (whose optimal greedy policy is a best stationary policy,
   # by value iteration) and the default schedule over 10,000 episodes, most seeds end on a best
@@ -226,6 +229,7 @@ def test_greedy_policy_approaches_best_stationary_policy():
 # The default epsilon decay follows the run it is trained in.
 
 
+@pytest.mark.slow  # three 8-seed x 2000-episode programs
 def test_default_decay_follows_the_run():
   """`q_learning()` trained for 2,000 episodes decays over 1,000 of them, exactly as an agent
   built for 2,000 episodes, and not over the 100,000 of some other run."""

@@ -20,6 +20,7 @@ import hypothesis.strategies as st
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from absl.testing import absltest
 
 import lakejax
@@ -345,6 +346,7 @@ def _assert_all_finite(test, result):
 
 class EdgeCaseTest(absltest.TestCase):
 
+  @pytest.mark.slow  # one program over the six cases
   def test_q_learning_extremes_are_finite(self):
     # (alpha, gamma, epsilon, success_rate, is_slippery, reward for (goal, hole, frozen))
     cases = [
@@ -384,6 +386,7 @@ class EdgeCaseTest(absltest.TestCase):
     np.testing.assert_array_equal(out.episode_length, 1.0)
     np.testing.assert_array_equal(out.env_steps, 200)
 
+  @pytest.mark.slow  # one MCTS program over three c
   def test_mcts_extremes_are_finite(self):
     def run_one(c):
       return lakejax.train(optimized_mcts(c=c), ENV, KEYS[:4], 400, log_every=100)

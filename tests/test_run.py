@@ -182,6 +182,7 @@ class SeedIndependenceTest(absltest.TestCase):
     self.assertFalse(np.array_equal(out.agent_state.q[0], out.agent_state.q[2]))
 
 
+@pytest.mark.slow  # three worker processes, each importing jax and compiling its run
 class ProcessesAndDevicesTest(absltest.TestCase):
   """Subprocesses: same keys and config give identical result files; 1 vs 2 devices."""
 
@@ -213,6 +214,7 @@ class ProcessesAndDevicesTest(absltest.TestCase):
     for i, leaf in enumerate(jax.tree.leaves(base.agent_state)):
       np.testing.assert_array_equal(a[f"agent_state/{i}"], np.asarray(leaf)[:5], strict=True)
 
+@pytest.mark.slow  # two programs over 3 maps of 8x8
 def test_train_on_maps_equals_vmap_of_train_bitwise():
   """One flat batch of (map, seed) runs gives exactly what an outer vmap over maps gives."""
   base_env = lakejax.make("FrozenLake8x8-v1")

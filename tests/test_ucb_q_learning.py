@@ -46,6 +46,7 @@ def test_episode_policy_is_uniform_over_ties():
   np.testing.assert_allclose(pi[0, 0], 0.25)
 
 
+@pytest.mark.slow  # 64 seeds x 2000 episodes
 def test_regret_falls():
   keys = jax.random.split(jax.random.PRNGKey(4), 64)
   r = lakejax.train(agents.ucb_q_learning(c=1e-4), ENV, keys, 2000, log_every=500)
@@ -56,6 +57,7 @@ def test_regret_falls():
   assert drop > 4 * se and drop > 0.1, regret.mean(0)
 
 
+@pytest.mark.slow  # a program with exact regret per episode
 def test_exact_regret_matches_realised():
   keys = jax.random.split(jax.random.PRNGKey(5), 32)
   r = lakejax.train(agents.ucb_q_learning(), ENV, keys, 100, log_every=50, regret=True)

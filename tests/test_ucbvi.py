@@ -62,6 +62,7 @@ def test_plan_against_numpy_on_a_tiny_lake():
   assert ucbvi_lib.log_term(env) == pytest.approx(math.log(5 * 4 * 4 * 4 * 100_000 / 0.05))
 
 
+@pytest.mark.slow  # 32 seeds x 600 episodes, a 100-step plan per episode
 def test_regret_falls_to_near_zero():
   keys = jax.random.split(jax.random.PRNGKey(4), 32)
   r = lakejax.train(agents.ucbvi(c=0.003), ENV, keys, 600, log_every=100)
@@ -81,9 +82,11 @@ def test_bad_c_raises(c):
     agents.ucbvi(c=c)
 
 
+@pytest.mark.slow  # two UCBVI programs (one value, the grid)
 def test_c_sweep_is_one_compile():
   agent_checks.assert_sweep_is_one_compile(agents.ucbvi(), "c", [0.0, 0.003, 0.03], 10)
 
 
+@pytest.mark.slow  # two UCBVI programs (4 seeds, 1 seed)
 def test_seed_invariant():
   agent_checks.assert_seed_invariant(agents.ucbvi(), 10, regret=True)

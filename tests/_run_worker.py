@@ -28,9 +28,15 @@ from lakejax.agents import q_learning
 WORKER = os.path.abspath(__file__)
 
 
-def worker_env(num_devices: int = 1) -> dict[str, str]:
-  """The environment of a worker process with `num_devices` CPU devices."""
+def worker_env(num_devices: int = 1, compile_cache: bool = True) -> dict[str, str]:
+  """The environment of a worker process with `num_devices` CPU devices.
+
+  It inherits the test session's persistent compilation cache (tests/conftest.py) unless
+  `compile_cache=False`: then it compiles every program itself.
+  """
   env = dict(os.environ)
+  if not compile_cache:
+    env["JAX_COMPILATION_CACHE_DIR"] = ""
   flags = [f for f in env.get("XLA_FLAGS", "").split()
            if not f.startswith("--xla_force_host_platform_device_count")]
   env["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={num_devices}"])
@@ -50,9 +56,9 @@ def command(out: str, **flags) -> list[str]:
   return argv
 
 
-def start(out: str, num_devices: int = 1, **flags) -> subprocess.Popen:
+def start(out: str, num_devices: int = 1, compile_cache: bool = True, **flags) -> subprocess.Popen:
   """Starts a worker (stdout and stderr piped, text)."""
-  return subprocess.Popen(command(out, **flags), env=worker_env(num_devices),
+  return subprocess.Popen(command(out, **flags), env=worker_env(num_devices, compile_cache),
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

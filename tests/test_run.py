@@ -191,10 +191,12 @@ class ProcessesAndDevicesTest(absltest.TestCase):
                  alpha=ALPHA)
     with tempfile.TemporaryDirectory() as tmp:
       paths = {name: os.path.join(tmp, f"{name}.npz") for name in ("a", "b", "two")}
-      # Three independent processes at once; 5 seeds over 2 devices is not divisible by 2.
-      procs = {"a": _run_worker.start(paths["a"], num_devices=1, **flags),
-               "b": _run_worker.start(paths["b"], num_devices=1, **flags),
-               "two": _run_worker.start(paths["two"], num_devices=2, devices=2, **flags)}
+      # Three independent processes at once, each compiling its program itself (not reading
+      # it from the session's compilation cache); 5 seeds over 2 devices is not divisible by 2.
+      procs = {"a": _run_worker.start(paths["a"], num_devices=1, compile_cache=False, **flags),
+               "b": _run_worker.start(paths["b"], num_devices=1, compile_cache=False, **flags),
+               "two": _run_worker.start(paths["two"], num_devices=2, compile_cache=False,
+                                        devices=2, **flags)}
       out_a, _, out_two = (_run_worker.finish(procs[n]) for n in ("a", "b", "two"))
       self.assertIn("devices=1", out_a)
       self.assertIn("devices=2", out_two)

@@ -32,6 +32,7 @@ def precision(name):
 KNOWN_OPTIMA = [("FrozenLake-v1", 100, 0.744190), ("FrozenLake8x8-v1", 200, 0.913220)]
 
 
+@pytest.mark.slow  # float64 programs of its own, and gymnasium's model in NumPy
 @pytest.mark.parametrize("env_id,steps,expected", KNOWN_OPTIMA)
 def test_optimal_success_known_values_float64(gym_ref, env_id, steps, expected):
   with enable_x64():
@@ -164,6 +165,7 @@ def _monte_carlo(env, pi, key, num_episodes):
   return jax.jit(jax.vmap(episode))(jax.random.split(key, num_episodes))
 
 
+@pytest.mark.slow  # 50,000 simulated episodes per case
 @pytest.mark.parametrize("case,policy_kind,num_episodes", [
     ("4x4", "uniform", 50_000),
     ("multi_s", "dirichlet", 50_000),
@@ -189,6 +191,7 @@ def test_evaluate_policy_equals_monte_carlo(case, policy_kind, num_episodes):
     assert abs(sample.mean() - float(value)) <= NUM_SE * se, (name, sample.mean(), float(value), se)
 
 
+@pytest.mark.slow  # one batched program and four separate evaluations
 def test_jit_vmap_over_envs_matches_separate_calls():
   rates = (0.1, 1.0 / 3.0, 0.75, 1.0)
   schedules = ((1.0, 0.0, 0.0), (1.0, -1.0, -0.01), (2.5, -3.0, 0.5), (1.0, 0.0, 0.0))

@@ -57,6 +57,7 @@ def test_posterior_counts_equal_observed_transitions():
     assert landing in nb.next[s, a]
 
 
+@pytest.mark.slow  # eager update and begin + step (the plan's scan compiled per call), a train
 def test_update_is_step_after_begin_and_runner_matches_hand_stepping():
   agent = agents.psrl()
   key = jax.random.PRNGKey(2)
@@ -108,6 +109,7 @@ def test_bad_prior_raises(prior):
     agents.psrl(prior=prior)
 
 
+@pytest.mark.slow  # two PSRL programs (one value, the grid)
 def test_prior_sweep_is_one_compile():
   agent_checks.assert_sweep_is_one_compile(agents.psrl(), "prior", [0.1, 1.0, 3.0], 10)
 

@@ -71,6 +71,7 @@ def test_bad_c_raises(c):
     agents.ucb_q_learning(c=c)
 
 
+@pytest.mark.slow  # four programs (one value, the grid, 4 seeds, 1 seed)
 def test_c_sweep_is_one_compile_and_seed_invariant():
   agent_checks.assert_sweep_is_one_compile(agents.ucb_q_learning(), "c", [0.0, 1e-4, 1e-3], 10)
   agent_checks.assert_seed_invariant(agents.ucb_q_learning(), 10, regret=True)

@@ -252,6 +252,7 @@ def test_bad_first_visit_raises():
     optimized_mcts(first_visit=1)
 
 
+@pytest.mark.slow  # two MCTS programs (batched, single), five runs
 def test_vmap_over_c_is_one_compile_and_matches_single_runs():
   env = lakejax.make()
   keys = jax.random.split(jax.random.PRNGKey(7), 4)

@@ -114,5 +114,6 @@ def test_prior_sweep_is_one_compile():
   agent_checks.assert_sweep_is_one_compile(agents.psrl(), "prior", [0.1, 1.0, 3.0], 10)
 
 
+@pytest.mark.slow  # two PSRL programs (4 seeds, 1 seed) with exact regret
 def test_seed_invariant():
   agent_checks.assert_seed_invariant(agents.psrl(), 10, regret=True)

@@ -132,6 +132,7 @@ def test_uniform_policy_has_the_regret_dp_says():
   assert abs(realized.mean() - (v_star - v_uniform)) <= 4 * se_of_window_mean(realized)
 
 
+@pytest.mark.slow  # two programs per agent (regret off, on)
 @pytest.mark.parametrize("make_agent", [lambda: agents.q_learning(),
                                         lambda: agents.optimized_mcts(c=1.4),
                                         lambda: agents.psrl()])
@@ -152,6 +153,7 @@ def test_q_learning_regret_matches_its_episode_policy():
   np.testing.assert_allclose(np.asarray(r.regret), v_star - v_uniform, atol=1e-5)
 
 
+@pytest.mark.slow  # five MCTS programs with exact regret (5 seeds, 1 seed, chunked, whole)
 def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
   keys = jax.random.split(jax.random.PRNGKey(4), 5)
   agent = agents.optimized_mcts()
@@ -177,6 +179,7 @@ def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
                            chunk_episodes=20, checkpoint_path=path, resume=True, progress=False)
 
 
+@pytest.mark.slow  # a program over two maps with exact regret per episode
 def test_train_on_maps_records_regret():
   envs = jax.tree.map(lambda *x: jnp.stack(x), ENV, lakejax.make(is_slippery=False))
   keys = jax.random.split(jax.random.PRNGKey(5), 6).reshape(2, 3, 2)

@@ -16,6 +16,7 @@ KEYS = jax.random.split(jax.random.PRNGKey(3), 4)
 SWEEP_KEYS = jax.random.split(jax.random.PRNGKey(3), 7)
 
 
+@pytest.mark.slow  # two programs per agent (one value, the grid)
 @pytest.mark.parametrize("make_agent", [agents.optimized_mcts,
                                         lambda: agents.mcts_with_policy(num_simulations=2)])
 def test_a_grid_compiles_once(make_agent):

@@ -19,6 +19,7 @@ import time
 import jax
 import numpy as np
 import optax
+import pytest
 from absl.testing import absltest
 from absl.testing import parameterized
 
@@ -29,6 +30,8 @@ from lakejax.agents import q_learning
 from lakejax.agents.optimized_mcts import optimized_mcts
 
 ENV = lakejax.make()
+# Under pytest-xdist the file's tests share one worker: `ConfigMismatchTest`'s run is made once.
+pytestmark = pytest.mark.xdist_group("test_checkpoint")
 POOL = jax.random.split(jax.random.PRNGKey(0), 64)  # the worker's keys: POOL[:seeds]
 
 
@@ -211,6 +214,7 @@ KILL_RUN = dict(seeds=8, episodes=8000, log_every=100, chunk_episodes=200, alpha
 NUM_CHUNKS = KILL_RUN["episodes"] // KILL_RUN["chunk_episodes"]
 
 
+@pytest.mark.slow  # three worker processes, 8 seeds x 8000 episodes
 class KillAndResumeTest(absltest.TestCase):
 
   def _run_until_killed(self, proc, path, rng, min_new_chunks, max_delay_s, loads):

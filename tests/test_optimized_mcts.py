@@ -17,6 +17,9 @@ from lakejax.agents.optimized_mcts import optimized_mcts
 from agreement import assert_agree
 from lakejax import plain_loops as reference_loops
 
+# Under pytest-xdist the file's tests share one worker, so the module fixture `runs` (200 seeds x
+# 2000 episodes of each variant, and their reference loops) is computed once.
+pytestmark = pytest.mark.xdist_group("test_optimized_mcts")
 NUM_DRAWS = 4000  # selections per frequency check
 # A uniform choice among k actions is checked per action at 4 binomial standard errors.
 Z = 4.0
@@ -249,6 +252,7 @@ def test_bad_first_visit_raises():
     optimized_mcts(first_visit=1)
 
 
+@pytest.mark.slow  # two MCTS programs (batched, single), five runs
 def test_vmap_over_c_is_one_compile_and_matches_single_runs():
   env = lakejax.make()
   keys = jax.random.split(jax.random.PRNGKey(7), 4)
@@ -326,6 +330,7 @@ def runs():
   return get
 
 
+@pytest.mark.slow  # the `runs` fixture: 2 x 200 seeds x 2000 episodes, 50 reference loops
 @pytest.mark.parametrize("first_visit", [False, True])
 def test_agrees_with_gymnasium_loop(runs, first_visit):
   r = runs(first_visit)
@@ -333,6 +338,7 @@ def test_agrees_with_gymnasium_loop(runs, first_visit):
   assert_agree(r["jax_length"], r["ref_length"], "mean episode length")
 
 
+@pytest.mark.slow
 def test_agreement_test_has_power(runs):
   # Every-visit and first-visit backups are different algorithms; the comparison must tell them
   # apart (else it could not catch a bug of that size).
@@ -342,6 +348,7 @@ def test_agreement_test_has_power(runs):
       assert_agree(every[f"jax_{what}"], first[f"ref_{what}"], what)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("first_visit", [False, True])
 def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
   # The exact success of each seed's final greedy policy, the reference's taken from its own
@@ -352,6 +359,7 @@ def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
   assert_agree(r["greedy"][:, -1], r["ref_greedy"], "final greedy success")
 
 
+@pytest.mark.slow
 def test_runs_on_8x8():
   # A smoke test of the larger map (8x8, 200 steps): finite results, and some seed's greedy
   # policy already reaches the goal after 500 episodes. After so few episodes the greedy success

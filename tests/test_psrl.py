@@ -57,6 +57,7 @@ def test_posterior_counts_equal_observed_transitions():
     assert landing in nb.next[s, a]
 
 
+@pytest.mark.slow  # eager update and begin + step (the plan's scan compiled per call), a train
 def test_update_is_step_after_begin_and_runner_matches_hand_stepping():
   agent = agents.psrl()
   key = jax.random.PRNGKey(2)
@@ -89,6 +90,7 @@ def test_posterior_sample_is_dirichlet():
   np.testing.assert_allclose(np.asarray(p).sum(-1), 1.0, atol=1e-6)
 
 
+@pytest.mark.slow  # 32 seeds x 150 episodes, a posterior sample and plan per episode
 def test_exact_regret_falls():
   keys = jax.random.split(jax.random.PRNGKey(4), 32)
   r = lakejax.train(agents.psrl(), ENV, keys, 150, log_every=50, regret=True)
@@ -107,9 +109,11 @@ def test_bad_prior_raises(prior):
     agents.psrl(prior=prior)
 
 
+@pytest.mark.slow  # two PSRL programs (one value, the grid)
 def test_prior_sweep_is_one_compile():
   agent_checks.assert_sweep_is_one_compile(agents.psrl(), "prior", [0.1, 1.0, 3.0], 10)
 
 
+@pytest.mark.slow  # two PSRL programs (4 seeds, 1 seed) with exact regret
 def test_seed_invariant():
   agent_checks.assert_seed_invariant(agents.psrl(), 10, regret=True)

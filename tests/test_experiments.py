@@ -82,6 +82,7 @@ def paper_run(tmp_path_factory):
   return out, done
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
   out, done = paper_run
   summary, report, curves = _outputs(out, [
@@ -106,6 +107,7 @@ def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
   assert paper.study.curve_xscale([500, 400]) == "linear"
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_paper_rerun_reports_without_recomputing(paper_run):
   out, done = paper_run
   again = run(paper, ["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes",
@@ -156,6 +158,7 @@ def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsy
 # The ablations, random maps and epsilon schedules.
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_ablate_c_end_to_end(tmp_path):
   out = str(tmp_path)
   run(ablate_c, ["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
@@ -178,6 +181,7 @@ def test_ablate_c_end_to_end(tmp_path):
   assert "## Optimized MCTS 4x4: best value against c = 1.4" in report
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   out = str(tmp_path)
   run(ablate_simulations, ["--out", out, "--simulations", "2", "4", "--grid", "0.5", "4",
@@ -198,6 +202,7 @@ def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   assert ablate_simulations.best_settings(rows)["greedy_success"]["cheapest_within_ci"]["simulations"] == 10
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_random_maps_end_to_end(tmp_path):
   out = str(tmp_path)
   run(random_maps, ["--out", out, "--num-maps", "3", "--size", "4", "--seeds", "2",
@@ -216,6 +221,7 @@ def test_random_maps_end_to_end(tmp_path):
   assert "optimality gap" in report and len(summary["maps"]) == 3
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_epsilon_schedules_end_to_end(tmp_path):
   out = str(tmp_path)
   run(epsilon_schedules, ["--out", out, "--seeds", "4", "--episodes", "200", "--fractions",
@@ -227,6 +233,7 @@ def test_epsilon_schedules_end_to_end(tmp_path):
   assert "linear over 10%" in report
 
 
+@pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_exploration_end_to_end(tmp_path, capsys):
   out = str(tmp_path)
   with pytest.raises((SystemExit, ValueError)) as e:  # refused before anything runs

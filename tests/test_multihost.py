@@ -22,6 +22,7 @@ from test_study import compile_cache  # noqa: F401  (fixtures: a shared compilat
 from test_study import finished  # noqa: F401  (and the one-process reference run)
 
 WORKER = os.path.abspath(_study_worker.__file__)
+pytestmark = pytest.mark.xdist_group("study")  # with test_study: one `finished` reference run
 
 
 def _free_port() -> int:

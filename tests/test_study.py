@@ -30,6 +30,8 @@ import _study_worker
 from _run_worker import worker_env
 
 WORKER = os.path.abspath(_study_worker.__file__)
+# test_multihost shares the `finished` reference run (session-scoped): one worker runs both files.
+pytestmark = pytest.mark.xdist_group("study")
 ENV = lakejax.make("FrozenLake-v1")
 
 
@@ -204,7 +206,7 @@ def _curves(out):
     return {k: f[k] for k in f.files if k != "__meta_json__"}
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def finished(tmp_path_factory):
   """An uninterrupted in-process run of the worker's study: `(out, summary, curves)`."""
   out = str(tmp_path_factory.mktemp("finished"))
@@ -330,6 +332,7 @@ def _finish(proc, timeout=300):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # three whole runs of the worker study, each a fresh process
 def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path, compile_cache):
   _, _, reference = finished
   cache = compile_cache

@@ -40,6 +40,7 @@ def fixed(tmp_path_factory):
   return _curves(study.run_study(_study(arm), out, progress=False), "q")
 
 
+@pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate
 def test_an_extended_arm_equals_a_run_launched_with_its_seeds(fixed, tmp_path):
   # A target no 24 seeds reach: three batches of 8, stopped by max_seeds.
   arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.001), key_path=(0,))
@@ -56,6 +57,7 @@ def test_an_extended_arm_equals_a_run_launched_with_its_seeds(fixed, tmp_path):
   assert cs["low"] <= boot["low"] <= boot["high"] <= cs["high"]
 
 
+@pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate
 def test_a_target_met_early_stops_at_a_prefix_of_the_seeds(fixed, tmp_path):
   arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.45), key_path=(0,))
   done = study.run_study(_study(arm), str(tmp_path), progress=False)
@@ -69,6 +71,7 @@ def test_a_target_met_early_stops_at_a_prefix_of_the_seeds(fixed, tmp_path):
   assert "## Seeds sized by precision" in open(tmp_path / "REPORT.md").read()
 
 
+@pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate
 def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, monkeypatch):
   arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.001), key_path=(0,))
   saves = []
@@ -89,6 +92,7 @@ def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, mon
     np.testing.assert_array_equal(v, fixed[k], err_msg=k)
 
 
+@pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate
 def test_a_decide_pair_runs_both_arms_in_step_until_its_difference_is_known(tmp_path):
   # Q-learning against a copy of itself with other seeds: no difference to find, so the pair
   # runs to max_seeds; its sequence must then contain 0 (and the bootstrap it is shown beside).

@@ -22,9 +22,16 @@ test: $(STAMP)
 paper: $(STAMP)
 	$(BIN)/python experiments/paper.py $(ARGS)
 
-bench: $(STAMP)
+BENCH_STAMP := $(VENV)/.installed-bench
+
+$(BENCH_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	touch $(BENCH_STAMP)
+
+bench: $(STAMP) $(BENCH_STAMP)
 	$(BIN)/python benchmarks/env_throughput.py
 	$(BIN)/python benchmarks/train_throughput.py
+	$(BIN)/python benchmarks/compiled_baseline.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .hypothesis

@@ -566,7 +566,7 @@ def parse_args(argv=None):
   parser.add_argument("--seeds", type=int, default=1000)
   parser.add_argument("--episodes", type=int, default=2000)
   parser.add_argument("--policy-seeds", type=int, default=1000)
-  parser.add_argument("--policy-episodes", type=int, default=2)
+  parser.add_argument("--policy-episodes", type=int, default=1)
   parser.add_argument("--simulations", type=int, default=32)
   parser.add_argument("--maps", nargs="+", default=["4x4", "8x8"], choices=["4x4", "8x8"])
   parser.add_argument("--agents", nargs="+",

@@ -451,6 +451,11 @@ def run_lakejax(args):
 
 
 def arm_main(args):
+  if args.src:
+    # Time the lakejax package exported in `args.src` (another commit) instead of this checkout's
+    # (an editable install's finder would otherwise win over sys.path).
+    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
+    sys.path.insert(0, os.path.abspath(args.src))
   sys.path.insert(0, HERE)
   from _pin import pin_to_cores
 
@@ -473,10 +478,13 @@ def load():
   return os.getloadavg()[0]
 
 
-def run_arm(part, cores, agent, map_name, seeds, episodes, simulations, base_seed, extra_env=None):
+def run_arm(part, cores, agent, map_name, seeds, episodes, simulations, base_seed, extra_env=None,
+            src=None):
   cmd = [sys.executable, os.path.abspath(__file__), "--part", part, "--cores", str(cores),
          "--agent", agent, "--map", map_name, "--seeds", str(seeds), "--episodes", str(episodes),
          "--simulations", str(simulations), "--base-seed", str(base_seed)]
+  if src:
+    cmd += ["--src", src]
   env = dict(os.environ)
   env.update(extra_env or {})
   before = load()
@@ -524,8 +532,14 @@ def orchestrate(args):
       for part in ("numba", "lakejax"):
         row[part] = run_arm(part, cores, agent, map_name, seeds, episodes, args.simulations,
                             args.base_seed)
+      if args.compare_src:
+        row["other"] = run_arm("lakejax", cores, agent, map_name, seeds, episodes,
+                               args.simulations, args.base_seed, src=args.compare_src)
       results.append(row)
       print_row(row, flush=True)
+      if args.compare_src:
+        print_row({"numba": row["numba"], "lakejax": dict(row["other"], agent="  (compare-src)")},
+                  flush=True)
   if args.json:
     with open(args.json, "w") as f:
       json.dump(results, f, indent=1)
@@ -548,7 +562,8 @@ def print_row(row, flush=False):
     print(HEADER)
     print_row.header = True
   loads = max(nb["load"] + lj["load"])
-  print(f"{nb['agent']:17s} {nb['map']:4s} {nb['cores']:5d} {rate(nb):14.3e} {rate(lj):16.3e} "
+  label = lj["agent"] if lj["agent"].startswith(" ") else nb["agent"]
+  print(f"{label:17s} {nb['map']:4s} {nb['cores']:5d} {rate(nb):14.3e} {rate(lj):16.3e} "
         f"{rate(lj) / rate(nb):6.2f}  {g[0][0]:.3f}+-{g[0][1]:.3f} | {g[1][0]:.3f}+-{g[1][1]:.3f}"
         f"{'' if ok else ' DISAGREE'}  {w[0][0]:.3f} | {w[1][0]:.3f}  {loads:.1f}",
         flush=flush)
@@ -575,6 +590,10 @@ def parse_args(argv=None):
   parser.add_argument("--cores", type=int, nargs="+", default=[1, 2])
   parser.add_argument("--base-seed", type=int, default=0)
   parser.add_argument("--json", help="also write every arm's measurements here")
+  parser.add_argument("--compare-src", help="also time the lakejax package in this folder (e.g. "
+                      "`git archive OTHER lakejax | tar -x -C DIR`), in the same run: a third "
+                      "row per workload, so two commits' ratios come from one run")
+  parser.add_argument("--src", help=argparse.SUPPRESS)
   # One arm (internal: the orchestrator runs each in a subprocess).
   parser.add_argument("--part", choices=["numba", "lakejax"], help=argparse.SUPPRESS)
   parser.add_argument("--agent", help=argparse.SUPPRESS)

@@ -28,9 +28,16 @@ check: $(STAMP)
 paper: $(STAMP)
 	$(BIN)/python experiments/paper.py $(ARGS)
 
-bench: $(STAMP)
+BENCH_STAMP := $(VENV)/.installed-bench
+
+$(BENCH_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	touch $(BENCH_STAMP)
+
+bench: $(STAMP) $(BENCH_STAMP)
 	$(BIN)/python benchmarks/env_throughput.py
 	$(BIN)/python benchmarks/train_throughput.py
+	$(BIN)/python benchmarks/compiled_baseline.py $(BENCH_ARGS)
 
 # The site in site/: experiment pages regenerated from results/<study>/REPORT.md where a run
 # left one (docs/build_experiment_pages.py), then a strict build (a broken link fails).

@@ -44,7 +44,7 @@ def _stopping_sections(done) -> list[str]:
   for a in stopped:
     st = a.block["stopping"]
     rule = st["rule"]
-    target = "-" if rule["halfwidth"] is None else f"+-{rule['halfwidth']:g}"
+    target = "its decisions" if rule["halfwidth"] is None else f"+-{rule['halfwidth']:g}"
     rows.append([a.arm.display, f"{rule['metric']} {target}",
                  f"{st['num_seeds']} of {rule['max_seeds']} ({st['batches']} x {rule['batch']})",
                  st["reason"], format_interval(st["confidence_sequence"]),

@@ -111,6 +111,24 @@ if numba is not None:
     s, z = _next(s)
     return s, min(int(_uniform(z) * count), count - 1)
 
+  @njit(inline="always")
+  def _argmax_random_tie(s, row):
+    """The index of the largest of `row[0..3]`, ties broken uniformly (as the agents do)."""
+    best = row[0]
+    for b in range(1, 4):
+      best = max(best, row[b])
+    count = 0
+    for b in range(4):
+      if row[b] == best:
+        count += 1
+    s, k = _pick(s, count, 0)
+    for b in range(4):
+      if row[b] == best:
+        if k == 0:
+          return s, b
+        k -= 1
+    return s, 3
+
   @njit(parallel=True)
   def q_learning_loop(move, terminal, goal, starts, fail, success_rate, max_steps, num_episodes,
                       alpha, gamma, decay_episodes, window, base_seed, q):
@@ -136,21 +154,7 @@ if numba is not None:
           s, z = _next(s)
           a = np.int64(z >> _S62)
         else:
-          best = q[i, pos, 0]
-          for b in range(1, 4):
-            best = max(best, q[i, pos, b])
-          count = 0
-          for b in range(4):
-            if q[i, pos, b] == best:
-              count += 1
-          s, k = _pick(s, count, 0)
-          a = 0
-          for b in range(4):
-            if q[i, pos, b] == best:
-              if k == 0:
-                a = b
-                break
-              k -= 1
+          s, a = _argmax_random_tie(s, q[i, pos])
         s, new_pos = _slip(s, pos, a, move, fail, success_rate)
         reward = 1.0 if goal[new_pos] else 0.0
         term = terminal[new_pos]
@@ -197,21 +201,9 @@ if numba is not None:
       total += n_row[b]
     log_total = np.log(np.float64(total))
     scores = np.empty(4)
-    best = -np.inf
     for b in range(4):
       scores[b] = q_row_sum[b] / n_row[b] + c * np.sqrt(log_total / n_row[b])
-      best = max(best, scores[b])
-    count = 0
-    for b in range(4):
-      if scores[b] == best:
-        count += 1
-    s, k = _pick(s, count, 0)
-    for b in range(4):
-      if scores[b] == best:
-        if k == 0:
-          return s, b
-        k -= 1
-    return s, 3
+    return _argmax_random_tie(s, scores)
 
   @njit(parallel=True)
   def optimized_mcts_loop(move, terminal, goal, starts, fail, success_rate, max_steps,
@@ -309,21 +301,7 @@ if numba is not None:
           for j in range(depth):
             n[i, path[i, j, 0], path[i, j, 1]] += 1
             q[i, path[i, j, 0], path[i, j, 1]] += total - before[i, j]
-        most = n[i, pos, 0]
-        for b in range(1, 4):
-          most = max(most, n[i, pos, b])
-        count = 0
-        for b in range(4):
-          if n[i, pos, b] == most:
-            count += 1
-        s, k = _pick(s, count, 0)
-        a = 0
-        for b in range(4):
-          if n[i, pos, b] == most:
-            if k == 0:
-              a = b
-              break
-            k -= 1
+        s, a = _argmax_random_tie(s, n[i, pos])
         s, new_pos = _slip(s, pos, a, move, fail, success_rate)
         t += 1
         m += 1

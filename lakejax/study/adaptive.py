@@ -46,21 +46,20 @@ def _cs_block(cs, n: int) -> dict:
                         high=float(cs.high)).to_dict(), "n": n, "valid": VALID_CS}
 
 
-def run_until_arms(study: Study, arms, keys: dict, prepare, resume: bool):
+def run_until_arms(study: Study, arms, keys: dict, prepare):
   """Runs the study's `Until` arms look by look until each stops.
 
   Args:
     study: the `Study` (its `decide` pairs).
     arms: the `Until` arms, in the study's order.
     keys: arm name -> `[max_seeds, 2]` seed keys.
-    prepare: `(arm, keys, checkpoint_path) -> experiment.PreparedRun` (the study's options).
-    resume: continue from the batches on disk.
+    prepare: `(arm, keys, checkpoint_path) -> experiment.PreparedRun` (the study's options,
+      `resume` among them: a batch on disk is loaded, a partial one resumed).
 
   Returns:
     `(results, decisions)`: arm name -> `(TrainResult, Timing, stopping block)`, and one block
     per `Decide`, in order.
   """
-  del resume  # each batch's PreparedRun carries it
   state = {a.name: {"arm": a, "parts": [], "timings": [], "n": 0, "reason": None}
            for a in arms}
   pairs = {i: None for i in range(len(study.decide))}  # index -> its stopping Decision

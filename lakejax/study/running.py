@@ -212,7 +212,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     runs = {name: experiment.run_prepared(run) + (None,) for name, run in prepared.items()}
     decisions = []
     if until:
-      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare, resume)
+      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare)
       runs.update(adaptive_runs)
     arms = {}
     for arm in study.arms:

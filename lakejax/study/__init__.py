@@ -3,12 +3,16 @@
 A study is the methods section of an experiment. The package has one module per idea:
 
 * `spec`: what a study is (`Budget`, `Until`, `Decide`, `Arm`, `Study`) and its checks;
-* `running`: `run_study`, the output folder and its lock, seed keys, exact optima;
+* `running`: `run_study`, the output folder and its lock, seed keys, exact optima (and the
+  random policy's exact regret);
 * `adaptive`: `Until` arms run in batches until their answer is known, `Decide` pairs in step;
 * `results`: `StudyResult` (`select`, `series`, `group` by tags), `ArmResult`, `Series`, `Extra`;
-* `summary`: the per-arm blocks of `summary.json`, comparisons, the best swept value;
-* `report`: `REPORT.md` and the formatting scripts use (`format_interval`, `format_difference`);
-* `figures`: the standard figures;
+* `summary`: the per-arm blocks of `summary.json`, comparisons, the best swept value, and the
+  analysis pieces scripts share (`leader` against its runner-up, `threshold_episodes`,
+  `cumulative_regret_curve`);
+* `report`: `REPORT.md` and the formatting scripts use (`format_interval`, `format_difference`,
+  `format_reached`);
+* `figures`: the standard figures (`curve_figures` for any group of arms);
 * `cli`: `Launch`, `cli`, `main` (a script's one-call entry).
 
 `run_study(study, out)` writes into `out`, each file atomically:
@@ -20,7 +24,8 @@ A study is the methods section of an experiment. The package has one module per 
   (`command`, `commit`), `arms` (name -> block), `comparisons`, then the study's own analysis.
   An arm's block: `label`, `tags`, `num_seeds`, `num_episodes`, `log_every`, `wall_time_s`,
   `compile_time_s`, `time_per_seed_s`, `optimal_success` (float64, `[maps]` for a batch of
-  maps; `num_maps` then), `env_steps`, `env_steps_per_s`, and either the series fields below
+  maps; `num_maps` then), `env_steps`, `env_steps_per_s`, `wall_us_per_env_step` (wall time per
+  real env step in microseconds, all seeds, compile excluded), and either the series fields below
   (unswept) or `sweep` (`{param: [P] values}`), `values` (`[P]` series blocks) and, with a
   reference, `best` (per metric: `best`, `best_index`, `best_values`, `best_score`, `reference`,
   `reference_score`, `best_is_reference`, `difference`, `poi`, `paired_difference`). A series
@@ -55,9 +60,11 @@ from lakejax.study.cli import main
 from lakejax.study.cli import start_distributed
 from lakejax.study.figures import band
 from lakejax.study.figures import compute_x
+from lakejax.study.figures import curve_figures
 from lakejax.study.figures import curve_xscale
 from lakejax.study.figures import standard_figures
 from lakejax.study.report import build_report
+from lakejax.study.report import format_reached
 from lakejax.stats import format_difference
 from lakejax.stats import format_interval
 from lakejax.study.report import pivot
@@ -71,6 +78,7 @@ from lakejax.study.running import arm_keys
 from lakejax.study.running import check_out
 from lakejax.study.running import exact_optimum
 from lakejax.study.running import folder_lock
+from lakejax.study.running import random_policy_regret
 from lakejax.study.running import run_study
 from lakejax.study.running import save_curves
 from lakejax.study.running import write_json
@@ -85,17 +93,21 @@ from lakejax.study.spec import Until
 from lakejax.study.spec import check_study
 from lakejax.study.spec import sweep_size
 from lakejax.study.spec import value_label
+from lakejax.study.summary import Leader
 from lakejax.study.summary import above_optimum_note
 from lakejax.study.summary import best_value
 from lakejax.study.summary import compare
 from lakejax.study.summary import comparisons
+from lakejax.study.summary import cumulative_regret_curve
 from lakejax.study.summary import final_scores
 from lakejax.study.summary import interval
+from lakejax.study.summary import leader
 from lakejax.study.summary import plateau_episodes
 from lakejax.study.summary import provenance
 from lakejax.study.summary import rate_interval
 from lakejax.study.summary import series_block
 from lakejax.study.summary import summarise_arm
+from lakejax.study.summary import threshold_episodes
 from lakejax.study.summary import versions
 
 __all__ = (
@@ -109,6 +121,7 @@ __all__ = (
     "FIGURES",
     "FINAL_FRACTION",
     "Launch",
+    "Leader",
     "Series",
     "Study",
     "StudyResult",
@@ -124,18 +137,23 @@ __all__ = (
     "compare",
     "comparisons",
     "compute_x",
+    "cumulative_regret_curve",
+    "curve_figures",
     "curve_xscale",
     "exact_optimum",
     "final_scores",
     "folder_lock",
     "format_difference",
     "format_interval",
+    "format_reached",
     "interval",
     "launch_config",
+    "leader",
     "main",
     "pivot",
     "plateau_episodes",
     "provenance",
+    "random_policy_regret",
     "rate_interval",
     "run_study",
     "save_curves",
@@ -145,6 +163,7 @@ __all__ = (
     "summarise_arm",
     "sweep_size",
     "table",
+    "threshold_episodes",
     "value_label",
     "versions",
     "write_json",

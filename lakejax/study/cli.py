@@ -64,13 +64,33 @@ class Launch:
       raise ValueError(f"{name} must be distinct names of {sorted(allowed)}"
                        f"{' (or none)' if allow_empty else ''}, got {values}")
 
-  def check_counts(self, name: str, allow_empty: bool = False) -> None:
-    """`ValueError` unless field `name` holds distinct ints >= 1 (at least one)."""
-    values = list(getattr(self, name))
-    if (not values and not allow_empty) or len(set(values)) != len(values) or any(
-        not layout_lib.is_int(v) or v < 1 for v in values):
-      raise ValueError(f"{name} must be distinct ints >= 1{' (or none)' if allow_empty else ''}, "
-                       f"got {values}")
+  def check_counts(self, *names: str, allow_empty: bool = False) -> None:
+    """`ValueError` unless each field of `names` holds distinct ints >= 1 (at least one)."""
+    for name in names:
+      values = list(getattr(self, name))
+      if (not values and not allow_empty) or len(set(values)) != len(values) or any(
+          not layout_lib.is_int(v) or v < 1 for v in values):
+        raise ValueError(f"{name} must be distinct ints >= 1{' (or none)' if allow_empty else ''}, "
+                         f"got {values}")
+
+  def check_range(self, name: str, low: float, high: float = math.inf,
+                  include_low: bool = True, include_high: bool = True) -> None:
+    """`ValueError` unless field `name` is a finite number between `low` and `high` (each bound
+    included or not)."""
+    value = getattr(self, name)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not (number and math.isfinite(value) and (low <= value if include_low else low < value)
+            and (value <= high if include_high else value < high)):
+      bounds = (f"{'[' if include_low else '('}{low:g}, {high:g}"
+                f"{']' if include_high and math.isfinite(high) else ')'}")
+      raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r}")
+
+  def check_multiple(self, of: str, *names: str) -> None:
+    """`ValueError` naming the first field of `names` that is not a multiple of field `of`."""
+    step = getattr(self, of)
+    for name in names:
+      if getattr(self, name) % step:
+        raise ValueError(f"{name} ({getattr(self, name)}) must be a multiple of {of} ({step})")
 
   def check_grid(self, name: str) -> None:
     """`ValueError` unless field `name` holds distinct finite numbers >= 0 (at least one)."""

@@ -16,9 +16,10 @@ from lakejax import layout as layout_lib
 from lakejax import solve
 from lakejax import stats
 from lakejax.runner import TrainResult
+from lakejax.study.summary import cumulative_regret_curve
 from lakejax.study.summary import final_scores
 
-__all__ = ("band", "compute_x", "curve_xscale", "standard_figures")
+__all__ = ("band", "compute_x", "curve_figures", "curve_xscale", "standard_figures")
 
 
 def compute_x(result: TrainResult, log_every: int) -> np.ndarray:
@@ -41,11 +42,14 @@ def curve_xscale(num_episodes) -> str:
   return "log" if max(num_episodes) >= 10 * min(num_episodes) else "linear"
 
 
-def band(items, key: str, x_tag: str):
+def band(items, key: str, x_tag: str, x=None):
   """`(x [P], estimate [P], low [P], high [P])` of the interval `block[key]` of arms or series,
-  along the tag `x_tag` (sorted): one line with its 95% band for `plots.score_vs_param`."""
+  along the tag `x_tag` (sorted): one line with its 95% band for `plots.score_vs_param`.
+  `x(item)`, if given, places each point instead (e.g. its `block["wall_us_per_env_step"]`),
+  the points still in the order of `x_tag`."""
   items = sorted(items, key=lambda i: i.tags[x_tag])
-  return (np.array([i.tags[x_tag] for i in items], np.float64),) + tuple(
+  x = x or (lambda i: i.tags[x_tag])
+  return (np.array([x(i) for i in items], np.float64),) + tuple(
       np.array([i.block[key][f] for i in items], np.float64) for f in ("estimate", "low", "high"))
 
 
@@ -56,7 +60,7 @@ def standard_figures(done) -> None:
   stems = done.study.figure_stems()
   plain = [a for a in done.arms.values() if not a.arm.sweep]
   if plain:
-    _curve_figures(done, plain, stems, plots)
+    curve_figures(done, plain, stems)
   one_map = plain and all(a.arm.num_maps is None and np.array_equal(
       np.asarray(a.arm.env.tiles), np.asarray(plain[0].arm.env.tiles)) for a in plain)
   if one_map and "policy_maps" in stems:
@@ -67,7 +71,7 @@ def standard_figures(done) -> None:
              (("learning_curves", "learning_curves"), ("regret_curves", "cumulative_regret"),
               ("greedy_curves", "greedy_curves")) if key in stems}
       colors = plots.sequential_colors([s.label for s in a.series])
-      _curve_figures(done, [a], own, plots, colors=colors, title=a.arm.display)
+      curve_figures(done, [a], own, colors=colors, title=a.arm.display)
   if "execution_time" in stems:
     plots.execution_times(
         {"lakejax, all seeds": {a.arm.display: a.block["wall_time_s"] for a in done.arms.values()}},
@@ -94,7 +98,23 @@ def _policy_maps(arms, path: str, plots):
                     vmax=1.0, title="Most common greedy policy across seeds")
 
 
-def _curve_figures(done, arms, stems: dict, plots, colors=None, title: str | None = None) -> None:
+def curve_figures(done, arms, stems: dict, colors=None, title: str | None = None,
+                  out: str | None = None) -> None:
+  """The standard curve figures of some arms (every series of each), one curve per series.
+
+  Args:
+    done: the `StudyResult`.
+    arms: the `ArmResult`s to draw, e.g. one map's (`done.select(map="4x4")`).
+    stems: figure -> file stem (PNG and PDF) for those to draw, of `learning_curves`,
+      `average_reward`, `steps_per_episode`, `compute_curves` (planners only),
+      `regret_curves` (cumulative exact regret; arms with regret), `greedy_curves`,
+      `final_success_distribution`.
+    colors: label -> color (default `plots.algorithm_colors` of the series labels).
+    title: a prefix for each figure's title.
+    out: the folder they go to (default `done.out`).
+  """
+  from lakejax import plots  # pylint: disable=g-import-not-at-top  (matplotlib on demand)
+
   series = {}  # label -> (result [seeds, ...], layout)
   for a in arms:
     b = a.arm.budget
@@ -110,7 +130,7 @@ def _curve_figures(done, arms, stems: dict, plots, colors=None, title: str | Non
   field = lambda f: {k: np.asarray(getattr(r, f)) for k, (r, _) in series.items()}
   windows = {k: lay.window_episodes() for k, (_, lay) in series.items()}
   prefix = f"{title}: " if title else ""
-  path = lambda key: os.path.join(done.out, stems[key])
+  path = lambda key: os.path.join(done.out if out is None else out, stems[key])
   common = dict(x=windows, colors=colors, xscale=xscale, smooth_window=smooth)
   if "learning_curves" in stems:
     plots.success_curves(
@@ -130,7 +150,7 @@ def _curve_figures(done, arms, stems: dict, plots, colors=None, title: str | Non
         field("success"), None, path("compute_curves"), x=steps, optimum=optimum, colors=colors,
         xscale="log", smooth_window=smooth, xlabel="env steps, real + simulated (log scale)",
         title=f"{prefix}success rate per env step (real + simulated)")
-  with_regret = {k: np.cumsum(np.asarray(r.regret, np.float64), 1) * lay.log_every
+  with_regret = {k: cumulative_regret_curve(r, lay.log_every)
                  for k, (r, lay) in series.items() if r.regret is not None}
   if with_regret and "regret_curves" in stems:
     plots.learning_curves(

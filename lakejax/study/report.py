@@ -10,11 +10,20 @@ import numpy as np
 
 from lakejax import stats
 
-__all__ = ("build_report", "pivot", "table")
+__all__ = ("build_report", "format_reached", "pivot", "table")
 
 # One formatter for an interval and one for a difference, in every report: `lakejax.stats`'s.
 format_interval = stats.format_interval
 format_difference = stats.format_difference
+
+
+def format_reached(t: dict) -> str:
+  """An episodes-to-threshold dict (`threshold_episodes`, `plateau_episodes`) as text: the median
+  episodes with its CI and the share of seeds that reach the threshold."""
+  reached = f"({t['fraction_reached']:.0%} reached)"
+  if t["median"]["estimate"] is None:
+    return f"not reached by the median seed {reached}"
+  return f"{format_interval(t['median'], 0, thousands=True)} {reached}"
 
 
 def table(header: Sequence[str], rows: Sequence[Sequence]) -> list[str]:

@@ -42,6 +42,7 @@ __all__ = (
     "check_out",
     "exact_optimum",
     "folder_lock",
+    "random_policy_regret",
     "run_study",
     "save_curves",
     "write_json",
@@ -121,6 +122,14 @@ def exact_optimum(env: env_lib.FrozenLake):
       env64 = jax.tree.map(lambda x: x[None], env64)
     success = np.asarray(_optimum_of_maps(jax.tree.map(jax.numpy.asarray, env64)), np.float64)
   return success if batched else float(success[0])
+
+
+def random_policy_regret(env: env_lib.FrozenLake) -> float:
+  """The exact regret per episode of the uniformly random policy on one (unbatched) env:
+  `exact_optimum(env)` minus the random policy's exact success within the time limit (a
+  success probability, so regret over `n` episodes is `n` times it)."""
+  uniform = np.full((env.num_states, env.num_actions), 1.0 / env.num_actions, np.float32)
+  return float(exact_optimum(env) - solve.evaluate_policy(env, uniform).success)
 
 
 def _optima(arms) -> dict[str, object]:

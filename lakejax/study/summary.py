@@ -13,6 +13,7 @@ import os
 import shlex
 import subprocess
 import sys
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import numpy as np
@@ -28,17 +29,21 @@ from lakejax.study.spec import value_label
 
 __all__ = (
     "SAMPLED_RATES",
+    "Leader",
     "above_optimum_note",
     "best_value",
     "compare",
     "comparisons",
+    "cumulative_regret_curve",
     "final_scores",
     "interval",
+    "leader",
     "plateau_episodes",
     "provenance",
     "rate_interval",
     "series_block",
     "summarise_arm",
+    "threshold_episodes",
     "versions",
 )
 
@@ -101,6 +106,65 @@ def plateau_episodes(success: np.ndarray, log_every: int, smooth_windows: int,
           "definition": f"first window whose trailing {smooth_windows}-window mean of success "
                         f"reaches {fraction:.0%} of the seed's own plateau (mean of its last 10% "
                         "of windows)"}
+
+
+def threshold_episodes(curves, threshold, episodes) -> dict:
+  """Episodes until each seed's curve first reaches `threshold`, as `plateau_episodes` gives it.
+
+  Args:
+    curves: `[seeds, points]`, e.g. the exact greedy success at each evaluation.
+    threshold: a number, or `[seeds]`; a point qualifies when its value is `>= threshold`.
+    episodes: `[points]`, the episode count at each point (e.g. `RunLayout.eval_episodes()`).
+
+  Returns:
+    `{"median", "fraction_reached"}`: the median over seeds as an interval (seeds that never
+    reach it count as infinite, so its bounds, or all of it, can be None) and the fraction of
+    seeds that reach it.
+  """
+  result = stats.episodes_to_threshold(np.asarray(curves), threshold, episodes=episodes)
+  return {"median": {**result.median.to_dict(), "n": int(np.shape(curves)[0])},
+          "fraction_reached": float(result.fraction_reached)}
+
+
+def cumulative_regret_curve(result: TrainResult, log_every: int) -> np.ndarray:
+  """`[..., seeds, windows]` float64 exact regret summed over every episode up to the end of
+  each window (`result.regret` holds window means of `log_every` episodes each)."""
+  return np.cumsum(np.asarray(result.regret, np.float64), axis=-1) * log_every
+
+
+class Leader(NamedTuple):
+  """The item with the best mean score against its runner-up (`leader`).
+
+  Attributes:
+    best: the arm or series with the best mean score (ties go to the first).
+    runner_up: the next best; None when there is one item.
+    best_score: `interval` of the best's `[seeds]` scores.
+    runner_up_score: the same of the runner-up (None without one).
+    margin: `compare` oriented to favour the leader (None without a runner-up): `difference` is
+      best - runner-up when higher scores are better and runner-up - best when lower are (> 0:
+      the leader is better either way), `poi` the probability that a random run of the leader
+      is better than one of the runner-up (ties half).
+  """
+
+  best: Any
+  runner_up: Any
+  best_score: dict
+  runner_up_score: dict | None
+  margin: dict | None
+
+
+def leader(items: Sequence, score: Callable[[Any], Any], lower_is_better: bool = False) -> Leader:
+  """Ranks `items` (arms or series) by the mean of `score(item)`, `[seeds]` per-run scores,
+  and compares the best with the runner-up (unpaired: `compare`)."""
+  scores = [np.asarray(score(i), np.float64) for i in items]
+  order = sorted(range(len(items)), key=lambda i: scores[i].mean() * (1 if lower_is_better else -1))
+  best = order[0]
+  if len(order) == 1:
+    return Leader(items[best], None, interval(scores[best]), None, None)
+  second = order[1]
+  x, y = (second, best) if lower_is_better else (best, second)  # x - y > 0: the leader is better
+  return Leader(items[best], items[second], interval(scores[best]), interval(scores[second]),
+                compare(scores[x], scores[y]))
 
 
 def final_windows(num_windows: int) -> int:
@@ -231,6 +295,7 @@ def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int
                        for m in ("final_success", "greedy_success")}
   block["env_steps"] = int(np.asarray(result.env_steps, np.int64).sum())
   block["env_steps_per_s"] = block["env_steps"] / max(float(timing.run_s), 1e-9)
+  block["wall_us_per_env_step"] = 1e6 * float(timing.run_s) / max(1, block["env_steps"])
   if stopping is not None:
     block["stopping"] = stopping
   return ArmResult(arm=arm, result=result, timing=timing, optimum=optimum, block=block,

@@ -36,7 +36,6 @@ import numpy as np  # noqa: E402
 
 import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
-from lakejax import stats  # noqa: E402
 from lakejax import study  # noqa: E402
 
 ALGORITHMS = ("q_learning", "optimized_mcts", "ucb_q_learning", "psrl", "ucbvi")
@@ -86,18 +85,11 @@ class ExplorationConfig(study.Launch):
     self.check_choices("maps", study.ENV_IDS)
     self.check_grid("mcts_c")
     self.check_grid("ucb_q_c")
-    for name in ("episodes_4x4", "episodes_8x8"):
-      if getattr(self, name) % self.log_every:
-        raise ValueError(f"{name} ({getattr(self, name)}) must be a multiple of log_every "
-                         f"({self.log_every})")
-    if not np.isfinite(self.psrl_prior) or self.psrl_prior <= 0:
-      raise ValueError(f"psrl_prior must be finite and > 0, got {self.psrl_prior}")
-    if not np.isfinite(self.ucbvi_c) or self.ucbvi_c < 0:
-      raise ValueError(f"ucbvi_c must be finite and >= 0, got {self.ucbvi_c}")
-    if not 0 < self.regret_halfwidth < 1:
-      raise ValueError(f"regret_halfwidth must be in (0, 1), got {self.regret_halfwidth}")
-    if not 0 < self.threshold <= 1:
-      raise ValueError(f"threshold must be in (0, 1], got {self.threshold}")
+    self.check_multiple("log_every", "episodes_4x4", "episodes_8x8")
+    self.check_range("psrl_prior", 0, include_low=False)
+    self.check_range("ucbvi_c", 0)
+    self.check_range("regret_halfwidth", 0, 1, include_low=False, include_high=False)
+    self.check_range("threshold", 0, 1, include_low=False)
 
 
 PRESETS = {"quick": dict(maps=("4x4",), seeds_4x4=16, episodes_4x4=100, seeds_8x8=4,
@@ -147,35 +139,18 @@ def make_study(config: ExplorationConfig) -> study.Study:
 
 
 def cumulative(s) -> np.ndarray:
-  """`[seeds, windows]` cumulative exact regret of a series (regret is per window's episode)."""
+  """`[seeds, windows]` cumulative exact regret of a series."""
   log_every = s.block["num_episodes"] // np.shape(s.result.regret)[1]
-  return np.cumsum(np.asarray(s.result.regret, np.float64), axis=1) * log_every
-
-
-def greedy_at_end(s) -> np.ndarray:
-  return np.asarray(s.result.greedy_success, np.float64)[:, -1]
-
-
-def threshold(s, layout, fraction: float, optimum: float) -> dict:
-  t = stats.episodes_to_threshold(np.asarray(s.result.greedy_success), fraction * optimum,
-                                  episodes=layout.eval_episodes())
-  return {"median": t.median.to_dict(), "fraction_reached": float(t.fraction_reached)}
-
-
-def random_regret_rate(env) -> float:
-  """Regret per episode of the uniformly random policy (exact)."""
-  uniform = np.full((env.num_states, env.num_actions), 1.0 / env.num_actions, np.float32)
-  return float(study.exact_optimum(env) - lakejax.evaluate_policy(env, uniform).success)
+  return study.cumulative_regret_curve(s.result, log_every)
 
 
 def leader_at(series, window: int, layout) -> dict:
   """Lowest mean cumulative regret at `window`, against the runner-up."""
-  at = lambda s: cumulative(s)[:, window]
-  best, second = sorted(series, key=lambda s: at(s).mean())[:2]
+  at = study.leader(series, lambda s: cumulative(s)[:, window], lower_is_better=True)
   # runner-up - leader (> 0: the leader has less regret); P(runner-up's regret > leader's)
-  return {"episodes": int(layout.window_episodes()[window]), "leader": best.label,
-          "leader_regret": study.interval(at(best)), "runner_up": second.label,
-          "runner_up_regret": study.interval(at(second)), **study.compare(at(second), at(best))}
+  return {"episodes": int(layout.window_episodes()[window]), "leader": at.best.label,
+          "leader_regret": at.best_score, "runner_up": at.runner_up.label,
+          "runner_up_regret": at.runner_up_score, **at.margin}
 
 
 def lead_since(series, layout) -> int:
@@ -186,8 +161,9 @@ def lead_since(series, layout) -> int:
 
 
 def best_of(series, algos):
-  return min((s for s in series if s.tags["algorithm"] in algos),
-             key=lambda s: cumulative(s)[:, -1].mean())
+  """The series of `algos` with the lowest mean cumulative regret over the run."""
+  return study.leader([s for s in series if s.tags["algorithm"] in algos],
+                      lambda s: cumulative(s)[:, -1], lower_is_better=True).best
 
 
 def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
@@ -198,16 +174,19 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
   for map_name, series in done.group("map", done.series()).items():
     arm = done.select(map=map_name)[0]
     layout = lakejax.make_layout(arm.arm.budget.num_episodes, config.log_every)
-    optimum, random_rate = float(arm.optimum), random_regret_rate(arm.arm.env)
+    optimum, random_rate = float(arm.optimum), study.random_policy_regret(arm.arm.env)
     rows = [{"label": s.label, "algorithm": s.tags["algorithm"],
              "cumulative_regret": s.block["cumulative_regret"],
              "final_regret": s.block["final_regret"], "greedy_success": s.block["greedy_success"],
-             "episodes_to_threshold": threshold(s, layout, fraction, optimum)} for s in series]
+             "episodes_to_threshold": study.threshold_episodes(
+                 s.result.greedy_success, fraction * optimum, layout.eval_episodes())}
+            for s in series]
     windows = sorted({max(0, int(round(f * layout.num_windows)) - 1) for f in BUDGET_FRACTIONS})
     leaders = [leader_at(series, w, layout) for w in windows]
     mcts, principled = best_of(series, ("optimized_mcts",)), best_of(series, PRINCIPLED)
     regret_cmp = study.compare(cumulative(mcts)[:, -1], cumulative(principled)[:, -1])
-    greedy_cmp = study.compare(greedy_at_end(mcts), greedy_at_end(principled))
+    greedy = lambda s: study.final_scores(s.result, "greedy_success")
+    greedy_cmp = study.compare(greedy(mcts), greedy(principled))
     competitive = regret_cmp["difference"]["low"] <= 0.0
     winner = next(s for s in series if s.label == leaders[-1]["leader"])
     lowest = min(series, key=lambda s: s.block["final_regret"]["estimate"])
@@ -222,10 +201,6 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
         "mcts_vs_principled": {"mcts": mcts.label, "principled": principled.label,
                                "cumulative_regret": regret_cmp, "greedy_success": greedy_cmp,
                                "competitive": bool(competitive)}}
-    episodes_text = lambda t: (
-        f"not reached by the median seed ({t['fraction_reached']:.0%} reached)"
-        if t["median"]["estimate"] is None else
-        f"{ci(t['median'], 0, thousands=True)} ({t['fraction_reached']:.0%} reached)")
     lines += ["", f"## {map_name}: regret and success per arm", "",
               f"{layout.num_episodes:,} episodes per seed; exact "
               f"optimum {optimum:.4f}; the uniformly random policy's regret is {random_rate:.3f} "
@@ -234,7 +209,7 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
         ["arm", "seeds", "cumulative regret", "final regret (last 10%)", "exact greedy success",
          f"episodes to {fraction:.0%} of the optimum (greedy; median)"],
         [[r["label"], r["cumulative_regret"]["n"], ci(r["cumulative_regret"], 1), ci(r["final_regret"]),
-          ci(r["greedy_success"]), episodes_text(r["episodes_to_threshold"])] for r in rows])
+          ci(r["greedy_success"]), study.format_reached(r["episodes_to_threshold"])] for r in rows])
     lines += ["", "Episodes to threshold: the first exact evaluation of the greedy policy at or "
               "above the threshold, median over seeds (a seed that never reaches it counts as "
               "infinite). Wall times are in the arms' table above.", "",
@@ -273,22 +248,10 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
         f"with {principled.label}: cumulative regret difference {diff(d, 1)}.")
 
   def figures(out):
-    from lakejax import plots  # pylint: disable=g-import-not-at-top
-
-    for map_name, series in done.group("map", done.series()).items():
-      colors = plots.algorithm_colors([s.label for s in series])
-      arm = done.select(map=map_name)[0]
-      layout = lakejax.make_layout(arm.arm.budget.num_episodes, config.log_every)
-      plots.learning_curves(
-          {s.label: cumulative(s) for s in series}, None,
-          x={s.label: layout.window_episodes() for s in series}, colors=colors,
-          path=os.path.join(out, f"cumulative_regret_{map_name}"),
-          ylabel="cumulative exact regret", title=f"FrozenLake {map_name}: cumulative exact regret")
-      plots.greedy_success_curves(
-          {s.label: np.asarray(s.result.greedy_success, np.float64) for s in series},
-          {s.label: layout.eval_episodes() for s in series},
-          os.path.join(out, f"greedy_curves_{map_name}"), optimum=float(arm.optimum),
-          colors=colors, title=f"FrozenLake {map_name}: greedy policy, exact success")
+    for map_name in summary:  # the standard curves of a map's arms, sweep values apart
+      study.curve_figures(done, done.select(map=map_name), {
+          "regret_curves": f"cumulative_regret_{map_name}",
+          "greedy_curves": f"greedy_curves_{map_name}"}, title=map_name, out=out)
 
   return study.Extra(summary={"exploration": summary}, report="\n".join(answer + lines) + "\n",
                      figures=figures)

@@ -41,6 +41,8 @@ LEAVES = ("rollout", "learned")
 POLICY = "MCTS with Policy"
 RULES = {"root rule": "root_rule", "PUCT only": "puct_only"}  # oracle label -> id
 SIMS = lambda s: f"{s} sims"  # a table's column header
+FIELDS = ("final_success", "greedy_success", "model_steps_per_env_step", "wall_us_per_env_step",
+          "num_seeds", "wall_time_s")  # of each arm's block, per planner and count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,13 +83,11 @@ class PlannersConfig(study.Launch):
     if self.batch is not None and (not isinstance(self.batch, int) or not 1 <= self.batch <= self.seeds):
       raise ValueError(f"batch must be an int in [1, seeds = {self.seeds}], got {self.batch!r}")
     self.check_choices("maps", study.ENV_IDS)
-    self.check_counts("simulations_4x4")
-    self.check_counts("simulations_8x8")
+    self.check_counts("simulations_4x4", "simulations_8x8")
     self.check_counts("oracle_simulations", allow_empty=True)
     self.check_choices("searches", SEARCHES)
     self.check_choices("leaves", LEAVES)
-    if self.episodes % self.log_every:
-      raise ValueError(f"log_every must divide episodes ({self.episodes}), got {self.log_every}")
+    self.check_multiple("log_every", "episodes")
 
   @property
   def seeds_per_look(self) -> int:
@@ -154,11 +154,6 @@ def make_study(config: PlannersConfig) -> study.Study:
 # The analysis: per-map tables, the answer at each count, the oracle, the figures.
 
 
-def wall_us_per_step(block) -> float:
-  """Wall time per real env step, in microseconds (all seeds of the arm, compile excluded)."""
-  return 1e6 * block["wall_time_s"] / max(1, block["env_steps"])
-
-
 def final(a):
   return study.final_scores(a.result, "final_success")
 
@@ -167,30 +162,25 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
   """Final and exact greedy success per planner and count, the best planner at each count with
   its margin over the runner-up, the oracle's success at every count, and the per-map figures."""
   del config  # everything is read off the arms' tags
-  summary, lines = {}, []
+  summary, lines, drawn = {}, [], {}
   for map_name, arms in done.group("map").items():
     rows = done.group("planner", [a for a in arms if a.tags["family"] == "comparison"])
     oracle = done.group("rule", [a for a in arms if a.tags["family"] == "oracle"])
     optimum = float(arms[0].optimum)
+    drawn[map_name] = (rows, oracle, optimum)
     out = summary[map_name] = {"optimal_success": optimum}
     if rows:
-      counts = sorted({a.tags["simulations"] for r in rows.values() for a in r})
-      out["planners"] = {p: {str(a.tags["simulations"]): {
-          "final_success": a.block["final_success"], "greedy_success": a.block["greedy_success"],
-          "model_steps_per_env_step": a.block.get("model_steps_per_env_step"),
-          "wall_us_per_env_step": wall_us_per_step(a.block), "num_seeds": a.block["num_seeds"],
-          "wall_time_s": a.block["wall_time_s"]} for a in r} for p, r in rows.items()}
-      answers = []
-      for sims in counts:
-        ranked = sorted((a for r in rows.values() for a in r if a.tags["simulations"] == sims),
-                        key=lambda a: -a.block["final_success"]["estimate"])
-        row = {"simulations": sims, "best": ranked[0].tags["planner"],
-               "best_final_success": ranked[0].block["final_success"]}
-        if len(ranked) > 1:
-          row.update(runner_up=ranked[1].tags["planner"],
-                     best_minus_runner_up=study.compare(final(ranked[0]), final(ranked[1])))
-        answers.append(row)
-      out["best_at_each_count"] = answers
+      out["planners"] = {p: {str(a.tags["simulations"]): {k: a.block.get(k) for k in FIELDS}
+                             for a in r} for p, r in rows.items()}
+      out["best_at_each_count"] = []
+      for sims in sorted({a.tags["simulations"] for r in rows.values() for a in r}):
+        at = study.leader([a for r in rows.values() for a in r if a.tags["simulations"] == sims],
+                          final)
+        row = {"simulations": sims, "best": at.best.tags["planner"],
+               "best_final_success": at.best.block["final_success"]}
+        if at.runner_up is not None:
+          row.update(runner_up=at.runner_up.tags["planner"], best_minus_runner_up=at.margin)
+        out["best_at_each_count"].append(row)
       if POLICY in rows and len(rows) > 1:  # the cheapest MCTS with Policy vs every mctx arm
         policy = min(rows[POLICY], key=lambda a: a.tags["simulations"])
         margin, closest = min(((study.compare(final(policy), final(a)), a) for p, r in rows.items()
@@ -202,9 +192,9 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
             "difference": margin["difference"],
             "policy_model_steps_per_env_step": policy.block.get("model_steps_per_env_step"),
             "closest_model_steps_per_env_step": closest.block.get("model_steps_per_env_step"),
-            "policy_wall_us_per_env_step": wall_us_per_step(policy.block),
-            "closest_wall_us_per_env_step": wall_us_per_step(closest.block)}
-      lines += map_tables(map_name, optimum, rows, counts, out)
+            "policy_wall_us_per_env_step": policy.block["wall_us_per_env_step"],
+            "closest_wall_us_per_env_step": closest.block["wall_us_per_env_step"]}
+      lines += map_tables(map_name, optimum, rows, out)
     if oracle:
       out["oracle"] = {RULES[rule]: {str(a.tags["simulations"]): a.block["final_success"]
                                                 for a in r} for rule, r in oracle.items()}
@@ -215,14 +205,11 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
                 ""] + study.pivot("root", oracle, "simulations", lambda a: study.format_interval(
                     a.block["final_success"]), header=SIMS)
 
-  def figures(out_dir):
-    for map_name, arms in done.group("map").items():
-      map_figures(out_dir, map_name, done, arms)
-
+  figures = lambda out_dir: [map_figures(done, out_dir, m, *args) for m, args in drawn.items()]
   return study.Extra(summary={"planners": summary}, report="\n".join(lines), figures=figures)
 
 
-def map_tables(map_name, optimum, rows, counts, out) -> list[str]:
+def map_tables(map_name, optimum, rows, out) -> list[str]:
   def cell(a):
     ratio = a.block.get("model_steps_per_env_step")
     steps = "" if ratio is None else f"<br>{ratio:.0f} sim steps / step"
@@ -263,47 +250,33 @@ def map_tables(map_name, optimum, rows, counts, out) -> list[str]:
   return lines  # wall times: the arms' table above
 
 
-def map_figures(out_dir, map_name, done, arms) -> None:
-  rows = done.group("planner", [a for a in arms if a.tags["family"] == "comparison"])
-  oracle = done.group("rule", [a for a in arms if a.tags["family"] == "oracle"])
-  optimum = float(arms[0].optimum)
+def map_figures(done, out_dir, map_name, rows, oracle, optimum) -> None:
   path = lambda stem: os.path.join(out_dir, f"{stem}_{map_name}")
+  along = lambda groups, key, x=None: {p: study.band(r, key, "simulations", x)
+                                       for p, r in groups.items()}
   if rows:
-    finals = {p: study.band(r, "final_success", "simulations") for p, r in rows.items()}
     plots.score_vs_param(
-        {"final success (last 10% of episodes)": finals,
-         "exact greedy success": {p: study.band(r, "greedy_success", "simulations") for p, r in rows.items()}},
+        {"final success (last 10% of episodes)": along(rows, "final_success"),
+         "exact greedy success": along(rows, "greedy_success")},
         path("success_vs_simulations"), xlabel="simulations per real move (log scale)",
         xscale="log", optimum=optimum, title=f"{map_name}: planners at equal simulations")
-    ordered = {p: sorted(r, key=lambda a: a.tags["simulations"]) for p, r in rows.items()}
-    steps = {p: (np.maximum([a.block.get("model_steps_per_env_step") or 0.0 for a in r], 1.0),)
-             + finals[p][1:] for p, r in ordered.items()}
-    plots.score_vs_param(
-        {"final success": steps}, path("success_vs_compute"),
-        xlabel="simulated env steps per real step (log scale)", xscale="log", optimum=optimum,
-        ticks_at_values=False, title=f"{map_name}: final success against planning compute")
-    wall = {p: (np.array([wall_us_per_step(a.block) for a in r]),) + finals[p][1:]
-            for p, r in ordered.items()}
-    plots.score_vs_param(
-        {"final success": wall}, path("success_vs_wall_time"),
-        xlabel="wall time per real step, us (all seeds, log scale)", xscale="log",
-        optimum=optimum, ticks_at_values=False,
-        title=f"{map_name}: final success against wall time")
-    top = {f"{p}, {r[-1].tags['simulations']} sims": r[-1] for p, r in ordered.items()}
-    curves = {label: np.asarray(a.result.success) for label, a in top.items()}
-    log_every = next(iter(top.values())).arm.budget.log_every
-    plots.success_curves(curves, log_every, path("learning_curves"), optimum=optimum,
-                         title=f"{map_name}: success per episode at the most simulations")
-    plots.success_curves(
-        curves, None, path("success_vs_env_steps"), xscale="log", optimum=optimum,
-        x={label: study.compute_x(a.result, log_every).mean(0) for label, a in top.items()},
-        xlabel="env steps, real + simulated (log scale)",
-        title=f"{map_name}: success per env step at the most simulations")
+    for stem, x, xlabel, title in (
+        ("success_vs_compute", lambda a: max(a.block.get("model_steps_per_env_step") or 0.0, 1.0),
+         "simulated env steps per real step (log scale)", "final success against planning compute"),
+        ("success_vs_wall_time", lambda a: a.block["wall_us_per_env_step"],
+         "wall time per real step, us (all seeds, log scale)", "final success against wall time")):
+      plots.score_vs_param({"final success": along(rows, "final_success", x)}, path(stem),
+                           xlabel=xlabel, xscale="log", optimum=optimum, ticks_at_values=False,
+                           title=f"{map_name}: {title}")
+    top = [max(r, key=lambda a: a.tags["simulations"]) for r in rows.values()]
+    study.curve_figures(done, top, {"learning_curves": f"learning_curves_{map_name}",
+                                    "compute_curves": f"success_vs_env_steps_{map_name}"},
+                        title=map_name, out=out_dir)
   if oracle:
     plots.score_vs_param(
-        {"success per episode": {rule: study.band(r, "final_success", "simulations") for rule, r in oracle.items()}},
-        path("oracle"), xlabel="simulations per real move (log scale)", xscale="log",
-        optimum=optimum, title=f"{map_name}: stochastic search with exact leaf values")
+        {"success per episode": along(oracle, "final_success")}, path("oracle"),
+        xlabel="simulations per real move (log scale)", xscale="log", optimum=optimum,
+        title=f"{map_name}: stochastic search with exact leaf values")
 
 
 if __name__ == "__main__":

@@ -130,18 +130,22 @@ def seed_mesh(devices=None) -> jax.sharding.Mesh:
 
 
 def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, layout: RunLayout, chunk_evals: int,
-                    mesh, regret: bool = False):
+                    mesh, regret: bool = False, given_optimum: bool = False):
   """A jitted `(keys, states) -> (states, Metrics)` over `chunk_evals` evaluation periods, with
-  the seed axis split over the devices of `mesh` (each device runs its own seeds)."""
+  the seed axis split over the devices of `mesh` (each device runs its own seeds). With
+  `given_optimum`, `(keys, states, optimal_value [seeds] float32) -> ...`: each seed's `V*` for
+  its regret is an input, split over the devices like the keys (see `runner.advance`)."""
   spec = jax.sharding.PartitionSpec("seeds")
 
-  def local(keys, states):
-    return runner.advance(agent, keys, states, layout, chunk_evals, env, regret=regret)
+  def local(keys, states, *optimal_value):
+    return runner.advance(agent, keys, states, layout, chunk_evals, env, regret=regret,
+                          optimal_value=optimal_value[0] if optimal_value else None)
 
   if mesh.size == 1:
     return jax.jit(local)
   # Seeds never talk to each other, so no varying-axis bookkeeping is needed.
-  return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec),
+  in_specs = (spec,) * (3 if given_optimum else 2)
+  return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=(spec, spec),
                                check_vma=False))
 
 
@@ -243,6 +247,7 @@ class PreparedRun(NamedTuple):
   chunk_evals: int
   one_env: env_lib.FrozenLake  # the first map, for shape-only work
   regret: bool
+  optimal_value: np.ndarray | None  # [] or [maps] float64 V* for the regret; None: the runner's DP
   checkpoint_path: str | None
   resume: bool
   config: dict | None
@@ -257,7 +262,7 @@ def prepare_run(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, 
                 resume: bool = False, config: dict | None = None, progress: bool = True,
                 devices=None, max_memory_bytes: int | None = None,
                 description: str | None = None, sweep: dict | None = None,
-                regret: bool = False) -> PreparedRun:
+                regret: bool = False, optimal_value=None) -> PreparedRun:
   """Every check of `run_experiment`, in Python, before anything compiles; the arguments as
   `run_experiment` takes them. `ValueError` names the argument and the allowed range."""
   maps = _check_agent_env_or_maps(agent, env)
@@ -274,9 +279,11 @@ def prepare_run(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: int, 
   chunk_evals = chunk_evals_of(layout, chunk_episodes)
   _check_options(checkpoint_path, resume, config, devices)
   memory.check_memory(agent, one_env, keys.shape[0], layout, max_memory_bytes, regret)
+  optimal_value = check_optimal_value(optimal_value, regret, maps)
   return PreparedRun(agent=agent, env=env, maps=maps, layout=layout, keys=keys,
                      seed_keys=seed_keys, sweep=sweep, num_values=num_values,
                      chunk_evals=chunk_evals, one_env=one_env, regret=bool(regret),
+                     optimal_value=optimal_value,
                      checkpoint_path=checkpoint_path, resume=resume, config=config,
                      progress=progress, devices=devices, description=description)
 
@@ -287,7 +294,7 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
                    resume: bool = False, config: dict | None = None, progress: bool = True,
                    devices=None, max_memory_bytes: int | None = None,
                    description: str | None = None, sweep: dict | None = None,
-                   regret: bool = False):
+                   regret: bool = False, optimal_value=None):
   """`train` for long runs: chunks of episodes, a progress bar with ETA, atomic checkpoints.
 
   Args:
@@ -310,6 +317,10 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       in the same compiled batch, as one `vmap` of `P * seeds` runs (see `lakejax.sweep`).
     regret: as in `train` (static): also record `regret` and `realized_regret`, which the
       checkpoint then carries.
+    optimal_value: with `regret`, the `V*` its regret is measured from: a number for one env,
+      `[maps]` for a batch of maps (e.g. `study.exact_optimum(env)`, float64), rounded once to
+      float32 and given to every run of its map (recorded in the checkpoint's identity). None:
+      the runner's float32 DP of each run's env.
 
   Returns:
     `(TrainResult, Timing)` with NumPy arrays. `Timing.run_s` is the time spent running chunks
@@ -321,7 +332,36 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
       agent, env, keys, num_episodes, log_every=log_every, eval_every=eval_every,
       chunk_episodes=chunk_episodes, checkpoint_path=checkpoint_path, resume=resume,
       config=config, progress=progress, devices=devices, max_memory_bytes=max_memory_bytes,
-      description=description, sweep=sweep, regret=regret))
+      description=description, sweep=sweep, regret=regret, optimal_value=optimal_value))
+
+
+def check_optimal_value(optimal_value, regret: bool, maps: int | None):
+  """`optimal_value` as a float64 array, `[]` for one env or `[maps]`, each in [0, 1]; None
+  stays None. `ValueError` if it is given without `regret` or has another shape."""
+  if optimal_value is None:
+    return None
+  if not regret:
+    raise ValueError("optimal_value is the V* of the regret: give it with regret=True")
+  try:
+    value = np.asarray(optimal_value, np.float64)
+  except (TypeError, ValueError):
+    value = None
+  want = () if maps is None else (maps,)
+  if value is None or value.shape != want or not np.all((value >= 0) & (value <= 1)):
+    raise ValueError(f"optimal_value must be success probabilities in [0, 1] of shape {want} "
+                     f"({'one env' if maps is None else f'{maps} maps'}), got {optimal_value!r}")
+  return value
+
+
+def _run_optima(run: PreparedRun, num_runs: int) -> np.ndarray | None:
+  """`[runs]` float32 `V*` of each run (a map's runs share its value), or None."""
+  value = check_optimal_value(run.optimal_value, run.regret, run.maps)
+  if value is None:
+    return None
+  value = value.astype(np.float32)  # rounded once, from float64
+  if run.maps is None:
+    return np.full((num_runs,), value, np.float32)
+  return np.repeat(value, num_runs // run.maps)  # (map, seed) runs are map-major
 
 
 def run_prepared(run: PreparedRun):
@@ -333,6 +373,11 @@ def run_prepared(run: PreparedRun):
   mesh = seed_mesh(run.devices)
   sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
   padded = jax.device_put(_pad_keys(keys, mesh.size), sharding)
+  optima = _run_optima(run, num_runs)  # [runs] float32 or None
+  inputs = (padded,)
+  if optima is not None:  # padding runs repeat the last run's value, as their keys do
+    tail = np.repeat(optima[-1:], padded.shape[0] - num_runs)
+    inputs += (jax.device_put(np.concatenate([optima, tail]), sharding),)
   overrides = sweep_lib.sweep_overrides(run.sweep, run.seed_keys.shape[0], mesh.size)
   states = _initial_states(agent, env, maps, num_runs, padded, overrides, sharding)
   identity = json.loads(json.dumps({
@@ -343,6 +388,7 @@ def run_prepared(run: PreparedRun):
       "program": program_fingerprint(agent, run.one_env, regret),
       "sweep": {k: [float(x) for x in v] for k, v in run.sweep.items()},
       "config": run.config or {}, "regret": regret,
+      **({} if optima is None else {"optimal_value": fingerprint(optima)}),
   }))
 
   done = _empty_progress(num_runs, layout, regret)
@@ -360,14 +406,14 @@ def run_prepared(run: PreparedRun):
   if done.chunks_done < num_chunks:
     t0 = time.perf_counter()
     compiled = _compiled_advance(agent, env if maps is None else None, layout, chunk_evals, mesh,
-                                 regret, padded, states)
+                                 regret, inputs, states)
     compile_s = time.perf_counter() - t0
     bar = tqdm.tqdm(total=layout.num_episodes,
                     initial=done.chunks_done * chunk_evals * layout.eval_every, unit="ep",
                     desc=run.description or agent.name, disable=not run.progress,
                     dynamic_ncols=True, mininterval=1.0)
     with bar:
-      states, done = _run_chunks(compiled, padded, states, done, layout, chunk_evals, num_chunks,
+      states, done = _run_chunks(compiled, inputs, states, done, layout, chunk_evals, num_chunks,
                                  num_runs, regret, checkpoint_path, identity, bar)
   final = jax.tree.map(lambda x: x[:num_runs], to_host(states))
   model_steps = None if agent.model_steps is None else np.asarray(agent.model_steps(final))
@@ -385,11 +431,13 @@ _COMPILED: dict = {}
 _MAX_COMPILED = 8
 
 
-def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, padded, states):
+def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, inputs, states):
+  """The compiled chunk program; `inputs`: `(padded keys,)`, or `(padded keys, [runs] V*)`."""
   import hashlib  # pylint: disable=g-import-not-at-top
 
-  lowered = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret).lower(
-      padded, states)
+  keys, *optima = inputs
+  lowered = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret,
+                            given_optimum=bool(optima)).lower(keys, states, *optima)
   key = hashlib.sha256(lowered.as_text().encode()).hexdigest()
   if key not in _COMPILED:
     if len(_COMPILED) >= _MAX_COMPILED:
@@ -398,14 +446,15 @@ def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, padd
   return _COMPILED[key]
 
 
-def _run_chunks(compiled, padded, states, done: Progress, layout: RunLayout, chunk_evals: int,
+def _run_chunks(compiled, inputs, states, done: Progress, layout: RunLayout, chunk_evals: int,
                 num_chunks: int, num_runs: int, regret: bool, checkpoint_path, identity: dict,
                 bar):
   """Runs the chunks not done yet, saving after each; returns `(states, Progress)`."""
   windows_per_chunk = chunk_evals * layout.windows_per_eval
   for chunk in range(done.chunks_done, num_chunks):
     t1 = time.perf_counter()
-    states, metrics = compiled(padded, states)
+    keys, *optima = inputs
+    states, metrics = compiled(keys, states, *optima)
     metrics = to_host(metrics)
     elapsed = time.perf_counter() - t1
     for name in metric_names(regret):

@@ -19,9 +19,10 @@ and adds that success probability `V^{pi_k}` to the episode's window when the ep
 Per window, `regret = V* - mean_k V^{pi_k}` and `realized_regret = V* - mean_k success_k`, with
 `V* = optimal_success(env).success`: success probabilities within the time limit from the
 env's start distribution (so the expectation over the start tile, not the tile drawn; for a
-frozen policy both regrets have the same mean). Episode starts are handled, like an agent's
-`begin_episode`, a few slots at a time (`NUM_BEGIN_SLOTS`): only the slots whose episode
-starts pay for the `T`-step evaluation.
+frozen policy both regrets have the same mean). `advance` can take `V*` as an input instead (as
+`run_experiment(optimal_value=...)` passes a study's float64 optimum, rounded once to float32).
+Episode starts are handled, like an agent's `begin_episode`, a few slots at a time
+(`NUM_BEGIN_SLOTS`): only the slots whose episode starts pay for the `T`-step evaluation.
 
 Randomness is counter based: seed `i` with key `k_i` initialises from `fold_in(k_i, 0)` and its
 `t`-th real step uses `fold_in(fold_in(k_i, 1), t)`, where `t` counts that seed's own steps. So a
@@ -345,7 +346,7 @@ def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayo
 
 def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals: int,
             env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS,
-            regret: bool = False):
+            regret: bool = False, optimal_value: jax.Array | None = None):
   """Advances every seed by `num_evals` evaluation periods: `(states, Metrics [seeds, ...])`.
 
   Args:
@@ -360,10 +361,15 @@ def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals:
       it.
     regret: static; also record each episode's exact regret (`Metrics.regret`,
       `realized_regret`; the agent must give `episode_policy`).
+    optimal_value: with `regret`, `V*` of each seed's env, `[seeds]` float32 (e.g. the float64
+      optimum of `study.exact_optimum` rounded once); None: the float32 DP of each seed's env,
+      computed here. Unused without `regret`.
   """
   num_slots = min(num_slots, keys.shape[0])
   own_env = states.env
-  if regret:
+  if regret and optimal_value is not None:
+    v_star = jnp.asarray(optimal_value, jnp.float32)  # [seeds]
+  elif regret:
     optimum = lambda e: solve.optimal_success(e).success.astype(jnp.float32)
     v_star = optimum(env) if env is not None else jax.vmap(optimum)(own_env)  # [] or [seeds]
   if env is not None:

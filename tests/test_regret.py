@@ -206,6 +206,39 @@ def test_regret_refused_without_episode_policy():
                            progress=False)
 
 
+@pytest.mark.slow  # three programs with exact regret (one env given V*, own DP, two maps)
+def test_run_experiment_measures_regret_from_a_given_optimum():
+  """`optimal_value`: V* as an input (a study's float64 optimum, rounded once to float32). The
+  trajectories are those of the runner's own DP, the regret moves by at most that rounding, a
+  seed's values do not depend on the batch, and a batch of maps gets one V* per map."""
+  from lakejax import study  # pylint: disable=g-import-not-at-top
+
+  keys = jax.random.split(jax.random.PRNGKey(6), 3)
+  run = lambda k, **kw: lakejax.run_experiment(UNIFORM, ENV, k, 20, log_every=10, progress=False,
+                                               regret=True, **kw)[0]
+  v64 = study.exact_optimum(ENV)
+  own, given = run(keys), run(keys, optimal_value=v64)
+  np.testing.assert_array_equal(given.success, own.success)
+  rounding = abs(float(np.float32(v64)) - float(lakejax.optimal_success(ENV).success))
+  np.testing.assert_allclose(given.regret, own.regret, rtol=0, atol=rounding + 1e-7)
+  np.testing.assert_allclose(given.regret, v64 - (float(lakejax.optimal_success(ENV).success)
+                                                  - own.regret), atol=2e-7)
+  np.testing.assert_array_equal(run(keys[1:2], optimal_value=v64).regret, given.regret[1:2])
+  envs = jax.tree.map(lambda *x: jnp.stack(x), ENV, lakejax.make(is_slippery=False))
+  map_keys = jax.random.split(jax.random.PRNGKey(5), 4).reshape(2, 2, 2)
+  on_maps = lakejax.run_experiment(UNIFORM, envs, map_keys, 20, log_every=10, progress=False,
+                                   regret=True, optimal_value=study.exact_optimum(envs))[0]
+  for m, env in enumerate([ENV, lakejax.make(is_slippery=False)]):
+    want = study.exact_optimum(env) - float(lakejax.evaluate_policy(
+        env, jnp.full((16, 4), 0.25)).success)
+    np.testing.assert_allclose(np.asarray(on_maps.regret)[m], want, atol=1e-5)
+  with pytest.raises(ValueError, match="optimal_value must be"):
+    run(keys, optimal_value=[v64, v64])  # one env: a number
+  with pytest.raises(ValueError, match="regret=True"):
+    lakejax.run_experiment(UNIFORM, ENV, keys, 20, log_every=10, progress=False,
+                           optimal_value=v64)
+
+
 # ------------------------------------------------------------------------------------------------
 # Cumulative regret curves.
 

@@ -42,7 +42,8 @@ A study is the methods section of an experiment. The package has one module per 
   (the bootstrap, for reference), `seeds_not_run`, `time_saved_s_estimate`; a study with
   `decide` has `decisions` (`x`, `y`, `metric`, `reason`, `num_seeds`, `difference_sequence`,
   `bootstrap_difference`).
-* `curves.npz`: every arm's `<arm>/<field>` arrays (`[seeds, windows]`, `[seeds, evals]`).
+* `curves.npz`: every arm's `<arm>/<field>` arrays (`[seeds, windows]`, `[seeds, evals]`); the
+  exact regret is measured from the arm's `optimal_success` (rounded once to float32).
 * the figures (PNG and PDF) and `REPORT.md`.
 
 Interrupting is safe at any point: a rerun of the same study finishes what was left, its curves

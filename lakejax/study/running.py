@@ -5,6 +5,10 @@
 checkpoint file under `OUT/checkpoints/`, and writes `summary.json`, `curves.npz`, the figures
 and `REPORT.md`, each atomically. Interrupting is safe at any point: a rerun finishes what was
 left, bit for bit; a finished study reruns in seconds. One study runs per output folder at a time.
+
+The exact optimum is computed once per distinct env, in float64 (`exact_optimum`): the summary
+reports it and an arm with regret measures its regret from it (rounded once to float32, the
+dtype of the curves), so the two never disagree by the float32 DP's rounding.
 """
 
 from __future__ import annotations
@@ -160,9 +164,11 @@ def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
       np.arange(arm.num_maps))
 
 
-def _prepare(study: Study, out: str, resume: bool, progress: bool):
+def _prepare(study: Study, out: str, resume: bool, progress: bool, optima: dict | None = None):
   """`(arm, keys, checkpoint file under OUT/checkpoints/) -> experiment.PreparedRun`: every
-  check of the arm's run, before anything compiles; `ValueError` naming the arm."""
+  check of the arm's run, before anything compiles; `ValueError` naming the arm. With `optima`
+  (arm name -> `exact_optimum`), an arm with regret measures it from that `V*`, the one its
+  summary reports (rounded once to float32), not from the runner's own float32 DP."""
 
   def prepare(arm: Arm, keys, path: str):
     b, path = arm.budget, os.path.join(out, "checkpoints", path)
@@ -177,7 +183,8 @@ def _prepare(study: Study, out: str, resume: bool, progress: bool):
           eval_every=b.eval_every, chunk_episodes=b.chunk_episodes, checkpoint_path=path,
           resume=resume, config={"study": study.name, "arm": arm.name}, progress=progress,
           description=description, sweep=dict(arm.sweep) if arm.sweep else None,
-          regret=arm.regret)
+          regret=arm.regret,
+          optimal_value=optima[arm.name] if arm.regret and optima is not None else None)
     except ValueError as e:
       raise ValueError(f"arm {arm.name!r}: {e}") from None
 
@@ -208,17 +215,20 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
   writer = experiment.writes_files()
   out = check_out(out) if writer else os.fspath(out)
   config = json.loads(json.dumps(config or {}))
-  prepare = _prepare(study, out, resume, progress)
+  check = _prepare(study, out, resume, progress)
   keys = {arm.name: arm_keys(study, i, arm) for i, arm in enumerate(study.arms)}
   until = [arm for arm in study.arms if isinstance(arm.budget.num_seeds, Until)]
-  prepared = {arm.name: prepare(arm, keys[arm.name], f"{arm.name}.npz")
-              for arm in study.arms if not isinstance(arm.budget.num_seeds, Until)}
-  for arm in until:  # the first batch stands for all (one shape): checked, not kept
-    prepare(arm, keys[arm.name][:arm.budget.num_seeds.batch],
-            os.path.join(arm.name, f"seeds_0-{arm.budget.num_seeds.batch}.npz"))
+  fixed = [arm for arm in study.arms if not isinstance(arm.budget.num_seeds, Until)]
+  for arm in fixed:
+    check(arm, keys[arm.name], f"{arm.name}.npz")
+  for arm in until:  # the first batch stands for all (one shape)
+    check(arm, keys[arm.name][:arm.budget.num_seeds.batch],
+          os.path.join(arm.name, f"seeds_0-{arm.budget.num_seeds.batch}.npz"))
   with folder_lock(out) if writer else contextlib.nullcontext():
-    optima = _optima(study.arms)
-    runs = {name: experiment.run_prepared(run) + (None,) for name, run in prepared.items()}
+    optima = _optima(study.arms)  # one DP per distinct env, for the summary and the regret
+    prepare = _prepare(study, out, resume, progress, optima)
+    runs = {arm.name: experiment.run_prepared(prepare(arm, keys[arm.name], f"{arm.name}.npz"))
+            + (None,) for arm in fixed}
     decisions = []
     if until:
       adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare)

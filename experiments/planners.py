@@ -164,8 +164,9 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
   del config  # everything is read off the arms' tags
   summary, lines, drawn = {}, [], {}
   for map_name, arms in done.group("map").items():
-    rows = done.group("planner", [a for a in arms if a.tags["family"] == "comparison"])
-    oracle = done.group("rule", [a for a in arms if a.tags["family"] == "oracle"])
+    comparison = done.select(map=map_name, family="comparison")
+    rows = done.group("planner", comparison)
+    oracle = done.group("rule", done.select(map=map_name, family="oracle"))
     optimum = float(arms[0].optimum)
     drawn[map_name] = (rows, oracle, optimum)
     out = summary[map_name] = {"optimal_success": optimum}
@@ -173,9 +174,8 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
       out["planners"] = {p: {str(a.tags["simulations"]): {k: a.block.get(k) for k in FIELDS}
                              for a in r} for p, r in rows.items()}
       out["best_at_each_count"] = []
-      for sims in sorted({a.tags["simulations"] for r in rows.values() for a in r}):
-        at = study.leader([a for r in rows.values() for a in r if a.tags["simulations"] == sims],
-                          final)
+      for sims, at_count in sorted(done.group("simulations", comparison).items()):
+        at = study.leader(at_count, final)
         row = {"simulations": sims, "best": at.best.tags["planner"],
                "best_final_success": at.best.block["final_success"]}
         if at.runner_up is not None:

@@ -157,7 +157,8 @@ def curve_figures(done, arms, stems: dict, colors=None, title: str | None = None
         with_regret, None, x={k: windows[k] for k in with_regret}, xscale=xscale,
         colors=colors, path=path("regret_curves"),
         ylabel="cumulative exact regret (success probability)",
-        title=f"{prefix}cumulative exact regret, sum of V*(s0) - V^pi_k(s0)")
+        title=f"{prefix}cumulative exact regret" if prefix else
+        "cumulative exact regret, sum of V*(s0) - V^pi_k(s0)")  # a prefixed title: no room
   if "greedy_curves" in stems:
     plots.greedy_success_curves(
         field("greedy_success"), {k: lay.eval_episodes() for k, (_, lay) in series.items()},

@@ -1,7 +1,8 @@
 """lakejax.study's analysis pieces that the scripts share, on hand-made numbers: `leader` against
 its runner-up, `threshold_episodes`, `cumulative_regret_curve`, `random_policy_regret` (against a
 closed form on a one-row map), `format_reached`, `band(..., x=)`, the arm block's
-`wall_us_per_env_step`, and `Launch`'s `check_range`, `check_multiple` and `check_counts`.
+`wall_us_per_env_step`, and `Launch`'s `check_range`, `check_grid`, `check_multiple` and
+`check_counts`.
 
 Every test is fast: numpy inputs, and only the small bootstrap and DP programs compile.
 """
@@ -102,10 +103,10 @@ def test_leader_ranks_series_by_a_score_of_the_series():
 
 
 def test_threshold_episodes_median_and_fraction_reached():
-  curves = np.array([[0.1, 0.5, 0.9],    # reaches 0.5 at the 2nd point (value == threshold)
-                     [0.6, 0.7, 0.8],    # at the 1st
-                     [0.0, 0.2, 0.4]])   # never
-  t = study.threshold_episodes(curves, 0.5, episodes=[10, 20, 40])
+  curves = np.array([[0.1, 0.5, 0.9, 0.9],    # reaches 0.5 at the 2nd point (value == threshold)
+                     [0.6, 0.7, 0.8, 0.8],    # at the 1st
+                     [0.0, 0.2, 0.4, 0.3]])   # never
+  t = study.threshold_episodes(curves, 0.5, episodes=[10, 20, 40, 80])
   assert set(t) == {"median", "fraction_reached"}
   assert t["fraction_reached"] == pytest.approx(2 / 3)
   # Episodes per seed (10 or 20 from the `episodes` counts, not point indices): 20, 10, inf.
@@ -115,12 +116,13 @@ def test_threshold_episodes_median_and_fraction_reached():
 
 
 def test_threshold_episodes_per_seed_threshold_and_unreached_median():
-  curves = np.array([[0.1, 0.5, 0.9], [0.6, 0.7, 0.8], [0.0, 0.2, 0.4]])
+  curves = np.array([[0.1, 0.5, 0.9, 0.9], [0.6, 0.7, 0.8, 0.8], [0.0, 0.2, 0.4, 0.3]])
   # Seed 0 needs 0.9 (point 3), seed 1 0.65 (point 2), seed 2 0.4 (point 3): 40, 20, 40.
-  t = study.threshold_episodes(curves, np.array([0.9, 0.65, 0.4]), episodes=[10, 20, 40])
+  t = study.threshold_episodes(curves, np.array([0.9, 0.65, 0.4]), episodes=[10, 20, 40, 80])
   assert t["fraction_reached"] == 1.0 and t["median"]["estimate"] == 40.0
-  # Two of three seeds never reach 0.95: the median itself is infinite (None).
-  t = study.threshold_episodes(curves, 0.85, episodes=[10, 20, 40])
+  assert t["median"]["n"] == 3
+  # Two of three seeds never reach 0.85: the median itself is infinite (None).
+  t = study.threshold_episodes(curves, 0.85, episodes=[10, 20, 40, 80])
   assert t["fraction_reached"] == pytest.approx(1 / 3) and t["median"]["estimate"] is None
 
 
@@ -224,8 +226,8 @@ def test_wall_us_per_env_step_excludes_compile_and_counts_every_seed():
   assert block["wall_us_per_env_step"] == pytest.approx(1e6 * 2.0 / 4000)
   # No steps at all: a finite number, not a division by zero.
   r = _result(np.full((4, 10), 0.5), env_steps=np.zeros(4, np.int32))
-  block = study.summarise_arm(study.Arm("c", agents.q_learning(), env, study.Budget(4, 100, log_every=10)),
-                              r, lakejax.Timing(0.0, 1e-3), 0.74, 10).block
+  arm = study.Arm("c", agents.q_learning(), env, study.Budget(4, 100, log_every=10))
+  block = study.summarise_arm(arm, r, lakejax.Timing(0.0, 1e-3), 0.74, 10).block
   assert math.isfinite(block["wall_us_per_env_step"])
 
 
@@ -269,6 +271,20 @@ def test_check_range_accepts_values_in_range():
   _Config(rate=1.0).check_range("rate", 0, 1)  # both ends included by default
   _Config(rate=0.0).check_range("rate", 0, 1, include_high=False)
   _Config(rate=1e-9).check_range("rate", 0, 1, include_low=False, include_high=False)
+  # NumPy numbers are numbers too (a config built in Python), as the int checks take np.int64.
+  for value in (np.float32(0.5), np.float64(0.5), np.int64(1)):
+    _Config(rate=value).check_range("rate", 0, 1)
+  with pytest.raises(ValueError, match=r"^rate must be a finite number in \[0, 1\], got "):
+    _Config(rate=np.float32(np.nan)).check_range("rate", 0, 1)
+  with pytest.raises(ValueError, match=r"^rate must be a finite number in \[0, 1\], got "):
+    _Config(rate=np.True_).check_range("rate", 0, 1)
+
+
+def test_check_grid_takes_numpy_numbers():
+  _Config(sims=(0, 1.5, np.float32(2.5), np.int64(4))).check_grid("sims")
+  for bad in ((), (1.0, 1.0), (-1.0,), (math.inf,), (True,), (np.True_,)):
+    with pytest.raises(ValueError, match=r"^sims must be distinct finite numbers >= 0, got "):
+      _Config(sims=bad).check_grid("sims")
 
 
 def test_check_multiple_names_the_first_field_that_is_not_a_multiple():

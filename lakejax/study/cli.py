@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import numbers
 import sys
 from typing import Any, Callable, Mapping, Sequence
 
@@ -78,8 +79,8 @@ class Launch:
     """`ValueError` unless field `name` is a finite number between `low` and `high` (each bound
     included or not)."""
     value = getattr(self, name)
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not (number and math.isfinite(value) and (low <= value if include_low else low < value)
+    if not (_is_number(value) and math.isfinite(value)
+            and (low <= value if include_low else low < value)
             and (value <= high if include_high else value < high)):
       bounds = (f"{'[' if include_low else '('}{low:g}, {high:g}"
                 f"{']' if include_high and math.isfinite(high) else ')'}")
@@ -96,9 +97,14 @@ class Launch:
     """`ValueError` unless field `name` holds distinct finite numbers >= 0 (at least one)."""
     values = list(getattr(self, name))
     if not values or len(set(values)) != len(values) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
-        for v in values):
+        _is_number(v) and math.isfinite(v) and v >= 0 for v in values):
       raise ValueError(f"{name} must be distinct finite numbers >= 0, got {values}")
+
+
+def _is_number(value) -> bool:
+  """A real number, Python or NumPy (`np.float32`, `np.int64`), not a bool (nor `np.bool_`,
+  which is no `numbers.Real`)."""
+  return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def cli(config_cls, argv: Sequence[str] | None = None, *, presets: Mapping[str, dict] | None = None,

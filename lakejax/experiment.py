@@ -149,12 +149,29 @@ def make_advance_fn(agent: Agent, env: env_lib.FrozenLake, layout: RunLayout, ch
                                check_vma=False))
 
 
+def _identity(*leaves):
+  return leaves
+
+
 def to_host(tree):
   """NumPy copies of (possibly sharded) arrays. With several processes each holds only its own
   devices' shards, so they are gathered first; every process then holds the whole result."""
   if jax.process_count() > 1:
-    from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
-    return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+    leaves, treedef = jax.tree.flatten(tree)
+    spread = [i for i, x in enumerate(leaves) if isinstance(x, jax.Array)
+              and not x.is_fully_addressable and isinstance(x.sharding, jax.sharding.NamedSharding)]
+    if spread:
+      # One program gathers every sharded leaf: `multihost_utils.process_allgather` launches a
+      # collective (and compiles a program) per leaf, hundreds for an agent's state.
+      whole = jax.jit(_identity, out_shardings=tuple(
+          leaves[i].sharding.update(spec=jax.sharding.PartitionSpec()) for i in spread))(
+              *[leaves[i] for i in spread])
+      for i, x in zip(spread, whole):
+        leaves[i] = x.addressable_data(0)
+    if any(isinstance(x, jax.Array) and not x.is_fully_addressable for x in leaves):
+      from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
+      leaves = multihost_utils.process_allgather(leaves, tiled=True)
+    return jax.tree.unflatten(treedef, [np.asarray(x) for x in leaves])
   return jax.device_get(tree)
 
 

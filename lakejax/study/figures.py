@@ -85,7 +85,7 @@ def _policy_maps(arms, path: str, plots):
   env = arms[0].arm.env
   policies, values, notes = {}, {}, {}
   for a in arms:
-    greedy = np.asarray(jax.vmap(a.arm.agent.greedy_policy)(
+    greedy = np.asarray(jax.jit(jax.vmap(a.arm.agent.greedy_policy))(  # one program, not op by op
         jax.tree.map(jax.numpy.asarray, a.result.agent_state)))
     modal, agreement = stats.modal_policy(greedy)
     evaluation = solve.evaluate_policy(env, jax.numpy.asarray(modal))

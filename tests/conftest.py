@@ -138,8 +138,9 @@ def gym_ref():
 
 # ------------------------------------------------------------------------------------------------
 # CPU seconds per test: `LAKEJAX_TEST_CPU_LOG=path pytest ...` appends one line per test phase,
-# "<nodeid>\t<phase>\t<wall s>\t<cpu s of this process>\t<cpu s of finished child processes>",
-# a ranking that, unlike `--durations`, does not depend on how busy the machine is.
+# "<nodeid>\t<phase>\t<wall s>\t<cpu s of this process>\t<cpu s of finished child processes>
+# \t<s in XLA compiles of this process>", a ranking that, unlike `--durations`, does not depend on
+# how busy the machine is, and how much of it went to compiling.
 
 _CPU_LOG = os.environ.get("LAKEJAX_TEST_CPU_LOG")
 
@@ -165,10 +166,18 @@ if _CPU_LOG:
   def pytest_runtest_teardown(item):
     yield from _log_cpu(item, "teardown")
 
+  _compile_s = [0.0]
+
+  def _on_duration(event, seconds, **_):
+    if event == "/jax/core/compile/backend_compile_duration":
+      _compile_s[0] += seconds
+
+  jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
   def _log_cpu(item, phase):
-    start = _cpu_times()
+    start, compiled = _cpu_times(), _compile_s[0]
     yield
     end = _cpu_times()
     with open(_CPU_LOG, "a") as f:
       f.write(f"{item.nodeid}\t{phase}\t" + "\t".join(f"{b - a:.3f}" for a, b in zip(start, end))
-              + "\n")
+              + f"\t{_compile_s[0] - compiled:.3f}\n")

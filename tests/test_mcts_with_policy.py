@@ -480,13 +480,15 @@ def test_partial_update_repeated_until_the_real_step_is_update(persistent):
   def moves(key):
     init_key, step_key = jax.random.split(key)
     state = agent.init(init_key, env)
-    whole, pieces, calls = state, state, []
-    for t in range(6):
+
+    def move(carry, t):  # a scan, not a Python loop: one copy of the step to compile, not six
+      whole, pieces = carry
       k = jax.random.fold_in(step_key, t)
-      whole = agent.update(whole, k)
       pieces, n_calls = by_pieces(pieces, k)
-      calls.append(n_calls)
-    return whole, pieces, jnp.stack(calls)
+      return (agent.update(whole, k), pieces), n_calls
+
+    (whole, pieces), calls = jax.lax.scan(move, (state, state), jnp.arange(6))
+    return whole, pieces, calls
 
   whole, pieces, calls = moves(_keys(21, 16))
   chex.assert_trees_all_equal(whole, pieces)

@@ -23,6 +23,10 @@ from test_study import finished  # noqa: F401  (and the one-process reference ru
 
 WORKER = os.path.abspath(_study_worker.__file__)
 pytestmark = pytest.mark.xdist_group("study")  # with test_study: one `finished` reference run
+# A plain arm and a swept one, each saving several chunks: what two processes share (sharded
+# seeds, gathered results, process 0's checkpoints) is the same for every agent, and the worker's
+# MCTS with Policy arm would double the pair's compiles.
+ARMS = ("q", "omcts")
 
 
 def _free_port() -> int:
@@ -34,7 +38,7 @@ def _free_port() -> int:
 def _launch(out, cache, port):
   return [subprocess.Popen(
       [sys.executable, WORKER, "--out", str(out), "--no-progress", "--coordinator-address",
-       f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
+       f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i), "--arms", *ARMS],
       env=_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
       for i in range(2)]
 
@@ -74,6 +78,6 @@ def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, com
     p.communicate()
   outputs = _wait(_launch(out, compile_cache, _free_port()))
   assert all("done" in stdout for stdout, _ in outputs)
-  _assert_same_curves(str(out), reference)
+  _assert_same_curves(str(out), reference, ARMS)
   summary = json.loads((out / "summary.json").read_text())
   assert summary["versions"]["processes"] == 2

@@ -215,8 +215,11 @@ def finished(tmp_path_factory):
   return out, done.summary, _curves(out)
 
 
-def _assert_same_curves(out, reference):
+def _assert_same_curves(out, reference, arms=None):
+  """`out`'s curves equal the reference run's: all of them, or those of `arms` (names)."""
   curves = _curves(out)
+  if arms is not None:
+    reference = {k: v for k, v in reference.items() if k.split("/")[0] in arms}
   assert curves.keys() == reference.keys()
   for k, v in reference.items():
     np.testing.assert_array_equal(curves[k], v, err_msg=k)

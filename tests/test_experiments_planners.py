@@ -94,6 +94,7 @@ def _fake_result(rng, rate, num_seeds, num_windows, model_steps):
       model_steps=np.full((num_seeds,), model_steps), agent_state=None)
 
 
+@pytest.mark.slow  # a small planners study run whole: 15 CPU s cold, 5 s warm
 def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   # Planted rates: MCTS with Policy 0.5 at 8 sims and 0.7 at 32; gumbel (rollout) 0.3 at 32, the
   # runner-up there; every other mctx arm 0.05. The analysis must rank by them.

@@ -527,6 +527,7 @@ def test_runner_results_equal_a_plain_update_loop():
 # No cheating: the planner never sees the real env's random numbers.
 
 
+@pytest.mark.slow  # 200 simulations per move for 64 + 2 x 256 seeds: 30 CPU s cold, 11 s warm
 def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)

@@ -376,6 +376,7 @@ def test_seed_alone_equals_seed_in_a_batch_and_never_beats_the_optimum():
   assert rate <= optimum + NUM_SE * _se(optimum, n), rate
 
 
+@pytest.mark.slow  # three searches and a runner program compiled: 16 CPU s cold, 6 s warm
 def test_update_is_a_search_then_the_real_step_on_the_other_key_half_and_table_updates():
   # `update(state, key)`: a search with `split(key)[1]`, then the real step (slip, next start;
   # gumbel_muzero takes mctx's move, no tie word) with the bits of `split(key)[0]`, then the

@@ -370,9 +370,17 @@ def check_optimal_value(optimal_value, regret: bool, maps: int | None):
   return value
 
 
+def with_optimal_value(run: PreparedRun, optimal_value) -> PreparedRun:
+  """`run` measuring its regret from `optimal_value` (checked as `run_experiment` checks it),
+  for a caller that computes `V*` after the run's checks; None leaves `run` as it is."""
+  if optimal_value is None:
+    return run
+  return run._replace(optimal_value=check_optimal_value(optimal_value, run.regret, run.maps))
+
+
 def _run_optima(run: PreparedRun, num_runs: int) -> np.ndarray | None:
   """`[runs]` float32 `V*` of each run (a map's runs share its value), or None."""
-  value = check_optimal_value(run.optimal_value, run.regret, run.maps)
+  value = run.optimal_value  # checked by prepare_run or with_optimal_value
   if value is None:
     return None
   value = value.astype(np.float32)  # rounded once, from float64

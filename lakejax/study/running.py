@@ -219,16 +219,15 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
   keys = {arm.name: arm_keys(study, i, arm) for i, arm in enumerate(study.arms)}
   until = [arm for arm in study.arms if isinstance(arm.budget.num_seeds, Until)]
   fixed = [arm for arm in study.arms if not isinstance(arm.budget.num_seeds, Until)]
-  for arm in fixed:
-    check(arm, keys[arm.name], f"{arm.name}.npz")
+  prepared = {arm.name: check(arm, keys[arm.name], f"{arm.name}.npz") for arm in fixed}
   for arm in until:  # the first batch stands for all (one shape)
     check(arm, keys[arm.name][:arm.budget.num_seeds.batch],
           os.path.join(arm.name, f"seeds_0-{arm.budget.num_seeds.batch}.npz"))
   with folder_lock(out) if writer else contextlib.nullcontext():
     optima = _optima(study.arms)  # one DP per distinct env, for the summary and the regret
-    prepare = _prepare(study, out, resume, progress, optima)
-    runs = {arm.name: experiment.run_prepared(prepare(arm, keys[arm.name], f"{arm.name}.npz"))
-            + (None,) for arm in fixed}
+    runs = {arm.name: experiment.run_prepared(experiment.with_optimal_value(
+        prepared[arm.name], optima[arm.name] if arm.regret else None)) + (None,) for arm in fixed}
+    prepare = _prepare(study, out, resume, progress, optima)  # Until arms' batches
     decisions = []
     if until:
       adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare)

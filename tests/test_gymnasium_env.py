@@ -244,6 +244,9 @@ def test_q_learning_written_for_gymnasium_learns():
   q = np.zeros((env.observation_space.n, env.action_space.n))
   num_episodes, alpha, gamma = 2000, 0.1, 0.99
   env.reset(seed=0)
+  # The action space has its own generator. Unseeded, exploration differed run to run: 30 runs
+  # ended between 0.51 and 0.74, and one CI run at 0.336, so the test was not reproducible.
+  env.action_space.seed(0)
   for episode in range(num_episodes):
     epsilon = max(0.05, 1.0 - episode / (0.6 * num_episodes))
     obs, _ = env.reset()

@@ -29,8 +29,6 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
 
-import numpy as np  # noqa: E402
-
 import lakejax  # noqa: E402
 from lakejax import agents  # noqa: E402
 from lakejax import plots  # noqa: E402
@@ -41,8 +39,6 @@ LEAVES = ("rollout", "learned")
 POLICY = "MCTS with Policy"
 RULES = {"root rule": "root_rule", "PUCT only": "puct_only"}  # oracle label -> id
 SIMS = lambda s: f"{s} sims"  # a table's column header
-FIELDS = ("final_success", "greedy_success", "model_steps_per_env_step", "wall_us_per_env_step",
-          "num_seeds", "wall_time_s")  # of each arm's block, per planner and count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,29 +98,23 @@ PRESETS = {"quick": dict(maps=("4x4",), simulations_4x4=(4,), seeds=2, episodes=
 
 
 def make_study(config: PlannersConfig) -> study.Study:
-  arms, comparisons, decide = [], [], []
+  arms, decide = [], []
   for map_name in config.maps:
     env = lakejax.make(study.ENV_IDS[map_name])
     key_path = (list(study.ENV_IDS).index(map_name),)  # seed keys by map, not by position
     budget = study.Budget(study.Until(max_seeds=config.seeds, batch=config.seeds_per_look),
                           config.episodes, config.log_every)
     for sims in config.simulations(map_name):
-      tags = {"map": map_name, "simulations": sims, "family": "comparison"}
-      policy = study.Arm(f"{map_name}_mcts_with_policy_{sims}",
-                         agents.mcts_with_policy(num_simulations=sims), env, budget,
-                         label=f"{map_name} {POLICY}, {sims} sims",
-                         tags={**tags, "planner": POLICY}, key_path=key_path)
-      arms.append(policy)
-      for search in config.searches:
-        for leaf in config.leaves:
-          planner = f"{search} ({leaf})"
-          arms.append(study.Arm(
-              f"{map_name}_{search}_{leaf}_{sims}",
-              agents.mctx_planner(search, leaf, num_simulations=sims), env, budget,
-              label=f"{map_name} {planner}, {sims} sims", tags={**tags, "planner": planner},
-              key_path=key_path))
-          comparisons.append((policy.name, arms[-1].name))
-          decide.append(study.Decide(policy.name, arms[-1].name, paired=True))
+      planners = {POLICY: ("mcts_with_policy", agents.mcts_with_policy(num_simulations=sims))} | {
+          f"{search} ({leaf})": (f"{search}_{leaf}", agents.mctx_planner(
+              search, leaf, num_simulations=sims)) for search in config.searches
+          for leaf in config.leaves}
+      made = [study.Arm(f"{map_name}_{planner_id}_{sims}", agent, env, budget, key_path=key_path,
+                        label=f"{map_name} {planner}, {sims} sims", tags={
+                            "map": map_name, "simulations": sims, "family": "comparison",
+                            "planner": planner}) for planner, (planner_id, agent) in planners.items()]
+      arms += made  # MCTS with Policy first, against every mctx arm at its count
+      decide += [study.Decide(made[0].name, a.name, paired=True) for a in made[1:]]
     oracle = study.Budget(config.oracle_seeds, config.oracle_episodes, config.oracle_episodes)
     for sims in sorted(config.oracle_simulations):
       for rule, rule_id in RULES.items():
@@ -137,7 +127,7 @@ def make_study(config: PlannersConfig) -> study.Study:
             key_path=key_path))
   counts = {m: list(config.simulations(m)) for m in config.maps}
   return study.Study(
-      "planners", tuple(arms), comparisons=tuple(comparisons), decide=tuple(decide),
+      "planners", tuple(arms), comparisons=tuple((d.x, d.y) for d in decide), decide=tuple(decide),
       seed=config.seed,
       title="Planners at equal simulations per move: MCTS with Policy vs mctx",
       intro=(f"Simulations per move: {counts}. Seeds are added {config.seeds_per_look} at a time (up to "
@@ -154,13 +144,13 @@ def make_study(config: PlannersConfig) -> study.Study:
 # The analysis: per-map tables, the answer at each count, the oracle, the figures.
 
 
-def final(a):
-  return study.final_scores(a.result, "final_success")
+final = lambda a: study.final_scores(a.result, "final_success")  # [seeds] of an arm
 
 
 def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
   """Final and exact greedy success per planner and count, the best planner at each count with
-  its margin over the runner-up, the oracle's success at every count, and the per-map figures."""
+  its margin over the runner-up, the oracle's success at every count, and the per-map figures.
+  Each arm's own numbers are its block in summary.json (tags `planner`, `simulations`)."""
   del config  # everything is read off the arms' tags
   summary, lines, drawn = {}, [], {}
   for map_name, arms in done.group("map").items():
@@ -171,33 +161,28 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
     drawn[map_name] = (rows, oracle, optimum)
     out = summary[map_name] = {"optimal_success": optimum}
     if rows:
-      out["planners"] = {p: {str(a.tags["simulations"]): {k: a.block.get(k) for k in FIELDS}
-                             for a in r} for p, r in rows.items()}
       out["best_at_each_count"] = []
       for sims, at_count in sorted(done.group("simulations", comparison).items()):
         at = study.leader(at_count, final)
-        row = {"simulations": sims, "best": at.best.tags["planner"],
-               "best_final_success": at.best.block["final_success"]}
-        if at.runner_up is not None:
-          row.update(runner_up=at.runner_up.tags["planner"], best_minus_runner_up=at.margin)
-        out["best_at_each_count"].append(row)
+        out["best_at_each_count"].append(
+            {"simulations": sims, "best": at.best.tags["planner"],
+             "best_final_success": at.best.block["final_success"]} | ({} if at.runner_up is None
+             else {"runner_up": at.runner_up.tags["planner"], "best_minus_runner_up": at.margin}))
+      cheapest = None
       if POLICY in rows and len(rows) > 1:  # the cheapest MCTS with Policy vs every mctx arm
         policy = min(rows[POLICY], key=lambda a: a.tags["simulations"])
         margin, closest = min(((study.compare(final(policy), final(a)), a) for p, r in rows.items()
                                if p != POLICY for a in r),
                               key=lambda t: t[0]["difference"]["low"])
+        cheapest = (policy, closest)
         out["cheapest_policy_vs_every_mctx_arm"] = {
-            "policy_simulations": policy.tags["simulations"],
+            "policy": policy.arm.name, "policy_simulations": policy.tags["simulations"],
             "closest_mctx_arm": f"{closest.tags['planner']}, {closest.tags['simulations']} sims",
-            "difference": margin["difference"],
-            "policy_model_steps_per_env_step": policy.block.get("model_steps_per_env_step"),
-            "closest_model_steps_per_env_step": closest.block.get("model_steps_per_env_step"),
-            "policy_wall_us_per_env_step": policy.block["wall_us_per_env_step"],
-            "closest_wall_us_per_env_step": closest.block["wall_us_per_env_step"]}
-      lines += map_tables(map_name, optimum, rows, out)
+            "closest": closest.arm.name, "difference": margin["difference"]}
+      lines += map_tables(map_name, optimum, rows, out, cheapest)
     if oracle:
       out["oracle"] = {RULES[rule]: {str(a.tags["simulations"]): a.block["final_success"]
-                                                for a in r} for rule, r in oracle.items()}
+                                     for a in r} for rule, r in oracle.items()}
       lines += ["", f"## {map_name}: the oracle (stochastic search, exact leaf values)", "",
                 f"Success per episode, mean and 95% CI over seeds; exact optimum {optimum:.4f}. "
                 "With the root rule, 4 simulations expand each root action once with its exact "
@@ -209,13 +194,11 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
   return study.Extra(summary={"planners": summary}, report="\n".join(lines), figures=figures)
 
 
-def map_tables(map_name, optimum, rows, out) -> list[str]:
-  def cell(a):
-    ratio = a.block.get("model_steps_per_env_step")
-    steps = "" if ratio is None else f"<br>{ratio:.0f} sim steps / step"
-    return (f"{study.format_interval(a.block['final_success'])}<br>greedy "
-            f"{study.format_interval(a.block['greedy_success'])}{steps}")
-
+def map_tables(map_name, optimum, rows, out, cheapest) -> list[str]:
+  steps = lambda a: a.block.get("model_steps_per_env_step")  # None: the arm does not plan
+  cell = lambda a: (f"{study.format_interval(a.block['final_success'])}<br>greedy "
+                    f"{study.format_interval(a.block['greedy_success'])}"
+                    + ("" if steps(a) is None else f"<br>{steps(a):.0f} sim steps / step"))
   lines = ["", f"## {map_name}: final success per planner (exact optimum {optimum:.4f})", "",
            "Final success: success rate over the last 10% of episodes, mean and 95% CI over "
            "seeds; under it the exact greedy success (mean [95% CI]) and simulated env steps per "
@@ -234,15 +217,13 @@ def map_tables(map_name, optimum, rows, out) -> list[str]:
         row["runner_up"], study.format_difference(row["best_minus_runner_up"]["difference"]),
         study.format_interval(row["best_minus_runner_up"]["poi"], 2)]
        for row in out["best_at_each_count"] if "runner_up" in row])
-  if "cheapest_policy_vs_every_mctx_arm" in out:
-    c = out["cheapest_policy_vs_every_mctx_arm"]
-    ratio = lambda v: "no" if v is None else f"{v:.0f}"
+  if cheapest is not None:
+    c, cost = out["cheapest_policy_vs_every_mctx_arm"], lambda a: (
+        f"{'no' if steps(a) is None else f'{steps(a):.0f}'} simulated steps and "
+        f"{a.block['wall_us_per_env_step']:.0f} us of wall time per real step")
     lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}: "
-              f"{ratio(c['policy_model_steps_per_env_step'])} simulated steps and "
-              f"{c['policy_wall_us_per_env_step']:.0f} us of wall time per real step) against "
-              f"the closest mctx arm at any count ({c['closest_mctx_arm']}: "
-              f"{ratio(c['closest_model_steps_per_env_step'])} and "
-              f"{c['closest_wall_us_per_env_step']:.0f} us): "
+              f"{cost(cheapest[0])}) against the closest mctx arm at any count "
+              f"({c['closest_mctx_arm']}: {cost(cheapest[1])}): "
               f"{study.format_difference(c['difference'])} final success (difference of means, "
               "95% CI). Simulated steps count sampled env steps only; the exact expectations of "
               "learned leaves and chance nodes cost tree work instead, which the wall time "

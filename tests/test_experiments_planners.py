@@ -123,7 +123,10 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert cheapest["closest_mctx_arm"] == "gumbel_muzero (rollout), 32 sims"
   assert 0.15 < cheapest["difference"]["estimate"] < 0.25
   assert abs(out["oracle"]["root_rule"]["4"]["estimate"] - 0.74) < 0.03
-  assert out["planners"][planners.POLICY]["32"]["model_steps_per_env_step"] == 10.0
+  assert cheapest["policy"] == "4x4_mcts_with_policy_8"
+  assert cheapest["closest"] == "4x4_gumbel_muzero_rollout_32"
+  assert "planners" not in out  # each arm's numbers are its own block in summary.json
+  assert "10 sim steps / step" in extra.report  # 2000 simulated steps per 200 real ones
   assert "## 4x4: the best planner at each count" in extra.report
   assert "## 4x4: the oracle" in extra.report
   # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
@@ -131,7 +134,8 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert zero["method"] == "clopper_pearson" and zero["high"] == pytest.approx(0.0092, abs=1e-4)
   assert "0.000 [0.000, 0.009]<br>" in extra.report
   extra.figures(str(tmp_path))
-  assert cheapest["policy_wall_us_per_env_step"] == pytest.approx(1e6 * 2.0 / (200 * 200))
+  # The cheapest-policy paragraph reads both arms' wall times: 1e6 us x 2 s / (200 x 200 steps).
+  assert extra.report.count("10 simulated steps and 50 us of wall time per real step") == 2
   for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "success_vs_wall_time_4x4",
                "learning_curves_4x4",
                "success_vs_env_steps_4x4", "oracle_4x4"):

@@ -270,6 +270,9 @@ def _assert_chance_model_equals_gymnasium(env, gym_env):
   chex.assert_shape([model.next_state, model.prob, model.reward, model.terminal],
                     (num_states, 4, 3))
   assert model.next_state.dtype == jnp.int32 and model.terminal.dtype == jnp.bool_
+  # On the host from here: indexing a device array element by element below would dispatch (and
+  # compile, once per map shape) a slice per element.
+  model = jax.tree.map(np.asarray, model)
   # Summed over outcomes: lakejax.transitions bit for bit.
   exact = lakejax.transitions(env)
   probs, rewards = _summed_over_outcomes(model, num_states)

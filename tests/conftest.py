@@ -5,13 +5,15 @@ The reference model is read from gymnasium's own `env.unwrapped.P`, never from l
 comparing against it are independent of lakejax's transition code. Use through the `gym_ref`
 fixture (a namespace of the functions below), so test files need not import this module.
 
-Compilation cache: every program that takes at least `_CACHE_MIN_COMPILE_S` to compile is written
-to `.pytest_cache/jax-compilation-cache` in the checkout (set here, before any test module
-imports jax, and in the environment, so the worker processes that tests start share it). A
-fresh clone starts cold; within one run the cache still serves a program compiled again by
-another test, by the other pytest-xdist worker or by a subprocess, and a rerun (`make check`
-in the edit loop) reads back most of the suite's compiles. A cache hit returns the executable
-XLA wrote for the same program, so results are the same bit for bit. Set
+Compilation cache: every program the tests compile is written to
+`.pytest_cache/jax-compilation-cache` in the checkout (set here, before any test module imports
+jax, and in the environment, so the worker processes that tests start share it). A fresh clone
+starts cold; within one run the cache still serves a program compiled again by another test, by
+the other pytest-xdist worker or by a subprocess, and a rerun (`make check` in the edit loop)
+reads back the suite's compiles. Small programs are cached too (`_CACHE_MIN_COMPILE_S = 0`): the
+thousands of eager operations and short jitted helpers that take under half a second each were
+43% of a warm `make check`'s CPU while only longer compiles were kept. A cache hit returns the
+executable XLA wrote for the same program, so results are the same bit for bit. Set
 `JAX_COMPILATION_CACHE_DIR` yourself to use another folder, or to "" (empty) to turn it off.
 """
 
@@ -21,7 +23,7 @@ import dataclasses
 import os
 import types
 
-_CACHE_MIN_COMPILE_S = "0.5"
+_CACHE_MIN_COMPILE_S = "0"
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR",
     os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".pytest_cache",

@@ -164,10 +164,11 @@ def analyse(done: study.StudyResult, config: PlannersConfig) -> study.Extra:
       out["best_at_each_count"] = []
       for sims, at_count in sorted(done.group("simulations", comparison).items()):
         at = study.leader(at_count, final)
-        out["best_at_each_count"].append(
-            {"simulations": sims, "best": at.best.tags["planner"],
-             "best_final_success": at.best.block["final_success"]} | ({} if at.runner_up is None
-             else {"runner_up": at.runner_up.tags["planner"], "best_minus_runner_up": at.margin}))
+        row = {"simulations": sims, "best": at.best.tags["planner"],
+               "best_final_success": at.best.block["final_success"]}
+        if at.runner_up is not None:
+          row.update(runner_up=at.runner_up.tags["planner"], best_minus_runner_up=at.margin)
+        out["best_at_each_count"].append(row)
       cheapest = None
       if POLICY in rows and len(rows) > 1:  # the cheapest MCTS with Policy vs every mctx arm
         policy = min(rows[POLICY], key=lambda a: a.tags["simulations"])
@@ -218,9 +219,9 @@ def map_tables(map_name, optimum, rows, out, cheapest) -> list[str]:
         study.format_interval(row["best_minus_runner_up"]["poi"], 2)]
        for row in out["best_at_each_count"] if "runner_up" in row])
   if cheapest is not None:
-    c, cost = out["cheapest_policy_vs_every_mctx_arm"], lambda a: (
-        f"{'no' if steps(a) is None else f'{steps(a):.0f}'} simulated steps and "
-        f"{a.block['wall_us_per_env_step']:.0f} us of wall time per real step")
+    c = out["cheapest_policy_vs_every_mctx_arm"]
+    cost = lambda a: (f"{'no' if steps(a) is None else f'{steps(a):.0f}'} simulated steps and "
+                      f"{a.block['wall_us_per_env_step']:.0f} us of wall time per real step")
     lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}: "
               f"{cost(cheapest[0])}) against the closest mctx arm at any count "
               f"({c['closest_mctx_arm']}: {cost(cheapest[1])}): "

@@ -55,7 +55,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.stats
 
 from lakejax.stats._checks import check_int
 from lakejax.stats._checks import check_positive
@@ -259,6 +258,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> Interval:
   s1, s2 = np.cumsum(c, axis=0), np.cumsum(c * c, axis=0)
   mean = s1 / t + a[:1]
   var = np.maximum(s2 - s1 * s1 / t, 0.0) / np.maximum(t - 1.0, 1.0)
+  import scipy.stats  # pylint: disable=g-import-not-at-top  (lazy: about 1 s to import)
   half = scipy.stats.norm.ppf((1.0 + level) / 2.0) * np.sqrt(var / t)
   f = jnp.result_type(float)
   return Interval(jnp.asarray(mean, f), jnp.asarray(mean - half, f),

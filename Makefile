@@ -10,10 +10,12 @@ PYTEST_ARGS ?= -n 2
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-# Reinstall only when the package metadata changes.
+# Reinstall only when the package metadata changes. --no-compile: pip would byte-compile every
+# file of every installed package (about 25 of the install's 44 CPU s here); Python compiles the
+# modules a process actually imports on their first import instead.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet --no-compile -e ".[test]"
 	touch $(STAMP)
 
 # The whole suite, as CI runs it; --durations=25 lists where the time went.
@@ -31,7 +33,7 @@ paper: $(STAMP)
 BENCH_STAMP := $(VENV)/.installed-bench
 
 $(BENCH_STAMP): pyproject.toml $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	$(BIN)/python -m pip install --quiet --no-compile -e ".[test,bench]"
 	touch $(BENCH_STAMP)
 
 bench: $(STAMP) $(BENCH_STAMP)

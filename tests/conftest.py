@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 import types
 
 _CACHE_MIN_COMPILE_S = "0"
@@ -141,15 +142,15 @@ def gym_ref():
 # ------------------------------------------------------------------------------------------------
 # CPU seconds per test: `LAKEJAX_TEST_CPU_LOG=path pytest ...` appends one line per test phase,
 # "<nodeid>\t<phase>\t<wall s>\t<cpu s of this process>\t<cpu s of finished child processes>
-# \t<s in XLA compiles of this process>", a ranking that, unlike `--durations`, does not depend on
-# how busy the machine is, and how much of it went to compiling.
+# \t<s in XLA compiles of this process>\t<xdist worker>\t<end, Unix time>", a ranking that, unlike
+# `--durations`, does not depend on how busy the machine is, how much of it went to compiling,
+# and when each worker ran what (to see a worker idle while the other finishes a long tail).
 
 _CPU_LOG = os.environ.get("LAKEJAX_TEST_CPU_LOG")
 
 
 def _cpu_times():
   import resource  # pylint: disable=g-import-not-at-top
-  import time  # pylint: disable=g-import-not-at-top
   children = resource.getrusage(resource.RUSAGE_CHILDREN)
   return time.perf_counter(), time.process_time(), children.ru_utime + children.ru_stime
 
@@ -182,4 +183,5 @@ if _CPU_LOG:
     end = _cpu_times()
     with open(_CPU_LOG, "a") as f:
       f.write(f"{item.nodeid}\t{phase}\t" + "\t".join(f"{b - a:.3f}" for a, b in zip(start, end))
-              + f"\t{_compile_s[0] - compiled:.3f}\n")
+              + f"\t{_compile_s[0] - compiled:.3f}\t{os.environ.get('PYTEST_XDIST_WORKER', '-')}"
+              + f"\t{time.time():.1f}\n")

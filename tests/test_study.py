@@ -311,8 +311,11 @@ def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
 
 @pytest.fixture(scope="session")
 def compile_cache(tmp_path_factory):
-  """One persistent compilation cache for every worker process of the session."""
-  return tmp_path_factory.mktemp("compile_cache")
+  """The persistent compilation cache of every worker process: the test session's own
+  (tests/conftest.py), so a worker reads back the programs that the in-process `finished` run
+  compiled instead of compiling them again (about 31 -> 10 CPU s for its first run), or one
+  folder for the session's workers when the session's cache is turned off."""
+  return os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path_factory.mktemp("compile_cache")
 
 
 def _worker_env(cache):
@@ -340,7 +343,7 @@ def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp
   _, _, reference = finished
   cache = compile_cache
   t0 = time.perf_counter()
-  _finish(_start(tmp_path / "warm", cache))  # fills the compilation cache; times a whole run
+  _finish(_start(tmp_path / "warm", cache))  # times a whole run (the cache already holds its programs)
   duration = time.perf_counter() - t0
   rng = np.random.default_rng(0)
   # One kill in each half of a run (compiles and early arms; late arms and the report), then a

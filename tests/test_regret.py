@@ -3,6 +3,8 @@ regret curves."""
 
 from __future__ import annotations
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -51,7 +53,9 @@ def test_evaluate_time_dependent_policy_against_numpy(gym_ref, deterministic, en
 
 
 def test_time_dependent_constant_rows_equal_stationary():
-  pi = jax.random.dirichlet(jax.random.PRNGKey(1), jnp.ones(4), (ENV.num_states,))
+  # A random stochastic policy, drawn on the host (an eager `jax.random.dirichlet` compiles its
+  # gamma sampler op by op: ~2 CPU s).
+  pi = jnp.asarray(np.random.default_rng(1).dirichlet(np.ones(4), ENV.num_states), jnp.float32)
   stationary = lakejax.evaluate_policy(ENV, pi)
   repeated = lakejax.evaluate_policy(ENV, jnp.broadcast_to(pi, (ENV.max_episode_steps,) + pi.shape))
   for a, b in zip(jax.tree.leaves(stationary), jax.tree.leaves(repeated)):
@@ -132,14 +136,34 @@ def test_uniform_policy_has_the_regret_dp_says():
   assert abs(realized.mean() - (v_star - v_uniform)) <= 4 * se_of_window_mean(realized)
 
 
+# One run layout for the bitwise and seed-invariance tests below: 5 seeds, 40 episodes in windows
+# of 10, exact greedy evaluations every 20. MCTS with exact regret in this layout is one program,
+# compiled and run once for both tests (`_mcts_run`); the chunked `run_experiment` of the
+# seed-invariance test uses the same layout.
+RUN_KEYS = jax.random.split(jax.random.PRNGKey(4), 5)
+RUN = dict(num_episodes=40, log_every=10, eval_every=20)
+MCTS = agents.optimized_mcts(c=1.4)  # one object: `train` traces its program once per process
+
+
+@functools.cache
+def _mcts_run(regret: bool):
+  """`train` of `MCTS` over `RUN_KEYS` in the layout `RUN`, with exact regret on or off."""
+  return lakejax.train(MCTS, ENV, RUN_KEYS, **RUN, regret=regret)
+
+
 @pytest.mark.slow  # two programs per agent (regret off, on)
-@pytest.mark.parametrize("make_agent", [lambda: agents.q_learning(),
-                                        lambda: agents.optimized_mcts(c=1.4),
-                                        lambda: agents.psrl()])
+@pytest.mark.parametrize("make_agent", [
+    lambda: agents.q_learning(),
+    # On the seed-invariance test's worker under pytest-xdist: they share `_mcts_run(True)`.
+    pytest.param(lambda: MCTS, marks=pytest.mark.xdist_group("test_regret_mcts")),
+    lambda: agents.psrl()])
 def test_regret_on_leaves_the_run_bitwise_unchanged(make_agent):
-  keys = jax.random.split(jax.random.PRNGKey(2), 12)
-  off = lakejax.train(make_agent(), ENV, keys, 60, log_every=20)
-  on = lakejax.train(make_agent(), ENV, keys, 60, log_every=20, regret=True)
+  agent = make_agent()
+  if agent is MCTS:  # the runs the seed-invariance test reuses
+    off, on = _mcts_run(False), _mcts_run(True)
+  else:
+    off = lakejax.train(agent, ENV, RUN_KEYS, **RUN)
+    on = lakejax.train(agent, ENV, RUN_KEYS, **RUN, regret=True)
   assert off.regret is None and off.realized_regret is None
   assert fingerprint(off) == fingerprint(on.replace(regret=None, realized_regret=None))
 
@@ -153,18 +177,20 @@ def test_q_learning_regret_matches_its_episode_policy():
   np.testing.assert_allclose(np.asarray(r.regret), v_star - v_uniform, atol=1e-5)
 
 
-@pytest.mark.slow  # five MCTS programs with exact regret (5 seeds, 1 seed, chunked, whole)
+@pytest.mark.slow  # three MCTS programs with exact regret (5 seeds, 1 seed, chunked)
+@pytest.mark.xdist_group("test_regret_mcts")
 def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
-  keys = jax.random.split(jax.random.PRNGKey(4), 5)
-  agent = agents.optimized_mcts()
-  together = lakejax.train(agent, ENV, keys, 40, log_every=10, regret=True)
-  alone = lakejax.train(agent, ENV, keys[2:3], 40, log_every=10, regret=True)
+  keys = RUN_KEYS
+  agent = MCTS
+  # The whole 5-seed run (layout `RUN`, evaluations every 20 episodes), shared with the bitwise
+  # test above: seed 2 alone, and the chunked `run_experiment`, are compared with it.
+  together = whole = _mcts_run(True)
+  alone = lakejax.train(agent, ENV, keys[2:3], **RUN, regret=True)
   np.testing.assert_array_equal(np.asarray(together.regret)[2:3], np.asarray(alone.regret))
   path = str(tmp_path / "run.npz")
   chunked, _ = lakejax.run_experiment(agent, ENV, keys, 40, log_every=10, eval_every=20,
                                       chunk_episodes=20, checkpoint_path=path, progress=False,
                                       regret=True)
-  whole = lakejax.train(agent, ENV, keys, 40, log_every=10, eval_every=20, regret=True)
   # The agents' trajectories are bitwise the same; the exact values may differ in the last bit
   # (the chunked program compiles the evaluation into a different fusion).
   np.testing.assert_array_equal(chunked.success, np.asarray(whole.success))

@@ -220,12 +220,18 @@ class ProcessesAndDevicesTest(absltest.TestCase):
 def test_train_on_maps_equals_vmap_of_train_bitwise():
   """One flat batch of (map, seed) runs gives exactly what an outer vmap over maps gives."""
   base_env = lakejax.make("FrozenLake8x8-v1")
-  map_keys = jax.random.split(jax.random.PRNGKey(0), 3)
-  tiles, valid = jax.vmap(lambda k: lakejax.random_map(k, 8, 0.8))(map_keys)
-  assert bool(valid.all())
-  envs = jax.vmap(lambda t: base_env.replace(tiles=t))(tiles)
-  keys = jax.vmap(lambda m: jax.random.split(jax.random.fold_in(jax.random.PRNGKey(1), m), 4))(
-      jnp.arange(3))
+
+  @jax.jit  # the maps and keys in one compiled program, not op by op eagerly
+  def maps_and_keys():
+    map_keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    tiles, valid = jax.vmap(lambda k: lakejax.random_map(k, 8, 0.8))(map_keys)
+    envs = jax.vmap(lambda t: base_env.replace(tiles=t))(tiles)
+    keys = jax.vmap(lambda m: jax.random.split(jax.random.fold_in(jax.random.PRNGKey(1), m), 4))(
+        jnp.arange(3))
+    return envs, keys, valid
+
+  envs, keys, valid = maps_and_keys()
+  assert bool(np.asarray(valid).all())
   agent = lakejax.agents.q_learning(num_episodes=200)
   expected = jax.vmap(lambda e, k: lakejax.train(agent, e, k, 200))(envs, keys)
   got = lakejax.train_on_maps(agent, envs, keys, 200)
@@ -240,9 +246,10 @@ def test_train_on_maps_equals_vmap_of_train_bitwise():
       lambda e, s: lakejax.evaluate_policy(e, agent.greedy_policy(s)).success,
       in_axes=(None, 0))))(envs, got.agent_state)
   assert exact.shape == (3, 4)
+  got_greedy, exact = np.asarray(got.greedy_success), np.asarray(exact)  # host: no eager slices
   for m in range(3):
     for i in range(4):
-      np.testing.assert_allclose(got.greedy_success[m, i, -1], exact[m, i], atol=1e-6)
+      np.testing.assert_allclose(got_greedy[m, i, -1], exact[m, i], atol=1e-6)
   with pytest.raises(ValueError, match="keys"):
     lakejax.train_on_maps(agent, envs, keys[:2], 200)
   with pytest.raises(ValueError, match="envs"):

@@ -14,6 +14,9 @@ from lakejax import agents
 from lakejax import experiment
 from lakejax import study
 
+# The module's tests share the `fixed` run (and their compiled programs): one worker runs them all.
+pytestmark = pytest.mark.xdist_group("test_study_adaptive")
+
 ENV = lakejax.make("FrozenLake-v1")
 EPISODES, LOG_EVERY = 100, 10
 AGENT = agents.q_learning()
@@ -27,17 +30,25 @@ def _study(*arms, decide=()):
   return study.Study("adaptive", tuple(arms), decide=decide)
 
 
-def _curves(done, name):
-  return {k: np.asarray(getattr(done.arms[name].result, k))
+def _fields(result):
+  return {k: np.asarray(getattr(result, k))
           for k in ("success", "episode_return", "episode_length", "greedy_success", "env_steps")}
 
 
+def _curves(done, name):
+  return _fields(done.arms[name].result)
+
+
 @pytest.fixture(scope="module")
-def fixed(tmp_path_factory):
-  """24 seeds launched at once, with the key path the `Until` arms below use."""
-  out = str(tmp_path_factory.mktemp("fixed"))
+def fixed():
+  """24 seeds launched at once (one `run_experiment`, no study around it: its summary and
+  figures are not what the tests compare), with the keys of the key path the `Until` arms below
+  use: `study.arm_keys` of a 24-seed arm is `split(key, 24)`, as an `Until(max_seeds=24)` arm's."""
   arm = study.Arm("q", AGENT, ENV, study.Budget(24, EPISODES, LOG_EVERY), key_path=(0,))
-  return _curves(study.run_study(_study(arm), out, progress=False), "q")
+  keys = study.arm_keys(_study(arm), 0, arm)
+  result, _ = experiment.run_experiment(AGENT, ENV, keys, EPISODES, log_every=LOG_EVERY,
+                                        progress=False)
+  return _fields(result)
 
 
 @pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate

@@ -2,7 +2,11 @@
 science on hand-made numbers, and the rules of the folder: no script imports another, nothing
 outside lakejax uses lakejax's private names.
 
-Compiles dominate: the whole file stays around a minute on one core.
+Compiles dominate: the whole file stays around a minute on one core. So the studies run here
+share one sample shape wherever their assertions allow: 4 seeds (or 2 maps x 2 seeds) and 4
+windows per arm (exploration's leaders at 10, 20 and 40 episodes need its 4), so that the
+summary's bootstrap programs (compiled once per sample shape) are compiled once for all arms
+and tests, not once per arm of another size.
 """
 
 from __future__ import annotations
@@ -73,15 +77,20 @@ def test_scripts_import_no_script_and_no_private_name(script):
 # paper.py
 
 
+# Every arm 4 seeds x 4 windows of 10 episodes: one sample shape for all their statistics.
+PAPER_ARGV = ["--quick", "--no-progress", "--seeds", "4", "--episodes", "40", "--log-every", "10",
+              "--policy-seeds", "4", "--policy-episodes", "40", "--simulations", "4",
+              "--baseline-seconds", "0.05"]
+
+
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
   out = str(tmp_path_factory.mktemp("paper"))
-  done = run(paper, ["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes", "500",
-                     "--policy-seeds", "2", "--policy-episodes", "20", "--simulations", "4",
-                     "--baseline-seconds", "0.05"])
+  done = run(paper, PAPER_ARGV + ["--out", out])
   return out, done
 
 
+@pytest.mark.xdist_group("paper_run")  # both tests read one run: made once, on one worker
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
   out, done = paper_run
@@ -98,8 +107,8 @@ def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
     assert block["average_reward"]["estimate"] == pytest.approx(block["final_success"]["estimate"])
     assert block["wall_time_s"] > 0 and summary["plain_loops"][name]["extrapolated_seconds"] > 0
   assert summary["arms"]["mcts_with_policy"]["model_steps"] > 0
-  assert curves["q_learning/success"].shape == (8, 5)
-  assert curves["mcts_with_policy/success"].shape == (2, 2)  # 20 episodes, windows of 10
+  assert curves["q_learning/success"].shape == (4, 4)  # 40 episodes, windows of 10
+  assert curves["mcts_with_policy/success"].shape == (4, 4)
   assert report.count("| not reproduced | impossible") == 2  # the two 0.8 average rewards
   assert "not comparable" in report and "0.744190" in report
   # Learning curves of 500 and 20 episodes share a log x axis; of 500 and 400 a linear one.
@@ -107,12 +116,11 @@ def test_paper_writes_its_figures_summary_and_verdicts(paper_run):
   assert paper.study.curve_xscale([500, 400]) == "linear"
 
 
+@pytest.mark.xdist_group("paper_run")
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_paper_rerun_reports_without_recomputing(paper_run):
   out, done = paper_run
-  again = run(paper, ["--quick", "--no-progress", "--out", out, "--seeds", "8", "--episodes",
-                      "500", "--policy-seeds", "2", "--policy-episodes", "20", "--simulations",
-                      "4", "--baseline-seconds", "0.05"])
+  again = run(paper, PAPER_ARGV + ["--out", out])
   for name, block in again.summary["arms"].items():
     assert block["compile_time_s"] == 0.0
     assert block["wall_time_s"] == done.summary["arms"][name]["wall_time_s"]
@@ -162,8 +170,8 @@ def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsy
 def test_ablate_c_end_to_end(tmp_path):
   out = str(tmp_path)
   run(ablate_c, ["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
-                 "--episodes-4x4", "100", "--log-every", "10", "--policy-seeds", "1",
-                 "--policy-episodes", "2", "--policy-simulations", "2", "--policy-log-every", "1",
+                 "--episodes-4x4", "40", "--log-every", "10", "--policy-seeds", "4",
+                 "--policy-episodes", "4", "--policy-simulations", "2", "--policy-log-every", "1",
                  "--no-progress"])
   summary, report, curves = _outputs(out, [
       "success_vs_c_4x4", "learning_curves_4x4_optimized_mcts", "greedy_curves_4x4_optimized_mcts",
@@ -176,8 +184,8 @@ def test_ablate_c_end_to_end(tmp_path):
       assert best["best_values"]["c"] == block["sweep"]["c"][int(np.argmax(means))]
       assert best["reference"] == "c = 1.4"
   assert len(summary["best_c_table"]) == 4
-  assert curves["4x4_optimized_mcts/success"].shape == (3, 4, 10)  # [P, seeds, windows]
-  assert curves["4x4_mcts_with_policy/success"].shape == (3, 1, 2)
+  assert curves["4x4_optimized_mcts/success"].shape == (3, 4, 4)  # [P, seeds, windows]
+  assert curves["4x4_mcts_with_policy/success"].shape == (3, 4, 4)
   assert "## Optimized MCTS 4x4: best value against c = 1.4" in report
 
 
@@ -185,11 +193,11 @@ def test_ablate_c_end_to_end(tmp_path):
 def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   out = str(tmp_path)
   run(ablate_simulations, ["--out", out, "--simulations", "2", "4", "--grid", "0.5", "4",
-                           "--seeds", "2", "--episodes", "4", "--no-progress"])
+                           "--seeds", "4", "--episodes", "4", "--no-progress"])
   summary, report, curves = _outputs(out, ["success_vs_simulations", "cost_vs_simulations"])
   assert [(r["simulations"], r["c"]) for r in summary["settings"]] == [(2, 0.5), (2, 4.0),
                                                                        (4, 0.5), (4, 4.0)]
-  assert curves["simulations_4/model_steps"].shape == (2, 2)
+  assert curves["simulations_4/model_steps"].shape == (2, 4)  # [c values, seeds]
   assert "## Best settings" in report
   rows = [{"simulations": s, "c": 1.0, "attributed_seconds_per_episode": t,
            "greedy_success": _ci(m, m - 0.05, m + 0.05), "final_success": _ci(m, m, m),
@@ -205,31 +213,31 @@ def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_random_maps_end_to_end(tmp_path):
   out = str(tmp_path)
-  run(random_maps, ["--out", out, "--num-maps", "3", "--size", "4", "--seeds", "2",
-                    "--episodes", "100", "--log-every", "50", "--policy-maps", "1",
-                    "--policy-seeds", "1", "--policy-episodes", "2", "--policy-simulations", "2",
+  run(random_maps, ["--out", out, "--num-maps", "2", "--size", "4", "--seeds", "2",
+                    "--episodes", "200", "--log-every", "50", "--policy-maps", "1",
+                    "--policy-seeds", "4", "--policy-episodes", "4", "--policy-simulations", "2",
                     "--policy-log-every", "1", "--no-progress"])
   summary, report, curves = _outputs(out, ["performance_profile", "per_map"])
-  assert curves["q_learning/success"].shape == (3, 2, 2)  # [maps, seeds, windows]
-  assert curves["mcts_with_policy/success"].shape == (1, 1, 2)
+  assert curves["q_learning/success"].shape == (2, 2, 4)  # [maps, seeds, windows]
+  assert curves["mcts_with_policy/success"].shape == (1, 4, 4)
   optimum = curves["q_learning/optimal_success"]
-  assert optimum.shape == (3,) and (optimum > 0).all()
+  assert optimum.shape == (2,) and (optimum > 0).all()
   np.testing.assert_allclose(
       summary["normalised"]["q_learning"]["greedy_success"]["per_map_mean"],
       (curves["q_learning/greedy_success"][..., -1] / optimum[:, None]).mean(1))
   assert {p["metric"] for p in summary["comparisons_normalised"]} == {"final_success", "greedy_success"}
-  assert "optimality gap" in report and len(summary["maps"]) == 3
+  assert "optimality gap" in report and len(summary["maps"]) == 2
 
 
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_epsilon_schedules_end_to_end(tmp_path):
   out = str(tmp_path)
-  run(epsilon_schedules, ["--out", out, "--seeds", "4", "--episodes", "200", "--fractions",
+  run(epsilon_schedules, ["--out", out, "--seeds", "4", "--episodes", "400", "--fractions",
                           "0.1", "0.9", "--no-progress"])
   summary, report, curves = _outputs(out, ["learning_curves", "greedy_curves"])
   assert set(summary["arms"]) == {"linear_0.1", "linear_0.9", "exponential"}
   assert summary["arms"]["linear_0.1"]["optimal_success"] == pytest.approx(0.913220, abs=1e-6)
-  assert curves["exponential/success"].shape == (4, 2)
+  assert curves["exponential/success"].shape == (4, 4)
   assert "linear over 10%" in report
 
 

@@ -146,8 +146,11 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
 def test_quick_end_to_end_with_one_mctx_arm(tmp_path):
   out = str(tmp_path)
   # No oracle arms (an empty list is allowed): their analysis is checked above on planted data.
+  # 4 seeds x 4 windows: the sample shape of tests/test_experiments.py's studies, whose
+  # bootstrap programs the persistent compilation cache then serves.
   run(planners, ["--quick", "--no-progress", "--out", out, "--searches", "gumbel_muzero",
-                 "--leaves", "learned", "--oracle-simulations"])
+                 "--leaves", "learned", "--seeds", "4", "--episodes", "4",
+                 "--oracle-simulations"])
   for name in ("summary.json", "curves.npz", "REPORT.md", "success_vs_simulations_4x4.png",
                "learning_curves_4x4.png"):
     assert os.path.isfile(os.path.join(out, name)), name

@@ -56,27 +56,32 @@ def _episode_loop(update_fn, state, num_episodes):
 
 @functools.lru_cache(maxsize=None)
 def _public_runner(num_simulations):
-  """`(keys [B], env, persistent, c [B], num_episodes) -> (successes [B], steps [B], states)`.
+  """`(init_keys [B], step_keys [B], env, persistent, c [B], num_episodes) -> (successes [B],
+  steps [B], states)`.
 
-  Through the public API, with runner-style keys `fold_in(seed_key, step)`. Everything but
-  `num_simulations` is traced, so the tests share one compile per batch size.
+  Through the public API: each seed initialises with its `init_key` and takes its real step `t`
+  with `fold_in(step_key, t)`, as the runner does. Everything but `num_simulations` is traced,
+  so the tests share one compile per batch size (64 seeds throughout).
   """
   agent = mwp.mcts_with_policy(num_simulations=num_simulations)
 
-  def one(key, env, persistent, c, num_episodes):
-    init_key, step_key = jax.random.split(key)
+  def one(init_key, step_key, env, persistent, c, num_episodes):
     state = agent.init(init_key, env)
     state = state.replace(params=mwp.MCTSWithPolicyParams(c=c, persistent=persistent))
     return _episode_loop(lambda s, t: agent.update(s, jax.random.fold_in(step_key, t)), state,
                          num_episodes)
 
-  return jax.jit(jax.vmap(one, in_axes=(0, None, None, 0, None)))
+  return jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, 0, None)))
 
 
 def _run_public(num_simulations, keys, env, persistent, num_episodes, c=1.4):
+  """`_public_runner` with `split(keys[i])` as seed `i`'s (init key, step key)."""
   c = jnp.broadcast_to(jnp.asarray(c, jnp.float32), keys.shape)
-  return _public_runner(num_simulations)(keys, env, jnp.asarray(persistent), c,
-                                         jnp.int32(num_episodes))
+  init_keys, step_keys = np.moveaxis(np.asarray(jax.vmap(jax.random.key_data)(
+      jax.vmap(jax.random.split)(keys))), 1, 0)
+  return _public_runner(num_simulations)(
+      jax.random.wrap_key_data(init_keys), jax.random.wrap_key_data(step_keys), env,
+      jnp.asarray(persistent), c, jnp.int32(num_episodes))
 
 
 def _plan_with_slip_words(q_mean, n, c, env, root, key, num_simulations, slip_words):
@@ -192,13 +197,13 @@ def test_state_shapes_and_greedy_policy():
   chex.assert_shape([state.q_mean, state.n], (16, 16, 4))
   assert state.n.dtype == jnp.int32 and state.q_mean.dtype == jnp.float32
   chex.assert_trees_all_close(state.q, state.q_mean * state.n)
-  state = jax.tree.map(lambda x: x[0], state)
+  state = jax.tree.map(lambda x: np.asarray(x)[0], state)  # on the host: no slicing programs
   policy = agent.greedy_policy(state)
   chex.assert_shape(policy, (16,))
   assert policy.dtype == jnp.int32
   # Most visited action, ties to the lowest index (an unvisited state says 0).
-  n = jnp.zeros((16, 4), jnp.int32).at[3].set(jnp.array([2, 5, 5, 1])).at[7].set(
-      jnp.array([0, 0, 0, 9]))
+  n = np.zeros((16, 4), np.int32)
+  n[3], n[7] = [2, 5, 5, 1], [0, 0, 0, 9]
   policy = agent.greedy_policy(state.replace(n=n))
   assert policy[3] == 1 and policy[7] == 3 and policy[0] == 0
 
@@ -458,14 +463,13 @@ def test_update_plans_and_steps_with_disjoint_halves_of_its_key():
       (after.q_mean, after.n, after.model_steps, after.env_state, after.stats), expected)
 
 
-@pytest.mark.parametrize("persistent", [True, False])
-def test_partial_update_repeated_until_the_real_step_is_update(persistent):
-  # The runner steps this agent with `partial_update`: one chunk of planning per call, the real
-  # move when the planning is done. Repeated with the same key until `stats.steps` advances, it
-  # must be `update` bit for bit (every field, the carried plan included), over several moves.
+@functools.lru_cache(maxsize=None)
+def _partial_update_moves():
+  """`(keys [B], persistent) -> (whole, pieces, calls)`: six moves of `update` and of repeated
+  `partial_update` (40 simulations, several chunks per move) from the same states. `persistent`
+  is a leaf of the agent's params, traced here: one compile for both variants."""
+  agent = mwp.mcts_with_policy(num_simulations=40)
   env = lakejax.make()
-  num_simulations = 40  # several chunks per move
-  agent = mwp.mcts_with_policy(num_simulations=num_simulations, persistent=persistent)
 
   def by_pieces(state, key):
     start = state.stats.steps
@@ -475,11 +479,10 @@ def test_partial_update_repeated_until_the_real_step_is_update(persistent):
                                       (state, jnp.int32(1)))
     return state, calls
 
-  @jax.jit
-  @jax.vmap
-  def moves(key):
+  def moves(key, persistent):
     init_key, step_key = jax.random.split(key)
     state = agent.init(init_key, env)
+    state = state.replace(params=state.params.replace(persistent=persistent))
 
     def move(carry, t):  # a scan, not a Python loop: one copy of the step to compile, not six
       whole, pieces = carry
@@ -490,7 +493,16 @@ def test_partial_update_repeated_until_the_real_step_is_update(persistent):
     (whole, pieces), calls = jax.lax.scan(move, (state, state), jnp.arange(6))
     return whole, pieces, calls
 
-  whole, pieces, calls = moves(_keys(21, 16))
+  return jax.jit(jax.vmap(moves, in_axes=(0, None)))
+
+
+@pytest.mark.parametrize("persistent", [True, False])
+def test_partial_update_repeated_until_the_real_step_is_update(persistent):
+  # The runner steps this agent with `partial_update`: one chunk of planning per call, the real
+  # move when the planning is done. Repeated with the same key until `stats.steps` advances, it
+  # must be `update` bit for bit (every field, the carried plan included), over several moves.
+  whole, pieces, calls = _partial_update_moves()(_keys(21, 16), jnp.asarray(persistent))
+  assert bool(np.all(np.asarray(whole.params.persistent) == persistent))
   chex.assert_trees_all_equal(whole, pieces)
   assert not bool(pieces.planning.any())
   # Planning took more than one piece (otherwise this would not test the resumption).
@@ -500,27 +512,29 @@ def test_partial_update_repeated_until_the_real_step_is_update(persistent):
 
 def test_runner_results_equal_a_plain_update_loop():
   # `lakejax.train` steps with `partial_update`; its results equal stepping `update` per seed with
-  # the runner's keys (`fold_in(fold_in(seed_key, 1), t)`) until the episodes are done.
+  # the runner's keys (`fold_in(fold_in(seed_key, 1), t)`) until the episodes are done. The plain
+  # loop is `_public_runner`'s (its 64-seed program, shared with the tests below): the 6 seeds
+  # in its first lanes, other seeds in the rest (a seed's results do not depend on the others).
   env = lakejax.make()
-  agent = mwp.mcts_with_policy(num_simulations=12)
+  num_sims = 10
+  agent = mwp.mcts_with_policy(num_simulations=num_sims)
   keys = jax.random.split(jax.random.PRNGKey(5), 6)
   num_episodes = 4
   result = lakejax.train(agent, env, keys, num_episodes, log_every=num_episodes)
 
-  @jax.jit
-  @jax.vmap
-  def plain(seed_key):
-    state = agent.init(rng.fold_in(seed_key, 0), env)
-    step_key = rng.fold_in(seed_key, 1)
-    _, _, state = _episode_loop(lambda s, t: agent.update(s, rng.fold_in(step_key, t)),
-                                state, num_episodes)
-    return state
-
-  state = plain(keys)
+  raw = np.asarray(keys)
+  pad = np.asarray(jax.random.key_data(_keys(0, 64 - raw.shape[0])))
+  seed_keys = np.concatenate([raw, pad])
+  init_keys, step_keys = (jax.random.wrap_key_data(np.asarray(rng.fold_in(seed_keys, d)))
+                          for d in (0, 1))
+  c = np.full((64,), 1.4, np.float32)  # the agent's default c
+  *_, state = _public_runner(num_sims)(init_keys, step_keys, env, jnp.asarray(True), c,
+                                       jnp.int32(num_episodes))
+  state = jax.tree.map(lambda x: np.asarray(x)[:6], (state.q_mean, state.n, state.model_steps,
+                                                     state.stats))
   chex.assert_trees_all_equal((result.agent_state.q_mean, result.agent_state.n,
-                               result.agent_state.model_steps, result.agent_state.stats),
-                              (state.q_mean, state.n, state.model_steps, state.stats))
-  np.testing.assert_array_equal(result.env_steps, state.stats.steps)
+                               result.agent_state.model_steps, result.agent_state.stats), state)
+  np.testing.assert_array_equal(result.env_steps, state[3].steps)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -552,11 +566,13 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
   # control, independent of the real env, stays below; the cheat, the real env's future slips,
   # beats the optimum by far. The harness's planning loop is the agent's: without replaced slip
   # words it returns exactly `mwp.plan`'s tables, from a warm start at a later time.
-  q0, n0 = _batched_plan(30)(*_zeros(env), jnp.float32(1.4), env, _root(0), _keys(9, 1))[:2]
-  args = (q0[0], n0[0], jnp.float32(1.4), env, _root(4, 7), jax.random.key(3))
-  chex.assert_trees_all_equal(
-      jax.jit(_plan_with_slip_words, static_argnums=6)(*args, num_sims, None),
-      _plan(*args, num_sims)[:2])
+  # (With the 30 simulations and 8 keys of `_batched_plan(30)` above: that program is shared
+  # with the lazy-backup and time-limit tests; the harness loop does not depend on the count.)
+  q0, n0 = _batched_plan(30)(*_zeros(env), jnp.float32(1.4), env, _root(0), _keys(9, 8))[:2]
+  args = (q0[0], n0[0], jnp.float32(1.4), env, _root(4, 7), _keys(3, 8))
+  harness = jax.jit(jax.vmap(lambda q, n, c, env, root, key: _plan_with_slip_words(
+      q, n, c, env, root, key, 30, None), in_axes=(None, None, None, None, None, 0)))
+  chex.assert_trees_all_equal(harness(*args), _batched_plan(30)(*args)[:2])
   keys = _keys(8, 256)
   control, _ = _split_runner(num_sims)(keys, env, False, False, 1)
   cheat, _ = _split_runner(num_sims)(keys, env, False, True, 1)

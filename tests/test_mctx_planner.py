@@ -165,22 +165,41 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
 # Exact leaves: the plumbing.
 
 
+_EXACT_BATCH = 200  # lanes of the one program of the two exact-leaf tests below
+
+
 @functools.lru_cache(maxsize=None)
-def _decisions(num_simulations):
-  """`(pos [N], time [N], keys [N], expand_root_first) -> actions [N]`: the real move of one
-  `update` (one stochastic search with exact leaves) from each real state, read back from the
-  greedy policy (the move last chosen at each state)."""
-  agent = lakejax.agents.mctx_planner("stochastic_muzero", "optimal",
-                                      num_simulations=num_simulations)
+def _exact_stochastic():
+  """`(agent, init, update)`: stochastic_muzero with exact leaves and 4 simulations, its
+  `init(keys [B], env)` and one `update(states [B], keys [B])` (one search, then the real step)
+  jitted for `B = _EXACT_BATCH` lanes. The mctx search program is the costliest to compile, so
+  both exact-leaf tests run on this one: the first reads single decisions from chosen states,
+  the second steps whole episodes with it."""
+  agent = lakejax.agents.mctx_planner("stochastic_muzero", "optimal", num_simulations=4)
+  return (agent, jax.jit(jax.vmap(agent.init, in_axes=(0, None))),
+          jax.jit(jax.vmap(agent.update)))
+
+
+def _decisions(pos, time, keys, expand_root_first):
+  """`actions [N]`: the real move of one `update` (one stochastic search with exact leaves) from
+  each real state `(pos[i], time[i])` with key `keys[i]`, read back from the greedy policy (the
+  move last chosen at each state); lanes cut into batches of `_EXACT_BATCH`."""
+  agent, init, update = _exact_stochastic()
   env = lakejax.make()
-  state = agent.init(jax.random.PRNGKey(0), env)
-
-  def one(pos, time, key, expand_root_first):
-    st = state.replace(env_state=env_lib.EnvState(pos=pos, time=time),
-                       params=state.params.replace(expand_root_first=expand_root_first))
-    return agent.greedy_policy(agent.update(st, key))[pos]
-
-  return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None)))
+  b = _EXACT_BATCH
+  states = init(_keys(0, b), env)
+  states = states.replace(params=states.params.replace(
+      expand_root_first=np.full((b,), expand_root_first, bool)))
+  num = pos.size
+  pad = -num % b
+  pos_p, time_p = np.pad(pos, (0, pad)), np.pad(time, (0, pad))
+  keys_p = jnp.concatenate([keys, keys[:pad]]) if pad else keys
+  actions = []
+  for i in range(0, num + pad, b):
+    st = states.replace(env_state=env_lib.EnvState(pos=pos_p[i:i + b], time=time_p[i:i + b]))
+    policy = np.asarray(jax.vmap(agent.greedy_policy)(update(st, keys_p[i:i + b])))
+    actions.append(policy[np.arange(b), pos_p[i:i + b]])
+  return np.concatenate(actions)[:num]
 
 
 def _live_grid(env, times):
@@ -196,13 +215,13 @@ def test_optimal_leaves_with_the_root_rule_choose_dp_optimal_actions():
   env = lakejax.make()
   opt = lakejax.optimal_success(env)
   pos, time = _live_grid(env, range(env.max_episode_steps))
-  actions = np.asarray(_decisions(4)(pos, time, _keys(0, pos.size), True))
+  actions = _decisions(pos, time, _keys(0, pos.size), True)
   q = np.asarray(opt.q_values)[time, pos]
   gap = q.max(-1) - q[np.arange(pos.size), actions]
   assert gap.max() <= 1e-6, (gap.max(), int((gap > 1e-6).sum()))
   # Without the rule, PUCT with a uniform prior expands few root actions and often misses the
   # best one: the check above can fail.
-  actions = np.asarray(_decisions(4)(pos, time, _keys(0, pos.size), False))
+  actions = _decisions(pos, time, _keys(0, pos.size), False)
   gap = q.max(-1) - q[np.arange(pos.size), actions]
   assert (gap > 1e-6).mean() > 0.2
 
@@ -224,9 +243,23 @@ def test_optimal_leaves_success_equals_the_optimum():
   # Exactly optimal decisions make the successes Binomial(optimum): two-sided bound.
   env = lakejax.make()
   optimum = float(lakejax.optimal_success(env).success)
-  num_seeds, num_episodes = 200, 5
-  succ, _, _ = _public_runner("stochastic_muzero", "optimal", 4)(_keys(1, num_seeds), env,
-                                                                 num_episodes)
+  num_seeds, num_episodes = _EXACT_BATCH, 5
+  # Each seed's first `num_episodes` episodes, stepped with the program of the test above (a
+  # seed's later episodes are not counted); keys as `_public_runner`'s.
+  _, init, update = _exact_stochastic()
+  keys = jax.vmap(jax.random.split)(_keys(1, num_seeds))
+  states = init(keys[:, 0], env)
+  fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
+  succ = np.zeros(num_seeds, np.int64)
+  episodes = np.zeros(num_seeds, np.int64)
+  t = 0
+  while (episodes < num_episodes).any():
+    active = episodes < num_episodes
+    states = update(states, fold(keys[:, 1], t))
+    done, success, episodes = (np.asarray(x) for x in (
+        states.stats.done, states.stats.last_success, states.stats.episodes))
+    succ += active & done & success
+    t += 1
   n = num_seeds * num_episodes
   rate = float(succ.sum()) / n
   assert abs(rate - optimum) <= NUM_SE * _se(optimum, n), (rate, optimum)
@@ -394,37 +427,45 @@ def test_update_is_a_search_then_the_real_step_on_the_other_key_half_and_table_u
     agent = lakejax.agents.mctx_planner("gumbel_muzero", "learned", num_simulations=8,
                                         prior_step_size=prior_step_size,
                                         value_step_size=value_step_size)
-    states = jax.vmap(agent.init, in_axes=(0, None))(_keys(2, num), env)
-    states = states.replace(prior_logits=states.prior_logits.at[:, :, 3].set(1.0),
-                            value=jnp.broadcast_to(jnp.linspace(0.0, 0.5, env.num_states),
-                                                   states.value.shape))
+    # Jitted, not eager: the two agents' programs are the same, so the second is a cache hit.
+    states = jax.jit(jax.vmap(agent.init, in_axes=(0, None)))(_keys(2, num), env)
+    prior_logits = np.array(states.prior_logits)
+    prior_logits[:, :, 3] = 1.0
+    value = np.broadcast_to(np.linspace(0.0, 0.5, env.num_states, dtype=np.float32),
+                            states.value.shape)
+    states = states.replace(prior_logits=prior_logits, value=value)
     after = jax.jit(jax.vmap(agent.update))(states, _keys(3, num))
-    updated.append((prior_step_size, value_step_size, after))
+    updated.append((prior_step_size, value_step_size, agent,
+                    jax.tree.map(np.asarray, after)))
 
-  rows = jnp.arange(num)
-  s = states.env_state.pos
-  action = updated[0][2].last_action[rows, s]
-  real_bits = jax.vmap(lambda k: jax.random.bits(jax.random.split(k)[0], (3,), jnp.uint32))(
-      _keys(3, num))
-  step = jax.vmap(lambda st, es, a, b: base.real_step(env, es, st, a, b[:2]))(
-      states.stats, states.env_state, action, real_bits)
-  logits = states.prior_logits[rows, s]
-  v = states.value[rows, s]
+  rows = np.arange(num)
+  s = np.asarray(states.env_state.pos)
+  action = updated[0][3].last_action[rows, s]
+
+  @jax.jit
+  def real_step(states, action, keys):
+    real_bits = jax.vmap(lambda k: jax.random.bits(jax.random.split(k)[0], (3,), jnp.uint32))(
+        keys)
+    return jax.vmap(lambda st, es, a, b: base.real_step(env, es, st, a, b[:2]))(
+        states.stats, states.env_state, action, real_bits)
+
+  step = jax.tree.map(np.asarray, real_step(states, action, _keys(3, num)))
+  logits = prior_logits[rows, s]
+  softmax = np.asarray(jax.nn.softmax(logits))
+  v = value[rows, s]
   targets = []
-  for prior_step_size, value_step_size, after in updated:
+  for prior_step_size, value_step_size, agent, after in updated:
     chex.assert_trees_all_equal((after.env_state, after.stats), (step.next_env_state, step.stats))
     np.testing.assert_array_equal(after.last_action[rows, s], action)
     # One sampled model step per expansion (8 simulations, none from a finished node here).
     np.testing.assert_array_equal(after.model_steps, 8)
-    policy_target = jax.nn.softmax(logits) + (after.prior_logits[rows, s] - logits) / prior_step_size
-    value_target = v + (after.value[rows, s] - v) / value_step_size
+    policy_target = softmax + (after.prior_logits[rows, s] - logits) / np.float32(prior_step_size)
+    value_target = v + (after.value[rows, s] - v) / np.float32(value_step_size)
     targets.append((policy_target, value_target))
     changed = np.zeros((num, env.num_states), bool)
-    changed[np.arange(num), np.asarray(s)] = True
-    np.testing.assert_array_equal(np.asarray(after.prior_logits)[~changed],
-                                  np.asarray(states.prior_logits)[~changed])
-    np.testing.assert_array_equal(np.asarray(after.value)[~changed],
-                                  np.asarray(states.value)[~changed])
+    changed[rows, s] = True
+    np.testing.assert_array_equal(after.prior_logits[~changed], prior_logits[~changed])
+    np.testing.assert_array_equal(after.value[~changed], value[~changed])
     np.testing.assert_array_equal(jax.vmap(agent.greedy_policy)(after),
                                   np.argmax(after.prior_logits, -1))
   (policy_a, value_a), (policy_b, value_b) = targets
@@ -433,4 +474,4 @@ def test_update_is_a_search_then_the_real_step_on_the_other_key_half_and_table_u
   np.testing.assert_allclose(policy_a.sum(-1), 1.0, atol=1e-5)
   assert (policy_a >= -1e-5).all() and (value_a >= -1e-5).all() and (value_a <= 1 + 1e-5).all()
   # The targets are informative: the search moved the prior away from its start at every seed.
-  assert (np.abs(policy_a - jax.nn.softmax(logits)).max(-1) > 1e-3).all()
+  assert (np.abs(policy_a - softmax).max(-1) > 1e-3).all()

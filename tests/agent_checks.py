@@ -41,12 +41,19 @@ def assert_sweep_is_one_compile(agent, name, grid, num_episodes=20):
   return result
 
 
-def assert_seed_invariant(agent, num_episodes=30, regret=False):
+def assert_seed_invariant(agent, num_episodes=30, regret=False, *, keys=None, log_every=None,
+                          together=None):
+  """Seed 1 trained alone equals seed 1 of a batch, leaf for leaf (two programs: the batch and
+  the one seed). `keys` (default 4 keys) and `log_every` (default `num_episodes`) give the run;
+  `together`: the batch's `train` result with exactly these arguments, if a test already has it
+  (so the batch program is not compiled and run a second time)."""
   env = lakejax.make()
-  keys = jax.random.split(jax.random.PRNGKey(9), 4)
-  together = lakejax.train(agent, env, keys, num_episodes, log_every=num_episodes, regret=regret)
-  alone = lakejax.train(agent, env, keys[1:2], num_episodes, log_every=num_episodes,
-                        regret=regret)
+  if keys is None:
+    keys = jax.random.split(jax.random.PRNGKey(9), 4)
+  log_every = num_episodes if log_every is None else log_every
+  if together is None:
+    together = lakejax.train(agent, env, keys, num_episodes, log_every=log_every, regret=regret)
+  alone = lakejax.train(agent, env, keys[1:2], num_episodes, log_every=log_every, regret=regret)
   for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone)):
     np.testing.assert_array_equal(np.asarray(a)[1:2], np.asarray(b))
 

@@ -3,6 +3,7 @@ one-compile sweeps, seed invariance."""
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 
@@ -16,7 +17,22 @@ from lakejax import agents
 import agent_checks
 
 ucbq_lib = importlib.import_module("lakejax.agents.ucb_q_learning")
+
+# One xdist worker for the file: the exact-regret run below is shared by two tests.
+pytestmark = pytest.mark.xdist_group("test_ucb_q_learning")
+
 ENV = lakejax.make()
+# The default agent, built once: its closures are the static part of its training programs, so
+# tests that train it with the same arguments share one compiled program.
+AGENT = agents.ucb_q_learning()
+
+
+@functools.cache
+def exact_regret_run():
+  """32 seeds x 100 episodes with exact regret: the regret test's run, and the batch half of the
+  seed-invariance check (the same program, run once)."""
+  keys = jax.random.split(jax.random.PRNGKey(5), 32)
+  return keys, lakejax.train(AGENT, ENV, keys, 100, log_every=50, regret=True)
 
 
 def test_first_update_by_hand():
@@ -24,8 +40,8 @@ def test_first_update_by_hand():
   agent = agents.ucb_q_learning(c=c)
   state = agent.init(jax.random.PRNGKey(0), ENV)
   np.testing.assert_array_equal(np.asarray(state.q), 1.0)  # V_max = 1 under (1, 0, 0)
-  new = agent.update(state, jax.random.PRNGKey(1))
-  changed = np.argwhere(np.asarray(new.n) != 0)
+  new = jax.tree.map(np.asarray, jax.jit(agent.update)(state, jax.random.PRNGKey(1)))
+  changed = np.argwhere(new.n != 0)
   assert changed.shape == (1, 3) and tuple(changed[0][:2]) == (0, 0)
   h, s, a = changed[0]
   horizon = ENV.max_episode_steps
@@ -38,9 +54,10 @@ def test_first_update_by_hand():
 
 
 def test_episode_policy_is_uniform_over_ties():
-  state = agents.ucb_q_learning().init(jax.random.PRNGKey(0), ENV)
-  state = state.replace(q=state.q.at[3, 5, 2].set(2.0))
-  pi = np.asarray(agents.ucb_q_learning().episode_policy(state))
+  state = AGENT.init(jax.random.PRNGKey(0), ENV)
+  q = np.array(state.q)
+  q[3, 5, 2] = 2.0
+  pi = np.asarray(jax.jit(agents.ucb_q_learning().episode_policy)(state.replace(q=q)))
   assert pi.shape == (100, 16, 4)
   np.testing.assert_allclose(pi[3, 5], [0, 0, 1, 0])
   np.testing.assert_allclose(pi[0, 0], 0.25)
@@ -59,8 +76,7 @@ def test_regret_falls():
 
 @pytest.mark.slow  # a program with exact regret per episode
 def test_exact_regret_matches_realised():
-  keys = jax.random.split(jax.random.PRNGKey(5), 32)
-  r = lakejax.train(agents.ucb_q_learning(), ENV, keys, 100, log_every=50, regret=True)
+  _, r = exact_regret_run()
   diff = np.asarray(r.regret, np.float64) - np.asarray(r.realized_regret, np.float64)
   assert abs(diff.mean()) <= 4 * diff.std(ddof=1) / math.sqrt(diff.size)
 
@@ -71,7 +87,9 @@ def test_bad_c_raises(c):
     agents.ucb_q_learning(c=c)
 
 
-@pytest.mark.slow  # four programs (one value, the grid, 4 seeds, 1 seed)
+@pytest.mark.slow  # four programs (one value, the grid, 32 seeds shared with the exact-regret test, 1 seed)
 def test_c_sweep_is_one_compile_and_seed_invariant():
   agent_checks.assert_sweep_is_one_compile(agents.ucb_q_learning(), "c", [0.0, 1e-4, 1e-3], 10)
-  agent_checks.assert_seed_invariant(agents.ucb_q_learning(), 10, regret=True)
+  keys, together = exact_regret_run()
+  agent_checks.assert_seed_invariant(AGENT, 100, regret=True, keys=keys, log_every=50,
+                                     together=together)

@@ -52,10 +52,13 @@ def test_plan_against_numpy_on_a_tiny_lake():
     for a in range(4):
       for k in range(3):
         dense[s, a, nb.next[s, a, k]] += counts3[s, a, k]
+  @jax.jit  # one program for the three values of c (traced), not eager ops per value
+  def plan(counts, c):
+    probs, bonus = ucbvi_lib.optimistic_model(counts, c, model_based.neighbours(env), env)
+    return model_based.plan(model_based.neighbours(env), probs, bonus, 4)
+
   for c in [0.0, 0.003, 0.05]:
-    probs, bonus = ucbvi_lib.optimistic_model(jnp.asarray(counts3, jnp.int32), jnp.float32(c),
-                                              model_based.neighbours(env), env)
-    policy, v = model_based.plan(model_based.neighbours(env), probs, bonus, 4)
+    policy, v = plan(jnp.asarray(counts3, jnp.int32), jnp.float32(c))
     want_policy, want_v = numpy_ucbvi_plan(env, dense, c)
     np.testing.assert_allclose(np.asarray(v), want_v, atol=1e-5)
     np.testing.assert_array_equal(np.asarray(policy), want_policy)

@@ -94,7 +94,9 @@ class PerformanceProfileTest(parameterized.TestCase):
   @parameterized.named_parameters(("maps", "maps"), ("seeds", "seeds"))
   def test_all_equal_and_taus_beyond_the_range(self, resample):
     # A tau at the common score counts no run: rliable's profile is strictly above tau.
-    ci = stats.performance_profile(np.full((4, 3), 0.7), [-5.0, 0.69999, 0.7, 0.70001, 9.0],
+    # [11 maps, 8 seeds] like `_tied_scores`: the bootstraps compiled for
+    # RliableDefinitionsTest serve this test too (one program per sample shape).
+    ci = stats.performance_profile(np.full((11, 8), 0.7), [-5.0, 0.69999, 0.7, 0.70001, 9.0],
                                    resample=resample)
     for field in (ci.estimate, ci.low, ci.high):
       np.testing.assert_array_equal(field, [1.0, 1.0, 0.0, 0.0, 0.0])
@@ -225,7 +227,9 @@ class AggregateScoresTest(absltest.TestCase):
     self.assertIsInstance(d["iqm"]["low"], float)
 
   def test_key_and_validation(self):
-    scores = np.random.default_rng(0).random((6, 5))
+    # [11 maps, 8 seeds] like `_tied_scores`: the same compiled bootstraps as
+    # RliableDefinitionsTest.test_aggregates (one program per sample shape).
+    scores = np.random.default_rng(0).random((11, 8))
     a = stats.aggregate_scores(scores, key=jax.random.PRNGKey(1))
     chex.assert_trees_all_equal(tuple(a.mean), tuple(stats.mean_ci(scores.reshape(-1),
                                                                    key=jax.random.PRNGKey(1))))

@@ -40,7 +40,7 @@ class EpisodesToThresholdTest(absltest.TestCase):
     self.assertAlmostEqual(float(r.median.estimate), 1250.0)
 
   def test_most_never_reach(self):
-    curves = np.zeros((5, 4))
+    curves = np.zeros((4, 5))  # 4 seeds, 5 windows: test_hand_made's shape, its compiled bootstrap
     curves[0, 2] = 1.0
     r = stats.episodes_to_threshold(curves, 0.5, episodes_per_window=100)
     self.assertTrue(np.isinf(r.median.estimate))

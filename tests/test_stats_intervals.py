@@ -102,7 +102,8 @@ class MeanCiTest(parameterized.TestCase):
       np.testing.assert_allclose(ci.estimate, self.x.mean(axis=axis), rtol=1e-5, atol=1e-6)
       expected_shape = tuple(np.delete(np.array(self.x.shape), axis % 3).tolist())
       chex.assert_shape((ci.estimate, ci.low, ci.high), expected_shape)
-      self.assertTrue(np.all(ci.low <= ci.estimate) and np.all(ci.estimate <= ci.high))
+      low, est, high = map(np.asarray, (ci.low, ci.estimate, ci.high))  # no eager op per shape
+      self.assertTrue(np.all(low <= est) and np.all(est <= high))
 
   def test_normal_formula(self):
     x = self.x[:, 0, 0]
@@ -140,7 +141,8 @@ class MeanCiTest(parameterized.TestCase):
 
   @parameterized.named_parameters(("bootstrap", "bootstrap"), ("normal", "normal"))
   def test_degenerate_inputs(self, method):
-    const = stats.mean_ci(np.full((10, 3), 0.25), method=method)
+    # [30, 5] as in test_columns_are_independent_of_each_other: the same compiled bootstrap.
+    const = stats.mean_ci(np.full((30, 5), 0.25), method=method)
     np.testing.assert_allclose(const.low, 0.25, atol=1e-6)
     np.testing.assert_allclose(const.high, 0.25, atol=1e-6)
     one_seed = stats.mean_ci(np.array([[0.5, 0.7]]), method=method)
@@ -158,11 +160,12 @@ class MeanCiTest(parameterized.TestCase):
     np.testing.assert_allclose(f(self.x), self.x.mean(0), rtol=1e-5, atol=1e-6)
 
   def test_to_dict_is_json(self):
-    d = stats.mean_ci(self.x[:, 0, :2]).to_dict()
+    # Sample shapes compiled by other tests ([30, 5] above, [4] in test_accepts_jax_ints_and_bools).
+    d = stats.mean_ci(self.x[:, 0, :]).to_dict()
     self.assertEqual(set(d), {"estimate", "low", "high", "level", "method"})
-    self.assertLen(d["low"], 2)
+    self.assertLen(d["low"], 5)
     json.dumps(d, allow_nan=False)
-    self.assertIsInstance(stats.mean_ci(self.x[:, 0, 0]).to_dict()["estimate"], float)
+    self.assertIsInstance(stats.mean_ci(self.x[:4, 0, 0]).to_dict()["estimate"], float)
 
   @parameterized.named_parameters(
       ("empty", dict(x=np.zeros((0, 3))), "x"),
@@ -359,8 +362,12 @@ class FormatTest(absltest.TestCase):
 
   def test_non_finite(self):
     # An episodes-to-threshold median whose upper end falls on never-reached seeds.
-    r = stats.episodes_to_threshold(np.array([[0.0, 1.0], [1.0, 1.0], [0.0, 0.0]]), 0.5,
-                                    episodes_per_window=10)
+    # Seeds reaching at 20, 10, never and 20 episodes: median 20, low end 10 (resamples with
+    # three or four 10s), high end inf (two or more "never"). [4 seeds, 5 windows], the shape of
+    # test_stats_curves.py's hand-made curves (their compiled programs).
+    curves = np.array([[0.0, 1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0, 1.0],
+                       [0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 1.0, 1.0, 1.0]])
+    r = stats.episodes_to_threshold(curves, 0.5, episodes_per_window=10)
     self.assertEqual(stats.format_interval(r.median, 0), "20 [10, inf]")
     self.assertEqual(stats.format_interval(r.median.to_dict(), 0), "20 [10, inf]")
     self.assertEqual(stats.format_interval({"estimate": None, "low": None, "high": None}),
@@ -372,7 +379,7 @@ class FormatTest(absltest.TestCase):
 
   def test_validation(self):
     with self.assertRaisesRegex(ValueError, "scalar"):
-      stats.format_interval(stats.mean_ci(np.ones((3, 2))))
+      stats.format_interval(stats.mean_ci(np.ones((30, 5))))  # a shape MeanCiTest compiles
     with self.assertRaisesRegex(ValueError, "missing"):
       stats.format_interval({"estimate": 1.0, "low": 0.0})
     with self.assertRaisesRegex(ValueError, "Interval or a dict"):

@@ -3,6 +3,7 @@ termination only), vmap over alpha, agreement with an independent gymnasium loop
 
 from __future__ import annotations
 
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -58,10 +59,22 @@ def taken_actions(agent, episodes=0, q_row0=(0.2, 0.2, 1.0, 0.2)):
   state = state.replace(q=q, stats=state.stats.replace(episodes=jnp.int32(episodes)))
   assert int(state.env_state.pos) == 0
   keys = jax.random.split(jax.random.PRNGKey(1), NUM_DRAWS)
-  new_q = jax.jit(jax.vmap(agent.update, in_axes=(None, 0)))(state, keys).q
-  changed = np.asarray(new_q[:, 0] != q[0])
+  new_q = np.asarray(_batched_update(agent)(state, keys).q)
+  changed = new_q[:, 0] != np.asarray(q[0])
   np.testing.assert_array_equal(changed.sum(axis=1), 1)
   return changed.argmax(axis=1)
+
+
+@functools.cache
+def _batched_update(agent):
+  """`NUM_DRAWS` updates of one state, one jitted function per agent (tests of one agent share it)."""
+  return jax.jit(jax.vmap(agent.update, in_axes=(None, 0)))
+
+
+@functools.cache
+def _agent(items):
+  """`q_learning(**dict(items))`, built once per set of arguments."""
+  return q_learning(**dict(items))
 
 
 def assert_frequencies(actions, probs):
@@ -82,12 +95,12 @@ def assert_frequencies(actions, probs):
 ])
 def test_exploration_frequency_matches_epsilon(agent_kwargs, episodes, eps):
   # Greedy is action 2; with probability eps a uniform action (which may also be 2).
-  actions = taken_actions(q_learning(**agent_kwargs), episodes)
+  actions = taken_actions(_agent(tuple(sorted(agent_kwargs.items()))), episodes)
   assert_frequencies(actions, [eps / 4, eps / 4, 1 - 3 * eps / 4, eps / 4])
 
 
 def test_greedy_ties_are_random():
-  actions = taken_actions(q_learning(epsilon=0.0), q_row0=(0.3, 0.3, 0.0, 0.3))
+  actions = taken_actions(_agent((("epsilon", 0.0),)), q_row0=(0.3, 0.3, 0.0, 0.3))
   assert_frequencies(actions, [1 / 3, 1 / 3, 0.0, 1 / 3])
 
 
@@ -194,7 +207,8 @@ def test_agrees_with_gymnasium_loop():
   # as `greedy_policy`), scored by the same DP for both: the reference's policies come from its
   # own Q tables. A greedy policy taken from a wrong table, or the wrong way, fails this.
   ref_policies = jnp.asarray(np.stack([r.q.argmax(axis=1) for r in ref]), jnp.int32)
-  ref_greedy = jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(ref_policies)
+  # One jitted program (an eager vmap compiled each of the evaluation's operations on its own).
+  ref_greedy = jax.jit(jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success))(ref_policies)
   assert_agree(np.asarray(result.greedy_success)[:, -1], np.asarray(ref_greedy),
                "final greedy success")
 
@@ -209,9 +223,11 @@ def test_greedy_policy_approaches_best_stationary_policy():
   # wrong action (0.01) below it, and improvement over the run. (No greedy policy, of any
   # agent, can beat the optimum, so that is not checked here: it would test no agent.)
   env = lakejax.make()
-  np.testing.assert_allclose(
-      float(lakejax.evaluate_policy(env, lakejax.value_iteration(env, gamma=0.99).policy).success),
-      BEST_STATIONARY_4X4, atol=1e-5)
+  # Value iteration and the evaluation of its policy in one jitted program (eagerly, each
+  # operation outside their scans compiled on its own).
+  best = jax.jit(
+      lambda: lakejax.evaluate_policy(env, lakejax.value_iteration(env, gamma=0.99).policy).success)
+  np.testing.assert_allclose(float(best()), BEST_STATIONARY_4X4, atol=1e-5)
   num_episodes = 10_000
   keys = jax.random.split(jax.random.PRNGKey(21), 64)
   result = lakejax.train(q_learning(alpha=0.05, gamma=0.99, num_episodes=num_episodes), env,
@@ -264,4 +280,9 @@ def test_stepping_the_unbound_default_by_hand_says_how_to_bind_it():
     agent.update(state, jax.random.PRNGKey(1))
   bound = lakejax.agents.for_run(agent, 500)
   assert bound is lakejax.agents.for_run(agent, 500)  # cached: jit sees one agent per length
-  bound.update(state, jax.random.PRNGKey(1))
+  # The bound agent steps: its update traces (the refusal above is raised while tracing) and
+  # gives a state of the same structure, shapes and dtypes, without compiling its operations.
+  stepped = jax.eval_shape(bound.update, state, jax.random.PRNGKey(1))
+  assert jax.tree.structure(stepped) == jax.tree.structure(state)
+  for got, want in zip(jax.tree.leaves(stepped), jax.tree.leaves(state)):
+    assert (got.shape, got.dtype) == (want.shape, want.dtype)

@@ -110,14 +110,20 @@ def test_greedy_ties_are_random():
 
 def one_greedy_step(pos, time, q_rows, reward_schedule=(1.0, 0.0, 0.0), alpha=0.5, gamma=0.9):
   env = lakejax.make(is_slippery=False, reward_schedule=reward_schedule)
-  agent = q_learning(alpha=alpha, gamma=gamma, epsilon=0.0)
+  agent = _agent((("alpha", alpha), ("epsilon", 0.0), ("gamma", gamma)))
   state = agent.init(jax.random.PRNGKey(0), env)
   q = np.zeros((16, 4), np.float32)
   for s, row in q_rows.items():
     q[s] = row
   state = state.replace(q=jnp.asarray(q),
                         env_state=state.env_state.replace(pos=jnp.int32(pos), time=jnp.int32(time)))
-  return q, jax.jit(agent.update)(state, jax.random.PRNGKey(3))
+  return q, _jitted_update(agent)(state, jax.random.PRNGKey(3))
+
+
+@functools.cache
+def _jitted_update(agent):
+  """One jitted `update` per agent: the TD tests share it (the lake is part of the state)."""
+  return jax.jit(agent.update)
 
 
 def test_truncation_still_bootstraps():

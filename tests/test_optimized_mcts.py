@@ -299,20 +299,8 @@ def _exact_greedy_success(env, tables):
   for q, n in tables:
     mean = np.where(n > 0, q / np.maximum(n, 1), -np.inf)
     policies.append(mean.argmax(axis=1))
-  # Padded to `_GREEDY_ROWS` policies so that both variants' reference tables (30 and 20) are
-  # scored by one jitted program (an eager vmap compiled each of its operations on its own).
-  count = len(policies)
-  policies = np.stack(policies + [policies[0]] * (_GREEDY_ROWS - count))
-  return np.asarray(_score_policies(env, jnp.asarray(policies, jnp.int32)))[:count]
-
-
-_GREEDY_ROWS = 32
-assert max(NUM_REF_SEEDS.values()) <= _GREEDY_ROWS
-
-
-@jax.jit
-def _score_policies(env, policies):
-  return jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(policies)
+  policies = jnp.asarray(np.stack(policies), jnp.int32)
+  return np.asarray(jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(policies))
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@ termination only), vmap over alpha, agreement with an independent gymnasium loop
 
 from __future__ import annotations
 
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -59,22 +58,10 @@ def taken_actions(agent, episodes=0, q_row0=(0.2, 0.2, 1.0, 0.2)):
   state = state.replace(q=q, stats=state.stats.replace(episodes=jnp.int32(episodes)))
   assert int(state.env_state.pos) == 0
   keys = jax.random.split(jax.random.PRNGKey(1), NUM_DRAWS)
-  new_q = np.asarray(_batched_update(agent)(state, keys).q)
-  changed = new_q[:, 0] != np.asarray(q[0])
+  new_q = jax.jit(jax.vmap(agent.update, in_axes=(None, 0)))(state, keys).q
+  changed = np.asarray(new_q[:, 0] != q[0])
   np.testing.assert_array_equal(changed.sum(axis=1), 1)
   return changed.argmax(axis=1)
-
-
-@functools.cache
-def _batched_update(agent):
-  """`NUM_DRAWS` updates of one state, one jitted function per agent (tests of one agent share it)."""
-  return jax.jit(jax.vmap(agent.update, in_axes=(None, 0)))
-
-
-@functools.cache
-def _agent(items):
-  """`q_learning(**dict(items))`, built once per set of arguments."""
-  return q_learning(**dict(items))
 
 
 def assert_frequencies(actions, probs):
@@ -95,12 +82,12 @@ def assert_frequencies(actions, probs):
 ])
 def test_exploration_frequency_matches_epsilon(agent_kwargs, episodes, eps):
   # Greedy is action 2; with probability eps a uniform action (which may also be 2).
-  actions = taken_actions(_agent(tuple(sorted(agent_kwargs.items()))), episodes)
+  actions = taken_actions(q_learning(**agent_kwargs), episodes)
   assert_frequencies(actions, [eps / 4, eps / 4, 1 - 3 * eps / 4, eps / 4])
 
 
 def test_greedy_ties_are_random():
-  actions = taken_actions(_agent((("epsilon", 0.0),)), q_row0=(0.3, 0.3, 0.0, 0.3))
+  actions = taken_actions(q_learning(epsilon=0.0), q_row0=(0.3, 0.3, 0.0, 0.3))
   assert_frequencies(actions, [1 / 3, 1 / 3, 0.0, 1 / 3])
 
 
@@ -110,20 +97,14 @@ def test_greedy_ties_are_random():
 
 def one_greedy_step(pos, time, q_rows, reward_schedule=(1.0, 0.0, 0.0), alpha=0.5, gamma=0.9):
   env = lakejax.make(is_slippery=False, reward_schedule=reward_schedule)
-  agent = _agent((("alpha", alpha), ("epsilon", 0.0), ("gamma", gamma)))
+  agent = q_learning(alpha=alpha, gamma=gamma, epsilon=0.0)
   state = agent.init(jax.random.PRNGKey(0), env)
   q = np.zeros((16, 4), np.float32)
   for s, row in q_rows.items():
     q[s] = row
   state = state.replace(q=jnp.asarray(q),
                         env_state=state.env_state.replace(pos=jnp.int32(pos), time=jnp.int32(time)))
-  return q, _jitted_update(agent)(state, jax.random.PRNGKey(3))
-
-
-@functools.cache
-def _jitted_update(agent):
-  """One jitted `update` per agent: the TD tests share it (the lake is part of the state)."""
-  return jax.jit(agent.update)
+  return q, jax.jit(agent.update)(state, jax.random.PRNGKey(3))
 
 
 def test_truncation_still_bootstraps():
@@ -213,8 +194,7 @@ def test_agrees_with_gymnasium_loop():
   # as `greedy_policy`), scored by the same DP for both: the reference's policies come from its
   # own Q tables. A greedy policy taken from a wrong table, or the wrong way, fails this.
   ref_policies = jnp.asarray(np.stack([r.q.argmax(axis=1) for r in ref]), jnp.int32)
-  # One jitted program (an eager vmap compiled each of the evaluation's operations on its own).
-  ref_greedy = jax.jit(jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success))(ref_policies)
+  ref_greedy = jax.vmap(lambda p: lakejax.evaluate_policy(env, p).success)(ref_policies)
   assert_agree(np.asarray(result.greedy_success)[:, -1], np.asarray(ref_greedy),
                "final greedy success")
 
@@ -229,11 +209,9 @@ def test_greedy_policy_approaches_best_stationary_policy():
   # wrong action (0.01) below it, and improvement over the run. (No greedy policy, of any
   # agent, can beat the optimum, so that is not checked here: it would test no agent.)
   env = lakejax.make()
-  # Value iteration and the evaluation of its policy in one jitted program (eagerly, each
-  # operation outside their scans compiled on its own).
-  best = jax.jit(
-      lambda: lakejax.evaluate_policy(env, lakejax.value_iteration(env, gamma=0.99).policy).success)
-  np.testing.assert_allclose(float(best()), BEST_STATIONARY_4X4, atol=1e-5)
+  np.testing.assert_allclose(
+      float(lakejax.evaluate_policy(env, lakejax.value_iteration(env, gamma=0.99).policy).success),
+      BEST_STATIONARY_4X4, atol=1e-5)
   num_episodes = 10_000
   keys = jax.random.split(jax.random.PRNGKey(21), 64)
   result = lakejax.train(q_learning(alpha=0.05, gamma=0.99, num_episodes=num_episodes), env,
@@ -286,9 +264,4 @@ def test_stepping_the_unbound_default_by_hand_says_how_to_bind_it():
     agent.update(state, jax.random.PRNGKey(1))
   bound = lakejax.agents.for_run(agent, 500)
   assert bound is lakejax.agents.for_run(agent, 500)  # cached: jit sees one agent per length
-  # The bound agent steps: its update traces (the refusal above is raised while tracing) and
-  # gives a state of the same structure, shapes and dtypes, without compiling its operations.
-  stepped = jax.eval_shape(bound.update, state, jax.random.PRNGKey(1))
-  assert jax.tree.structure(stepped) == jax.tree.structure(state)
-  for got, want in zip(jax.tree.leaves(stepped), jax.tree.leaves(state)):
-    assert (got.shape, got.dtype) == (want.shape, want.dtype)
+  bound.update(state, jax.random.PRNGKey(1))

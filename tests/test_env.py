@@ -234,8 +234,7 @@ def test_step_frequencies_match_probs(map_name, pos, action, success_rate):
                      reward_schedule=(1.0, -1.0, 0.5))
   key = jax.random.fold_in(jax.random.PRNGKey(0), pos * 4 + action)
   counts, reward, obs, terminated = _sample_steps(key, pos, action, env)
-  model = jax.tree.map(np.asarray, _transitions(env))  # indexed on the host
-  counts, reward, obs, terminated = jax.device_get((counts, reward, obs, terminated))
+  model = lakejax.transitions(env)
   probs = np.asarray(model.probs[pos, action], np.float64)
   assert _chi_square_pvalue(counts, probs) > SIGNIFICANCE
   # Reward and terminated are those of the landing tile.
@@ -247,7 +246,7 @@ def test_chi_square_has_power():
   # The same sample is rejected against a slightly wrong distribution (so the test can fail).
   env = lakejax.make(success_rate=1.0 / 3.0)
   counts, *_ = _sample_steps(jax.random.PRNGKey(1), 6, 1, env)
-  probs = np.asarray(_transitions(env).probs, np.float64)[6, 1]
+  probs = np.asarray(lakejax.transitions(env).probs[6, 1], np.float64)
   wrong = probs.copy()
   support = np.flatnonzero(probs)
   wrong[support[0]] += 0.01
@@ -263,7 +262,7 @@ def test_reset_is_uniform_over_start_tiles():
   np.testing.assert_array_equal(obs, state.pos)
   np.testing.assert_array_equal(state.time, 0)
   counts = np.bincount(np.asarray(obs), minlength=env.num_states)
-  expected = np.asarray(_transitions(env).start, np.float64)
+  expected = np.asarray(lakejax.transitions(env).start, np.float64)
   np.testing.assert_array_equal(np.flatnonzero(expected), [0, 3, 8, 17])
   assert _chi_square_pvalue(counts, expected) > SIGNIFICANCE
 

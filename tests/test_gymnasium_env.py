@@ -10,7 +10,6 @@ import warnings
 import gymnasium as gym
 from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 from gymnasium.utils.env_checker import check_env
-import jax
 import numpy as np
 import pytest
 import scipy.stats
@@ -20,12 +19,6 @@ from lakejax import gymnasium_adapter
 
 SIGNIFICANCE = 1e-4  # chi-square tests fail below this p-value
 MULTI_START = ["SFFS", "FHFH", "SFFH", "HFFG"]
-# Jitted: one program per lake shape, the same programs as tests/test_solve.py's and
-# tests/test_env.py's (so served by the compilation cache); called eagerly, each of their small
-# ops was compiled once per shape.
-_transitions = jax.jit(lakejax.transitions)
-_evaluate_policy = jax.jit(lakejax.evaluate_policy)
-_optimal_success = jax.jit(lakejax.optimal_success)
 
 
 def chi_square(counts, probs, min_count=20):
@@ -73,7 +66,7 @@ def sample_transitions(env, num_steps, seed=0):
 def test_step_frequencies_equal_gymnasium_model(gym_ref, env_id, kwargs):
   env = gym.make("lakejax/" + env_id, **kwargs)
   model = gym_ref.model_of(gym.make(env_id, **kwargs))
-  np.testing.assert_allclose(_transitions(env.unwrapped.lake).probs, model.probs,
+  np.testing.assert_allclose(lakejax.transitions(env.unwrapped.lake).probs, model.probs,
                              atol=1e-6)
   counts, probs_seen = sample_transitions(env, 5000)
   p_value, dof = chi_square(counts, model.probs)
@@ -268,9 +261,9 @@ def test_q_learning_written_for_gymnasium_learns():
       q[obs, action] += alpha * (target - q[obs, action])
       obs, done = next_obs, terminated or truncated
   lake = env.unwrapped.lake
-  greedy = _evaluate_policy(lake, np.argmax(q, axis=1).astype(np.int32)).success
-  random = _evaluate_policy(lake, np.full((16, 4), 0.25, np.float32)).success
-  optimum = _optimal_success(lake).success
+  greedy = lakejax.evaluate_policy(lake, np.argmax(q, axis=1)).success
+  random = lakejax.evaluate_policy(lake, np.full((16, 4), 0.25)).success
+  optimum = lakejax.optimal_success(lake).success
   assert random < 0.05  # about 0.015
   assert 0.5 < greedy <= optimum + 1e-5, (greedy, random)
 

@@ -44,11 +44,10 @@ def test_reset_and_step_equal_lakejax_bit_for_bit():
   obs, state = environment.reset(key, params)
   ref_obs, ref_state = lakejax.reset(key, lake)
   chex.assert_trees_all_equal((obs, state), (ref_obs, ref_state))
-  out = jax.device_get(jax.jit(lambda k: rollout(environment, params, k, 64, 200))(key))
+  out = jax.jit(lambda k: rollout(environment, params, k, 64, 200))(key)
   keys, state, actions, obs, next_state, reward, terminated, truncated, info = out
-  # The references jitted (run eagerly, a vmap dispatches each op as its own small compile).
-  ref = jax.jit(jax.vmap(jax.vmap(lakejax.step_auto_reset, in_axes=(0, 0, 0, None)),
-                         in_axes=(0, 0, 0, None)))(keys, state, actions, lake)
+  ref = jax.vmap(jax.vmap(lakejax.step_auto_reset, in_axes=(0, 0, 0, None)),
+                 in_axes=(0, 0, 0, None))(keys, state, actions, lake)
   ref_obs, ref_next, ref_reward, ref_terminated, ref_truncated = ref
   chex.assert_trees_all_equal((obs, next_state, reward, terminated),
                               (ref_obs, ref_next, ref_reward, ref_terminated))
@@ -59,9 +58,9 @@ def test_reset_and_step_equal_lakejax_bit_for_bit():
   np.testing.assert_array_equal(info["terminated"], terminated)
   np.testing.assert_array_equal(info["truncated"], truncated)
   # final_observation is the landing tile before the auto-reset (the first word slips).
-  slip_bits = jax.jit(jax.vmap(jax.vmap(lambda k: random_words(k, 2)[0])))(keys)
-  landing = jax.jit(jax.vmap(jax.vmap(env_lib.step_from_bits, in_axes=(0, 0, 0, None)),
-                             in_axes=(0, 0, 0, None)))(slip_bits, state, actions, lake)[0]
+  slip_bits = jax.vmap(jax.vmap(lambda k: random_words(k, 2)[0]))(keys)
+  landing = jax.vmap(jax.vmap(env_lib.step_from_bits, in_axes=(0, 0, 0, None)),
+                     in_axes=(0, 0, 0, None))(slip_bits, state, actions, lake)[0]
   np.testing.assert_array_equal(info["final_observation"], landing)
   assert np.any(landing != obs)
   # prob: the probability of the slip taken, one of gymnasium's values.
@@ -82,9 +81,9 @@ def test_vmap_over_params_matches_each_unbatched_run():
   batched = jax.tree.map(lambda *x: jnp.stack(x), *params)
   key = jax.random.PRNGKey(3)
   run = jax.jit(lambda p: rollout(environment, p, key, 16, 50))
-  out = jax.device_get(jax.vmap(run)(batched))  # sliced on the host below
+  out = jax.vmap(run)(batched)
   for i, p in enumerate(params):
-    chex.assert_trees_all_equal(jax.tree.map(lambda x, i=i: x[i], out), jax.device_get(run(p)))
+    chex.assert_trees_all_equal(jax.tree.map(lambda x, i=i: x[i], out), run(p))
   # The members really differ: rewards, and the shorter time limit of the third.
   reward, truncated = out[5], out[7]
   assert float(reward[1].min()) == -1.0 and float(reward[0].min()) == 0.0
@@ -175,10 +174,9 @@ def test_purejaxrl_style_training_learns():
   out = jax.jit(jax.vmap(make_train(config)))(keys)
   weights = out["runner_state"][0]  # [seeds, S, A]
   lake = config["LAKE"]
-  success = jax.jit(jax.vmap(
-      lambda w: lakejax.evaluate_policy(lake, jnp.argmax(w, -1)).success))(weights)
-  random = jax.jit(lakejax.evaluate_policy)(lake, jnp.full((16, 4), 0.25)).success
-  optimum = jax.jit(lakejax.optimal_success)(lake).success
+  success = jax.vmap(lambda w: lakejax.evaluate_policy(lake, jnp.argmax(w, -1)).success)(weights)
+  random = lakejax.evaluate_policy(lake, jnp.full((16, 4), 0.25)).success
+  optimum = lakejax.optimal_success(lake).success
   assert float(random) < 0.05
   assert np.all(np.asarray(success) > 0.5) and np.all(np.asarray(success) <= optimum + 1e-5), (
       success)

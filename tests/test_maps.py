@@ -137,7 +137,7 @@ def test_random_map_vmaps_over_p_and_is_deterministic():
   keys = jax.random.split(jax.random.PRNGKey(4), 400)
   ps = jnp.repeat(jnp.array([0.6, 0.95]), 200)
   fn = jax.jit(jax.vmap(lambda k, p: maps.random_map(k, 6, p)))
-  tiles, valid = jax.device_get(fn(keys, ps))  # on the host: no eager op compiles below
+  tiles, valid = fn(keys, ps)
   assert bool(valid.all())
   holes = np.asarray((tiles == maps.HOLE).mean(axis=(1, 2)))
   assert holes[:200].mean() > holes[200:].mean() + 0.1

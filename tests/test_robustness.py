@@ -37,8 +37,6 @@ AGENT = q_learning(num_episodes=1000)
 FUZZ = hypothesis.settings(max_examples=60, deadline=None, derandomize=True,
                            suppress_health_check=[hypothesis.HealthCheck.too_slow])
 TWO_GB = 2e9
-# One program per lake shape (called eagerly, its small ops each compiled once).
-_optimal_success = jax.jit(lakejax.optimal_success)
 
 # ------------------------------------------------------------------------------------------------
 # Every XLA backend compile in this process, by function name.
@@ -376,7 +374,7 @@ class EdgeCaseTest(absltest.TestCase):
     # Greedy success is a probability and never above the optimum of its lake.
     for j, case in enumerate(cases):
       env = lakejax.make(success_rate=case[3], is_slippery=case[4], reward_schedule=case[5])
-      optimum = float(_optimal_success(env).success)
+      optimum = float(lakejax.optimal_success(env).success)
       self.assertLessEqual(float(out.greedy_success[j].max()), optimum + 1e-5, case)
       self.assertGreaterEqual(float(out.greedy_success[j].min()), 0.0, case)
 
@@ -395,7 +393,7 @@ class EdgeCaseTest(absltest.TestCase):
 
     out = jax.device_get(jax.jit(jax.vmap(run_one))(jnp.array([0.0, 1e-6, 1e6], jnp.float32)))
     _assert_all_finite(self, out)
-    optimum = float(_optimal_success(ENV).success)
+    optimum = float(lakejax.optimal_success(ENV).success)
     self.assertLessEqual(float(out.greedy_success.max()), optimum + 1e-5)
 
 

@@ -29,14 +29,6 @@ def precision(name):
     yield
 
 
-# One jitted program per (map shape, time limit, dtype, policy kind), shared by the tests below:
-# called eagerly, each of these dispatched dozens of small ops, each compiled once per shape.
-_optimal_success = jax.jit(lakejax.optimal_success)
-_evaluate_policy = jax.jit(lakejax.evaluate_policy)
-_value_iteration = jax.jit(lakejax.value_iteration, static_argnames="num_iterations")
-_transitions = jax.jit(lakejax.transitions)
-_host = lambda tree: jax.tree.map(np.asarray, tree)
-
 KNOWN_OPTIMA = [("FrozenLake-v1", 100, 0.744190), ("FrozenLake8x8-v1", 200, 0.913220)]
 
 
@@ -46,7 +38,7 @@ def test_optimal_success_known_values_float64(gym_ref, env_id, steps, expected):
   with enable_x64():
     env = lakejax.make(env_id)
     assert env.max_episode_steps == steps
-    solution = _optimal_success(env)
+    solution = jax.jit(lakejax.optimal_success)(env)
     assert solution.success.dtype == jnp.float64
     chex.assert_shape(solution.policy, (steps, env.num_states))
     chex.assert_shape(solution.success_by_state, (env.num_states,))
@@ -60,13 +52,13 @@ def test_optimal_success_known_values_float64(gym_ref, env_id, steps, expected):
     pi_t = np.eye(4)[np.asarray(solution.policy)]  # [T, S, A]
     assert abs(gym_ref.evaluate(model, pi_t, steps)[0] - success) < 1e-10
     # Its time-0 action alone, used as a stationary policy, cannot beat the optimum.
-    time0 = float(_evaluate_policy(env, np.asarray(solution.policy)[0]).success)
+    time0 = float(lakejax.evaluate_policy(env, solution.policy[0]).success)
     assert time0 <= success + 1e-12
 
 
 @pytest.mark.parametrize("env_id,steps,expected", KNOWN_OPTIMA)
 def test_optimal_success_known_values_float32(env_id, steps, expected):
-  solution = _optimal_success(lakejax.make(env_id))
+  solution = lakejax.optimal_success(lakejax.make(env_id))
   assert solution.success.dtype == jnp.float32
   assert abs(float(solution.success) - expected) < 1e-5
 
@@ -74,13 +66,13 @@ def test_optimal_success_known_values_float32(env_id, steps, expected):
 def test_best_stationary_policy_4x4():
   with enable_x64():
     env = lakejax.make()
-    vi = _value_iteration(env, gamma=0.999)
+    vi = lakejax.value_iteration(env, gamma=0.999)
     assert float(vi.residual) < 1e-10
-    value = float(_evaluate_policy(env, vi.policy).success)
+    value = float(lakejax.evaluate_policy(env, vi.policy).success)
     assert round(value, 6) == 0.740165, value
-    assert value < float(_optimal_success(env).success)
+    assert value < float(lakejax.optimal_success(env).success)
     # Locally optimal among stationary policies: no change of one state's action helps.
-    live = np.flatnonzero(~np.asarray(_transitions(env).terminal))
+    live = np.flatnonzero(~np.asarray(lakejax.transitions(env).terminal))
     base = np.asarray(vi.policy)
     deviations = []
     for s in live:
@@ -100,16 +92,16 @@ def test_hand_solved_corridor():
   with enable_x64():
     env = lakejax.make(desc=["SG"], max_episode_steps=5, reward_schedule=(3.0, 0.0, -1.0))
     q = 2.0 / 3.0
-    solution = _host(_optimal_success(env))
+    solution = lakejax.optimal_success(env)
     np.testing.assert_allclose(solution.success, 1 - q**5, rtol=1e-12)
     assert set(np.asarray(solution.policy[:, 0]).tolist()) <= {1, 2, 3}  # never LEFT
-    result = _evaluate_policy(env, np.array([2, 0], np.int32))
+    result = lakejax.evaluate_policy(env, jnp.array([2, 0]))
     np.testing.assert_allclose(result.success, 1 - q**5, rtol=1e-12)
     np.testing.assert_allclose(result.expected_length, sum(q**t for t in range(5)), rtol=1e-12)
     # Each step that stays on S pays -1 (S counts as frozen), the landing on G pays 3.
     expected_return = 3 * (1 - q**5) - sum(q**t * q for t in range(5))
     np.testing.assert_allclose(result.expected_return, expected_return, rtol=1e-12)
-    left = _evaluate_policy(env, np.array([0, 0], np.int32))
+    left = lakejax.evaluate_policy(env, jnp.array([0, 0]))
     np.testing.assert_allclose(left.success, 0.0, atol=1e-15)
     np.testing.assert_allclose(left.expected_length, 5.0, rtol=1e-12)
 
@@ -135,14 +127,14 @@ def test_evaluate_policy_equals_reference(gym_ref, case, dtype):
   with precision(dtype):
     env = lakejax.make(**kwargs, max_episode_steps=steps)
     for policy, pi in ((stochastic, stochastic), (deterministic, np.eye(4)[deterministic])):
-      result = _evaluate_policy(env, jnp.asarray(policy))
+      result = jax.jit(lakejax.evaluate_policy)(env, jnp.asarray(policy))
       success, ret, length = gym_ref.evaluate(model, pi, steps)
       np.testing.assert_allclose(result.success, success, atol=tol, rtol=0)
       np.testing.assert_allclose(result.expected_return, ret, atol=tol * 10, rtol=tol)
       np.testing.assert_allclose(result.expected_length, length, atol=tol * 10, rtol=tol)
     # The optimum on these maps too.
     ref_success, _ = gym_ref.optimal_success(model, steps)
-    np.testing.assert_allclose(_optimal_success(env).success, ref_success, atol=tol)
+    np.testing.assert_allclose(lakejax.optimal_success(env).success, ref_success, atol=tol)
 
 
 def _monte_carlo(env, pi, key, num_episodes):
@@ -187,7 +179,7 @@ def test_evaluate_policy_equals_monte_carlo(case, policy_kind, num_episodes):
   else:
     pi = jnp.asarray(np.random.default_rng(7).dirichlet(np.ones(4), size=env.num_states),
                      jnp.float32)
-  exact = _evaluate_policy(env, pi)
+  exact = lakejax.evaluate_policy(env, pi)
   done, success, ret, length = _monte_carlo(env, pi, jax.random.PRNGKey(11), num_episodes)
   assert bool(done.all())  # every episode ended within the limit
   for name, sample, value in (("success", success, exact.success),
@@ -210,16 +202,13 @@ def test_jit_vmap_over_envs_matches_separate_calls():
   evaluation = jax.jit(jax.vmap(lakejax.evaluate_policy))(batch, policies)
   vi = jax.jit(jax.vmap(lakejax.value_iteration, in_axes=(0, None)))(batch, 0.95)
   chex.assert_shape(optimum.policy, (len(envs), 100, 16))
-  # Sliced on the host (each eager slice of a device array is a small compile).
-  optimum, evaluation, vi, policies = _host((optimum, evaluation, vi, policies))
   for i, env in enumerate(envs):
-    # Each env on its own: separate (jitted, unbatched) calls.
-    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], optimum),
-                                _host(_optimal_success(env)), atol=1e-6)
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], optimum), lakejax.optimal_success(env),
+                                atol=1e-6)
     chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], evaluation),
-                                _host(_evaluate_policy(env, policies[i])), atol=1e-5)
+                                lakejax.evaluate_policy(env, policies[i]), atol=1e-5)
     chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], vi.values),
-                                np.asarray(_value_iteration(env, 0.95).values), atol=1e-5)
+                                lakejax.value_iteration(env, 0.95).values, atol=1e-5)
   # Different parameters give different answers (the batch is not collapsed).
   assert len(set(np.round(np.asarray(optimum.success), 6).tolist())) == len(envs)
   np.testing.assert_allclose(optimum.success[-1], 1.0)  # never slips: 4x4 is solvable surely
@@ -236,7 +225,7 @@ def test_value_iteration_equals_reference(gym_ref):
     q = r + gamma * model.probs @ (v * ~model.terminal)
     q[model.terminal] = 0.0
     v = q.max(axis=1)
-  result = _value_iteration(env, gamma)
+  result = lakejax.value_iteration(env, gamma)
   np.testing.assert_allclose(result.values, v, atol=1e-4)
   np.testing.assert_allclose(result.q_values, q, atol=1e-4)
 
@@ -285,7 +274,7 @@ def _assert_chance_model_equals_gymnasium(env, gym_env):
   # compile, once per map shape) a slice per element.
   model = jax.tree.map(np.asarray, model)
   # Summed over outcomes: lakejax.transitions bit for bit.
-  exact = _transitions(env)
+  exact = lakejax.transitions(env)
   probs, rewards = _summed_over_outcomes(model, num_states)
   np.testing.assert_array_equal(probs, np.asarray(exact.probs))
   landed = ~np.isnan(rewards)
@@ -339,10 +328,8 @@ def test_chance_model_vmaps_over_envs():
   batch = jax.tree.map(lambda *x: jnp.stack(x), *envs)
   out = jax.jit(jax.vmap(solve.chance_model))(batch)
   chex.assert_shape(out.prob, (3, 16, 4, 3))
-  out = _host(out)  # sliced on the host
   for i, env in enumerate(envs):
-    # Each env on its own: a separate (jitted, unbatched) call.
-    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[i], out), _host(_chance_model(env)))
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[i], out), solve.chance_model(env))
   # Non-slippery: (0, 1, 0) everywhere.
   np.testing.assert_array_equal(out.prob[2], np.broadcast_to([0.0, 1.0, 0.0], (16, 4, 3)))
 
@@ -372,7 +359,7 @@ def test_time_indexed_values_equal_numpy_backward_induction(gym_ref, kwargs):
   env_id = kwargs.pop("env_id")
   with enable_x64():
     env = lakejax.make(env_id, **kwargs)
-    solution = _host(_optimal_success(env))
+    solution = jax.tree.map(np.asarray, jax.jit(lakejax.optimal_success)(env))
   assert solution.values.dtype == np.float64
   horizon = env.max_episode_steps
   chex.assert_shape(solution.values, (horizon + 1, env.num_states))
@@ -393,6 +380,6 @@ def test_time_indexed_values_equal_numpy_backward_induction(gym_ref, kwargs):
 
 
 def test_time_indexed_values_float32_default():
-  solution = _optimal_success(lakejax.make())
+  solution = lakejax.optimal_success(lakejax.make())
   assert solution.values.dtype == jnp.float32
   np.testing.assert_array_equal(solution.values[0], solution.success_by_state)

@@ -3,6 +3,8 @@ starts, learning (regret falls), arguments, one-compile sweeps, seed invariance.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,8 +18,6 @@ import importlib
 
 psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
 from lakejax.experiment import fingerprint
-
-import functools
 
 import agent_checks
 

@@ -138,7 +138,7 @@ def test_uniform_policy_has_the_regret_dp_says():
 
 # One run layout for the bitwise and seed-invariance tests below: 5 seeds, 40 episodes in windows
 # of 10, exact greedy evaluations every 20. MCTS with exact regret in this layout is one program,
-# compiled and run once for both tests (`_mcts_run`); the chunked `run_experiment` of the
+# compiled and run once for both tests (`_run`); the chunked `run_experiment` of the
 # seed-invariance test uses the same layout.
 RUN_KEYS = jax.random.split(jax.random.PRNGKey(4), 5)
 RUN = dict(num_episodes=40, log_every=10, eval_every=20)
@@ -146,24 +146,20 @@ MCTS = agents.optimized_mcts(c=1.4)  # one object: `train` traces its program on
 
 
 @functools.cache
-def _mcts_run(regret: bool):
-  """`train` of `MCTS` over `RUN_KEYS` in the layout `RUN`, with exact regret on or off."""
-  return lakejax.train(MCTS, ENV, RUN_KEYS, **RUN, regret=regret)
+def _run(agent, regret: bool):
+  """`train` of `agent` over `RUN_KEYS` in the layout `RUN`, with exact regret on or off."""
+  return lakejax.train(agent, ENV, RUN_KEYS, **RUN, regret=regret)
 
 
 @pytest.mark.slow  # two programs per agent (regret off, on)
 @pytest.mark.parametrize("make_agent", [
     lambda: agents.q_learning(),
-    # On the seed-invariance test's worker under pytest-xdist: they share `_mcts_run(True)`.
+    # On the seed-invariance test's worker under pytest-xdist: they share `_run(MCTS, True)`.
     pytest.param(lambda: MCTS, marks=pytest.mark.xdist_group("test_regret_mcts")),
     lambda: agents.psrl()])
 def test_regret_on_leaves_the_run_bitwise_unchanged(make_agent):
   agent = make_agent()
-  if agent is MCTS:  # the runs the seed-invariance test reuses
-    off, on = _mcts_run(False), _mcts_run(True)
-  else:
-    off = lakejax.train(agent, ENV, RUN_KEYS, **RUN)
-    on = lakejax.train(agent, ENV, RUN_KEYS, **RUN, regret=True)
+  off, on = _run(agent, False), _run(agent, True)
   assert off.regret is None and off.realized_regret is None
   assert fingerprint(off) == fingerprint(on.replace(regret=None, realized_regret=None))
 
@@ -184,7 +180,7 @@ def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
   agent = MCTS
   # The whole 5-seed run (layout `RUN`, evaluations every 20 episodes), shared with the bitwise
   # test above: seed 2 alone, and the chunked `run_experiment`, are compared with it.
-  together = whole = _mcts_run(True)
+  together = whole = _run(MCTS, True)
   alone = lakejax.train(agent, ENV, keys[2:3], **RUN, regret=True)
   np.testing.assert_array_equal(np.asarray(together.regret)[2:3], np.asarray(alone.regret))
   path = str(tmp_path / "run.npz")

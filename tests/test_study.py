@@ -313,8 +313,8 @@ def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
 def compile_cache(tmp_path_factory):
   """The persistent compilation cache of every worker process: the test session's own
   (tests/conftest.py), so a worker reads back the programs that the in-process `finished` run
-  compiled instead of compiling them again (about 31 -> 10 CPU s for its first run), or one
-  folder for the session's workers when the session's cache is turned off."""
+  compiled instead of compiling them again; or one folder for the session's workers when the
+  session's cache is turned off."""
   return os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path_factory.mktemp("compile_cache")
 
 
@@ -343,7 +343,7 @@ def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp
   _, _, reference = finished
   cache = compile_cache
   t0 = time.perf_counter()
-  _finish(_start(tmp_path / "warm", cache))  # times a whole run (the cache already holds its programs)
+  _finish(_start(tmp_path / "warm", cache))  # times a whole run (its programs are in the cache)
   duration = time.perf_counter() - t0
   rng = np.random.default_rng(0)
   # One kill in each half of a run (compiles and early arms; late arms and the report), then a

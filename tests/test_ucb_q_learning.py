@@ -57,7 +57,7 @@ def test_episode_policy_is_uniform_over_ties():
   state = AGENT.init(jax.random.PRNGKey(0), ENV)
   q = np.array(state.q)
   q[3, 5, 2] = 2.0
-  pi = np.asarray(jax.jit(agents.ucb_q_learning().episode_policy)(state.replace(q=q)))
+  pi = np.asarray(jax.jit(AGENT.episode_policy)(state.replace(q=q)))
   assert pi.shape == (100, 16, 4)
   np.testing.assert_allclose(pi[3, 5], [0, 0, 1, 0])
   np.testing.assert_allclose(pi[0, 0], 0.25)
@@ -87,7 +87,8 @@ def test_bad_c_raises(c):
     agents.ucb_q_learning(c=c)
 
 
-@pytest.mark.slow  # four programs (one value, the grid, 32 seeds shared with the exact-regret test, 1 seed)
+# Four programs: one value, the grid, 32 seeds (shared with the exact-regret test), 1 seed.
+@pytest.mark.slow
 def test_c_sweep_is_one_compile_and_seed_invariant():
   agent_checks.assert_sweep_is_one_compile(agents.ucb_q_learning(), "c", [0.0, 1e-4, 1e-3], 10)
   keys, together = exact_regret_run()

@@ -52,6 +52,7 @@ def test_plan_against_numpy_on_a_tiny_lake():
     for a in range(4):
       for k in range(3):
         dense[s, a, nb.next[s, a, k]] += counts3[s, a, k]
+
   @jax.jit  # one program for the three values of c (traced), not eager ops per value
   def plan(counts, c):
     probs, bonus = ucbvi_lib.optimistic_model(counts, c, model_based.neighbours(env), env)

@@ -28,7 +28,7 @@ check: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS) -m "not slow"
 
 paper: $(STAMP)
-	$(BIN)/python experiments/paper.py $(ARGS)
+	$(BIN)/python -m experiments.paper $(ARGS)
 
 BENCH_STAMP := $(VENV)/.installed-bench
 
@@ -37,9 +37,9 @@ $(BENCH_STAMP): pyproject.toml $(STAMP)
 	touch $(BENCH_STAMP)
 
 bench: $(STAMP) $(BENCH_STAMP)
-	$(BIN)/python benchmarks/env_throughput.py
-	$(BIN)/python benchmarks/train_throughput.py
-	$(BIN)/python benchmarks/compiled_baseline.py $(BENCH_ARGS)
+	$(BIN)/python -m benchmarks.env_throughput
+	$(BIN)/python -m benchmarks.train_throughput
+	$(BIN)/python -m benchmarks.compiled_baseline $(BENCH_ARGS)
 
 # The site in site/: experiment pages regenerated from results/<study>/REPORT.md where a run
 # left one (docs/build_experiment_pages.py), then a strict build (a broken link fails).

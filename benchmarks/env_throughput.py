@@ -6,17 +6,16 @@ env draws the random bits of many steps with one counter-based call (Threefry in
 instead of splitting a key per step, and steps with `step_from_bits` / `reset_from_bits`.
 
 Usage:
-  python benchmarks/env_throughput.py [--num-envs 4096] [--num-steps 1000] [--repeats 5]
+  python -m benchmarks.env_throughput [--num-envs 4096] [--num-steps 1000] [--repeats 5]
                                       [--chunk 100]
-  XLA_FLAGS=--xla_force_host_platform_device_count=2 \
-      python benchmarks/env_throughput.py --devices 2   # both cores
+  python -m benchmarks.env_throughput --devices 2   # both cores
 
 On CPU, JAX lowers Threefry as a rolled loop, which made random bits most of the cost of a
 step; `lakejax.rng` computes the same Threefry unrolled (bit-identical, tested).
 
 Prints the compile time (excluded from the rate) and env-steps/s (best and median of the
 repeats). The side-by-side comparison with gymnax's own FrozenLake (and lakejax through its
-gymnax adapter) is `benchmarks/gymnax_throughput.py`.
+gymnax adapter) is `benchmarks.gymnax_throughput`.
 """
 
 from __future__ import annotations
@@ -26,11 +25,9 @@ import argparse
 import jax
 
 import lakejax
-
-
-from _rollout import make_rollout  # noqa: E402  (benchmarks/ is on sys.path when run)
-from _rollout import split_over_devices  # noqa: E402
-from _rollout import time_rollout  # noqa: E402
+from benchmarks.rollout import make_rollout
+from benchmarks.rollout import split_over_devices
+from benchmarks.rollout import time_rollout
 
 
 def main():
@@ -42,7 +39,7 @@ def main():
                       help="steps whose random bits are drawn at once (divides --num-steps)")
   parser.add_argument("--env-id", default="FrozenLake-v1")
   parser.add_argument("--devices", type=int, default=1,
-                      help="CPU devices to split the envs over (one per core: 2 here)")
+                      help="CPU devices to split the envs over (at most one per core)")
   args = parser.parse_args()
   if min(args.num_envs, args.num_steps, args.repeats, args.chunk) < 1:
     parser.error("--num-envs, --num-steps, --repeats and --chunk must be >= 1")
@@ -51,9 +48,9 @@ def main():
 
   if args.devices < 1 or args.num_envs % args.devices:
     parser.error("--devices must be >= 1 and divide --num-envs")
-  if args.devices > len(jax.devices()):
-    parser.error(f"--devices {args.devices}, but JAX sees {len(jax.devices())} device(s): set "
-                 f"XLA_FLAGS=--xla_force_host_platform_device_count={args.devices} (see usage)")
+  have = lakejax.use_cpu_devices(args.devices)
+  if args.devices > have:
+    parser.error(f"--devices {args.devices}, but XLA_FLAGS sets {have} CPU device(s)")
   print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({len(jax.devices())} device(s))")
   env = lakejax.make(args.env_id)
   rollout = make_rollout(env, args.num_envs // args.devices, args.num_steps, args.chunk)
@@ -62,7 +59,7 @@ def main():
   rate = time_rollout(f"lakejax {args.env_id} on {args.devices} device(s)", rollout,
                       args.num_envs, args.num_steps, args.repeats)
   del rate
-  print("gymnax side by side: python benchmarks/gymnax_throughput.py")
+  print("gymnax side by side: python -m benchmarks.gymnax_throughput")
 
 
 if __name__ == "__main__":

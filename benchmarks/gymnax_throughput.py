@@ -1,20 +1,20 @@
 """Env-steps/s: lakejax's gymnax adapter against gymnax's own FrozenLake, side by side.
 
 Three rollouts of 4096 envs x 1000 random-action steps with auto-reset, each one `lax.scan`
-inside one `jit` (compile excluded; `_rollout.time_rollout` times them):
+inside one `jit` (compile excluded; `benchmarks.rollout.time_rollout` times them):
 
 * gymnax's own FrozenLake (`gymnax.make("FrozenLake-misc")`, gymnax >= 1.0.1's id) in
   gymnax's usual loop: a key split per step, `vmap(env.step)`;
 * `lakejax.gymnax_env(lakejax.make("FrozenLake-v1"))` in exactly the same loop;
-* lakejax's best configuration, `_rollout.make_rollout` (bits drawn per chunk).
+* lakejax's best configuration, `benchmarks.rollout.make_rollout` (bits drawn per chunk).
 
 Dynamics differ slightly: gymnax's FrozenLake starts on its single `S` tile, lakejax draws
 the start uniformly over all `S` tiles (the same on the named maps); both slip sideways with
 gymnasium's probabilities and action order.
 
-Usage: python benchmarks/gymnax_throughput.py [--num-envs 4096] [--num-steps 1000]
-                                             [--repeats 5] [--no-pin]
-Pinned to one core by default (`benchmarks/_pin.py`).
+Usage: python -m benchmarks.gymnax_throughput [--num-envs 4096] [--num-steps 1000]
+                                              [--repeats 5] [--no-pin]
+One CPU device, pinned to one core by default (`benchmarks.pin`).
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ import argparse
 
 import jax
 import jax.numpy as jnp
+
+import lakejax
+from benchmarks import rollout
+from benchmarks.pin import pin_to_cores
 
 
 def make_gymnax_loop(environment, params, num_envs: int, num_steps: int):
@@ -60,25 +64,23 @@ def main():
   args = parser.parse_args()
   if min(args.num_envs, args.num_steps, args.repeats) < 1:
     parser.error("--num-envs, --num-steps and --repeats must be >= 1")
+  lakejax.use_cpu_devices(1)
   if not args.no_pin:
-    from _pin import pin_to_cores  # pylint: disable=g-import-not-at-top
     print(f"pinned to cores {pin_to_cores(1)}")
-  import gymnax  # pylint: disable=g-import-not-at-top
-  import _rollout  # pylint: disable=g-import-not-at-top
-  import lakejax  # pylint: disable=g-import-not-at-top
+  import gymnax  # the gymnax extra: imported only when the benchmark runs
 
   print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
   n, t, r = args.num_envs, args.num_steps, args.repeats
   genv, gparams = gymnax.make("FrozenLake-misc")
-  gymnax_rate = _rollout.time_rollout(
+  gymnax_rate = rollout.time_rollout(
       "gymnax FrozenLake-misc", make_gymnax_loop(genv, gparams, n, t), n, t, r)
   lake = lakejax.make("FrozenLake-v1")
-  adapter_rate = _rollout.time_rollout(
+  adapter_rate = rollout.time_rollout(
       "lakejax.gymnax_env, same loop", make_gymnax_loop(*lakejax.gymnax_env(lake), n, t),
       n, t, r)
-  best_rate = _rollout.time_rollout(
-      "lakejax best (_rollout.make_rollout)",
-      _rollout.make_rollout(lake, n, t, 100 if t % 100 == 0 else t), n, t, r)
+  best_rate = rollout.time_rollout(
+      "lakejax best (rollout.make_rollout)",
+      rollout.make_rollout(lake, n, t, 100 if t % 100 == 0 else t), n, t, r)
   print(f"adapter / gymnax: {adapter_rate / gymnax_rate:.2f}x; "
         f"lakejax best / gymnax: {best_rate / gymnax_rate:.2f}x")
 

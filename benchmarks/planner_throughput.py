@@ -1,8 +1,8 @@
 """Planner throughput: mctx's searches (`agents.mctx_planner`) vs MCTS with Policy, one device.
 
-    python benchmarks/planner_throughput.py                    # 1000 seeds, 32 simulations per move
-    python benchmarks/planner_throughput.py --simulations 8 --episodes 2
-    python benchmarks/planner_throughput.py --profile-only     # only the time-per-search table
+    python -m benchmarks.planner_throughput                    # 1000 seeds, 32 simulations per move
+    python -m benchmarks.planner_throughput --simulations 8 --episodes 2
+    python -m benchmarks.planner_throughput --profile-only     # only the time-per-search table
 
 Part 1, side by side at the same simulations per move: each agent runs `--seeds` seeds x
 `--episodes` episodes of 4x4 through `lakejax.run_experiment` (compile time excluded and printed
@@ -20,9 +20,10 @@ simulation grows with the simulation count.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
+
+import lakejax
+from benchmarks.pin import pin_to_cores
 
 
 def parse_args(argv=None):
@@ -36,7 +37,7 @@ def parse_args(argv=None):
   parser.add_argument("--profile-only", action="store_true")
   parser.add_argument("--no-profile", action="store_true")
   parser.add_argument("--no-pin", action="store_true",
-                      help="do not pin the process to one core (see benchmarks/_pin.py)")
+                      help="do not pin the process to one core (see benchmarks.pin)")
   args = parser.parse_args(argv)
   for name in ("seeds", "episodes", "simulations", "profile_repeats"):
     if getattr(args, name) < 1:
@@ -124,14 +125,9 @@ def profile_rows(args, env):
 
 def main(argv=None):
   args = parse_args(argv)
-  cores = None
-  if not args.no_pin:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from _pin import pin_to_cores
-    cores = pin_to_cores(1)
+  lakejax.use_cpu_devices(1)
+  cores = None if args.no_pin else pin_to_cores(1)
   import jax
-
-  import lakejax
 
   env = lakejax.make("FrozenLake-v1")
   print(f"devices: {jax.devices()}; pinned to cores {cores}" if cores else

@@ -1,7 +1,7 @@
 """What a confidence sequence costs against a fixed-n interval, measured on Bernoulli seeds.
 
-    python benchmarks/sequential_precision.py              # the numbers in docs/studies_precision.md
-    python benchmarks/sequential_precision.py --reps 50    # quicker, noisier
+    python -m benchmarks.sequential_precision              # the numbers in docs/studies_precision.md
+    python -m benchmarks.sequential_precision --reps 50    # quicker, noisier
 
 Every simulated study draws per-seed successes at the exact 4x4 optimum (`optimal_success`,
 0.744). Part 1: mean interval width at n = 100, 400, 1600 seeds for the fixed-n normal and
@@ -126,6 +126,7 @@ def main(argv=None):
   parser.add_argument("--reps", type=int, default=400, help="simulated studies per row")
   parser.add_argument("--seed", type=int, default=0)
   args = parser.parse_args(argv)
+  lakejax.use_cpu_devices(1)
   p = float(lakejax.optimal_success(lakejax.make("FrozenLake-v1")).success)
   rng = np.random.default_rng(args.seed)
   widths(p, args.reps, rng)

@@ -1,7 +1,7 @@
 """The levers of docs/speed.md, one at a time, on a bare step loop: CPU ns per seed-step.
 
-    python benchmarks/step_levers.py                 # Q-learning and Optimized MCTS, 4x4 and 8x8
-    python benchmarks/step_levers.py --maps 4x4 --agents q_learning --rounds 2
+    python -m benchmarks.step_levers                 # Q-learning and Optimized MCTS, 4x4 and 8x8
+    python -m benchmarks.step_levers --maps 4x4 --agents q_learning --rounds 2
 
 Each variant of the step is one `jit` of a `while_loop` of `--steps` steps of `vmap(update)`
 over `--slots` slots (the runner's `NUM_SLOTS`), with keys `fold_in(step_key, t)` as in the
@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _pin import pin_to_cores  # pylint: disable=g-import-not-at-top
+import lakejax
+from benchmarks.pin import pin_to_cores
 
 
 def main(argv=None):
@@ -32,12 +31,12 @@ def main(argv=None):
   parser.add_argument("--steps", type=int, default=10_000)
   parser.add_argument("--rounds", type=int, default=4)
   args = parser.parse_args(argv)
+  lakejax.use_cpu_devices(1)
   cores = pin_to_cores(1)
 
   import jax
   import jax.numpy as jnp
 
-  import lakejax
   from lakejax import agents, rng, runner
   from lakejax import env as env_lib
   from lakejax.agents import base, uct

@@ -1,7 +1,7 @@
 """Training throughput of each agent against a plain Python + gymnasium loop of the same algorithm.
 
-    python benchmarks/train_throughput.py                  # 1000 seeds, one device (one core)
-    python benchmarks/train_throughput.py --devices 2      # the seed axis split over 2 CPU devices
+    python -m benchmarks.train_throughput                  # 1000 seeds, one device (one core)
+    python -m benchmarks.train_throughput --devices 2      # the seed axis split over 2 CPU devices
 
 For each agent: env-steps/s and episodes/s of `lakejax.run_experiment` at `--seeds` seeds on 4x4
 (compile time excluded and printed apart), the same figures for the plain loop in
@@ -16,9 +16,10 @@ regret recording on.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
+
+import lakejax
+from benchmarks.pin import pin_to_cores
 
 
 def parse_args(argv=None):
@@ -31,7 +32,7 @@ def parse_args(argv=None):
   parser.add_argument("--devices", type=int, default=1, help="CPU devices to shard seeds over")
   parser.add_argument("--baseline-seconds", type=float, default=3.0)
   parser.add_argument("--no-pin", action="store_true",
-                      help="do not pin the process to --devices cores (see benchmarks/_pin.py)")
+                      help="do not pin the process to --devices cores (see benchmarks.pin)")
   parser.add_argument("--agents", nargs="+",
                       default=["q_learning", "optimized_mcts", "mcts_with_policy"],
                       choices=["q_learning", "optimized_mcts", "mcts_with_policy",
@@ -48,19 +49,11 @@ def parse_args(argv=None):
 
 def main(argv=None):
   args = parse_args(argv)
-  cores = None
-  if not args.no_pin:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from _pin import pin_to_cores
-    cores = pin_to_cores(args.devices)
-  if args.devices > 1:
-    # Must be set before JAX initialises its CPU backend.
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                               f" --xla_force_host_platform_device_count={args.devices}")
+  lakejax.use_cpu_devices(args.devices)
+  cores = None if args.no_pin else pin_to_cores(args.devices)
   import jax
   import numpy as np
 
-  import lakejax
   from lakejax import agents
 
   from lakejax import plain_loops as reference_loops

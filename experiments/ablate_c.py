@@ -6,25 +6,21 @@ and score with its CI, the probability that it beats the reference c, and the di
 means (unpaired and paired).
 
 Examples:
-  python experiments/ablate_c.py            # 1000 seeds x 8 values of c on 4x4 and 8x8
-  python experiments/ablate_c.py --quick    # a smoke run
-  python experiments/ablate_c.py --grid 0.5 1 1.4 2 --maps 4x4 --episodes-4x4 100000
+  python -m experiments.ablate_c            # 1000 seeds x 8 values of c on 4x4 and 8x8
+  python -m experiments.ablate_c --quick    # a smoke run
+  python -m experiments.ablate_c --grid 0.5 1 1.4 2 --maps 4x4 --episodes-4x4 100000
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import study
 
 ALGORITHMS = ("optimized_mcts", "mcts_with_policy")
 LABELS = {"optimized_mcts": "Optimized MCTS", "mcts_with_policy": "MCTS with Policy"}
@@ -132,5 +128,10 @@ def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
   return study.Extra(summary={"best_c_table": best}, figures=figures)
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(AblateCConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(AblateCConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

@@ -7,24 +7,20 @@ measured per simulation count (all values of c together) and attributed to each 
 the model steps (an attribution, labelled as such).
 
 Examples:
-  python experiments/ablate_simulations.py           # 5 simulation counts x 3 c x 8 seeds
-  python experiments/ablate_simulations.py --quick   # a smoke run
+  python -m experiments.ablate_simulations           # 5 simulation counts x 3 c x 8 seeds
+  python -m experiments.ablate_simulations --quick   # a smoke run
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import study
 
 PLOTTED = {"final_success": "final success (last 10% of episodes)",
            "success_all_episodes": "success over all episodes",
@@ -165,5 +161,10 @@ def analyse(done: study.StudyResult, config: AblateSimulationsConfig) -> study.E
                      figures=figures)
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(AblateSimulationsConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(AblateSimulationsConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

@@ -4,24 +4,19 @@ Linear decays from 1.0 to 0.01 over 10%, 25%, 50% and 90% of the run, and an exp
 to 0.01 at half the run; every schedule with the same seed keys, against the exact optimum.
 
 Examples:
-  python experiments/epsilon_schedules.py           # 1000 seeds x 20,000 episodes per schedule
-  python experiments/epsilon_schedules.py --quick   # a smoke run
+  python -m experiments.epsilon_schedules           # 1000 seeds x 20,000 episodes per schedule
+  python -m experiments.epsilon_schedules --quick   # a smoke run
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import optax
 
-import optax  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import study
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,5 +55,10 @@ def make_study(config: EpsilonConfig) -> study.Study:
 
 PRESETS = {"quick": dict(seeds=32, episodes=2_000)}
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(EpsilonConfig, make_study, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(EpsilonConfig, make_study, presets=PRESETS)
+  main()

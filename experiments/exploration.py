@@ -18,25 +18,20 @@ seed-episode; the 8x8 budget is long enough for PSRL to learn the lake. Raise `-
 `--seeds-8x8` or the episodes where more time is available.
 
 Examples:
-  python experiments/exploration.py           # 256 seeds x 1000 episodes (4x4), 32 x 200 (8x8)
-  python experiments/exploration.py --quick   # a smoke run
-  python experiments/exploration.py --maps 4x4 --seeds-4x4 1000
+  python -m experiments.exploration           # 256 seeds x 1000 episodes (4x4), 32 x 200 (8x8)
+  python -m experiments.exploration --quick   # a smoke run
+  python -m experiments.exploration --maps 4x4 --seeds-4x4 1000
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import study
 
 ALGORITHMS = ("q_learning", "optimized_mcts", "ucb_q_learning", "psrl", "ucbvi")
 LABELS = {"q_learning": "Q-learning", "optimized_mcts": "Optimized MCTS",
@@ -257,5 +252,10 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
                      figures=figures)
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(ExplorationConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(ExplorationConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

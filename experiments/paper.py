@@ -4,9 +4,9 @@ Q-learning, Optimized MCTS and MCTS with Policy on slippery FrozenLake with the 
 over many seeds; the paper's claims beside our measurements (95% CIs) with verdicts.
 
 Examples:
-  python experiments/paper.py            # the full run (make paper), about 8 minutes
-  python experiments/paper.py --quick    # a smoke run, under a minute
-  python experiments/paper.py --seeds 100 --out results/paper100
+  python -m experiments.paper            # the full run (make paper), about 8 minutes
+  python -m experiments.paper --quick    # a smoke run, under a minute
+  python -m experiments.paper --seeds 100 --out results/paper100
 """
 
 from __future__ import annotations
@@ -14,18 +14,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import experiment  # noqa: E402
-from lakejax import plain_loops  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import experiment
+from lakejax import plain_loops
+from lakejax import study
 
 ALGORITHMS = ("q_learning", "optimized_mcts", "mcts_with_policy")
 LABELS = {"q_learning": "Q-learning", "optimized_mcts": "Optimized MCTS",
@@ -255,5 +251,10 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
                      report="\n".join(lines) + "\n", figures=figures)
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(PaperConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(PaperConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

@@ -16,23 +16,19 @@ a close one takes more seeds. The oracle arms keep a fixed 400 x 5 episodes (+-0
 0.74). 8x8 runs 8 and 32 simulations: MCTS with Policy's cost grows with both.
 
 Examples:
-  python experiments/planners.py           # the default above
-  python experiments/planners.py --quick   # a smoke run
+  python -m experiments.planners           # the default above
+  python -m experiments.planners --quick   # a smoke run
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import plots  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import plots
+from lakejax import study
 
 SEARCHES = ("stochastic_muzero", "muzero", "gumbel_muzero")
 LEAVES = ("rollout", "learned")
@@ -261,5 +257,10 @@ def map_figures(done, out_dir, map_name, rows, oracle, optimum) -> None:
         title=f"{map_name}: stochastic search with exact leaf values")
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(PlannersConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(PlannersConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

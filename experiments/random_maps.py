@@ -7,28 +7,24 @@ optimum, then aggregated rliable-style: the IQM over runs, the mean over runs, t
 profiles.
 
 Examples:
-  python experiments/random_maps.py              # 100 random 8x8 maps x 10 seeds x 10,000 episodes
-  python experiments/random_maps.py --quick      # 6 random 4x4 maps, a smoke run
-  python experiments/random_maps.py --size 4     # lakes these agents solve
+  python -m experiments.random_maps              # 100 random 8x8 maps x 10 seeds x 10,000 episodes
+  python -m experiments.random_maps --quick      # 6 random 4x4 maps, a smoke run
+  python -m experiments.random_maps --size 4     # lakes these agents solve
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _cpu  # noqa: E402,F401  (before JAX: one CPU device per core)
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import lakejax  # noqa: E402
-from lakejax import agents  # noqa: E402
-from lakejax import maps as maps_lib  # noqa: E402
-from lakejax import stats  # noqa: E402
-from lakejax import study  # noqa: E402
+import lakejax
+from lakejax import agents
+from lakejax import maps as maps_lib
+from lakejax import stats
+from lakejax import study
 
 METRICS = {"final_success": "final success / optimum",
            "greedy_success": "exact greedy success / optimum"}
@@ -182,5 +178,10 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
                      report="\n".join(lines) + "\n", figures=figures)
 
 
+def main(argv=None):
+  lakejax.use_cpu_devices()
+  return study.main(RandomMapsConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+
+
 if __name__ == "__main__":
-  study.main(RandomMapsConfig, make_study, analyse=analyse, presets=PRESETS)
+  main()

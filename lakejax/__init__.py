@@ -9,6 +9,7 @@ from lakejax import gymnasium_adapter
 from lakejax import solve
 from lakejax import stats
 from lakejax import study
+from lakejax.cpu_devices import use_cpu_devices
 from lakejax.env import EnvState
 from lakejax.env import FrozenLake
 from lakejax.env import Transitions
@@ -84,5 +85,6 @@ __all__ = (
     "train_on_maps",
     "train_timed",
     "transitions",
+    "use_cpu_devices",
     "value_iteration",
 )

@@ -2,10 +2,10 @@
 
 Used by `tests/test_run.py` (determinism across processes, 1 vs 2 devices) and
 `tests/test_checkpoint.py` (SIGKILL at a random point, then resume). Not a test itself.
-Set `XLA_FLAGS=--xla_force_host_platform_device_count=N` in the environment to get `N` CPU
-devices: it must be set before jax is imported, hence a separate process.
+`--cpu-devices N` gives it `N` CPU devices (`lakejax.use_cpu_devices`): the count must be set
+before JAX starts its backends, hence a separate process.
 
-  python tests/_run_worker.py --out r.npz [--checkpoint c.npz --resume] [--devices 2] ...
+  python tests/_run_worker.py --out r.npz [--checkpoint c.npz --resume] [--cpu-devices 2] ...
 
 Prints `devices=<n>` once jax is up and `done` at the end.
 """
@@ -28,8 +28,9 @@ from lakejax.agents import q_learning
 WORKER = os.path.abspath(__file__)
 
 
-def worker_env(num_devices: int = 1, compile_cache: bool = True) -> dict[str, str]:
-  """The environment of a worker process with `num_devices` CPU devices.
+def worker_env(compile_cache: bool = True) -> dict[str, str]:
+  """The environment of a worker process: CPU only, and no device count of the session's own
+  `XLA_FLAGS` (which would win over the worker's `use_cpu_devices` call).
 
   It inherits the test session's persistent compilation cache (tests/conftest.py) unless
   `compile_cache=False`: then it compiles every program itself.
@@ -39,7 +40,7 @@ def worker_env(num_devices: int = 1, compile_cache: bool = True) -> dict[str, st
     env["JAX_COMPILATION_CACHE_DIR"] = ""
   flags = [f for f in env.get("XLA_FLAGS", "").split()
            if not f.startswith("--xla_force_host_platform_device_count")]
-  env["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={num_devices}"])
+  env["XLA_FLAGS"] = " ".join(flags)
   env["JAX_PLATFORMS"] = "cpu"
   return env
 
@@ -57,8 +58,9 @@ def command(out: str, **flags) -> list[str]:
 
 
 def start(out: str, num_devices: int = 1, compile_cache: bool = True, **flags) -> subprocess.Popen:
-  """Starts a worker (stdout and stderr piped, text)."""
-  return subprocess.Popen(command(out, **flags), env=worker_env(num_devices, compile_cache),
+  """Starts a worker with `num_devices` CPU devices (stdout and stderr piped, text)."""
+  return subprocess.Popen(command(out, cpu_devices=num_devices, **flags),
+                          env=worker_env(compile_cache),
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -109,10 +111,12 @@ def main(argv=None) -> int:
   parser.add_argument("--episodes", type=int, default=400)
   parser.add_argument("--log-every", type=int, default=100)
   parser.add_argument("--chunk-episodes", type=int, default=None)
+  parser.add_argument("--cpu-devices", type=int, default=1, help="CPU devices JAX creates")
   parser.add_argument("--devices", type=int, default=None, help="use the first N devices")
   parser.add_argument("--checkpoint", default=None)
   parser.add_argument("--resume", action="store_true")
   args = parser.parse_args(argv)
+  lakejax.use_cpu_devices(args.cpu_devices)
 
   print(f"devices={jax.device_count()}", flush=True)
   devices = None if args.devices is None else jax.devices()[:args.devices]

@@ -50,6 +50,12 @@ def make_study(config: WorkerConfig) -> study.Study:
                      figures=("learning_curves",))
 
 
-if __name__ == "__main__":
-  study.main(WorkerConfig, make_study)
+def main(argv=None):
+  lakejax.use_cpu_devices(1)
+  done = study.main(WorkerConfig, make_study, argv=argv)
   print("done", flush=True)
+  return done
+
+
+if __name__ == "__main__":
+  main()

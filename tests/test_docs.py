@@ -226,7 +226,7 @@ def test_experiment_pages_are_generated_from_the_report(tmp_path):
   study.mkdir(parents=True)
   (study / "REPORT.md").write_text("# A title\n\n| arm | success |\n|---|---|\n| q | 0.123 |\n")
   (study / "fig.png").write_bytes(b"\x89PNG")
-  provenance = {"command": "python experiments/paper.py --quick", "commit": "abc1234"}
+  provenance = {"command": "python -m experiments.paper --quick", "commit": "abc1234"}
   (study / "summary.json").write_text(json.dumps({"provenance": provenance}))
   out = tmp_path / "pages"
   (out / "paper").mkdir(parents=True)
@@ -235,7 +235,7 @@ def test_experiment_pages_are_generated_from_the_report(tmp_path):
                                          "--commit", "fffffff"])
   text = open(page, encoding="utf-8").read()
   assert text.count("# A title") == 1 and "| q | 0.123 |" in text
-  assert "`python experiments/paper.py --quick`" in text and "`abc1234`" in text  # provenance wins
+  assert "`python -m experiments.paper --quick`" in text and "`abc1234`" in text  # provenance wins
   assert "A quick smoke run" in text and "![fig](paper/fig.png)" in text
   assert sorted(os.listdir(out / "paper")) == ["fig.png"]
-  assert "python experiments/paper.py --quick    # a smoke run" in text  # the script's examples
+  assert "python -m experiments.paper --quick    # a smoke run" in text  # the script's examples

@@ -15,24 +15,21 @@ import ast
 import json
 import os
 import pathlib
-import sys
 
 import matplotlib.image
 import numpy as np
 import pytest
+from script_runner import run
+
+from experiments import ablate_c
+from experiments import ablate_simulations
+from experiments import epsilon_schedules
+from experiments import exploration
+from experiments import paper
+from experiments import random_maps
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "experiments"))
-
-import ablate_c  # noqa: E402
-import ablate_simulations  # noqa: E402
-import epsilon_schedules  # noqa: E402
-import exploration  # noqa: E402
-import paper  # noqa: E402
-import random_maps  # noqa: E402
-from script_runner import run  # noqa: E402
-
-SCRIPTS = sorted((ROOT / "experiments").glob("*.py"))
+SCRIPTS = sorted(p for p in (ROOT / "experiments").glob("*.py") if p.name != "__init__.py")
 
 
 def _outputs(out, figures):
@@ -57,7 +54,7 @@ def _interval_ok(d):
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
 def test_scripts_import_no_script_and_no_private_name(script):
-  siblings = {p.stem for p in SCRIPTS} - {"_cpu"}
+  siblings = {p.stem for p in SCRIPTS}
   for node in ast.walk(ast.parse(script.read_text())):
     if isinstance(node, ast.Import):
       names = [a.name for a in node.names]
@@ -68,7 +65,9 @@ def test_scripts_import_no_script_and_no_private_name(script):
     else:
       continue
     for name in names:
-      assert name.split(".")[0] not in siblings, f"{script.name} imports {name}"
+      parts = name.split(".")
+      assert parts[0] not in siblings and not (parts[0] == "experiments" and parts[1:]), \
+          f"{script.name} imports {name}"
       assert not any(part.startswith("_") and part != "__future__" for part in name.split(".")
                      if name.startswith("lakejax")), f"{script.name} imports {name}"
 

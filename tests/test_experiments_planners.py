@@ -4,20 +4,14 @@ from __future__ import annotations
 
 import json
 import os
-import pathlib
-import sys
 
 import numpy as np
 import pytest
+from script_runner import run
 
 import lakejax
+from experiments import planners
 from lakejax import study
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "experiments"))
-
-import planners  # noqa: E402
-from script_runner import run  # noqa: E402
 
 
 def _config(**kwargs):

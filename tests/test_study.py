@@ -319,7 +319,7 @@ def compile_cache(tmp_path_factory):
 
 
 def _worker_env(cache):
-  env = worker_env(1)
+  env = worker_env()
   env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
   env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
   return env

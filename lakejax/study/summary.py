@@ -77,10 +77,15 @@ def versions() -> dict:
 
 
 def provenance(argv=None) -> dict:
-  """The command that ran (`python SCRIPT ARGS`) and the git commit of the code, with `+dirty`
-  when the work tree has changes (None outside a git checkout)."""
+  """The command that ran (`python SCRIPT ARGS`, or `python -m MODULE ARGS` under `-m`) and the
+  git commit of the code, with `+dirty` when the work tree has changes (None outside a git
+  checkout)."""
   argv = list(sys.argv if argv is None else argv)
-  script = os.path.relpath(argv[0]) if argv and argv[0].endswith(".py") else (argv[0] if argv else "")
+  spec = getattr(sys.modules.get("__main__"), "__spec__", None)  # set under `python -m MODULE`
+  if spec is not None and argv and argv[0] == sys.argv[0]:
+    script = ["-m", spec.name]
+  else:
+    script = [os.path.relpath(argv[0]) if argv[0].endswith(".py") else argv[0]] if argv else []
   here = os.path.dirname(os.path.abspath(__file__))
   try:
     commit = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
@@ -90,7 +95,7 @@ def provenance(argv=None) -> dict:
     commit += "+dirty" if dirty else ""
   except (OSError, subprocess.SubprocessError):
     commit = None
-  return {"command": shlex.join(["python", script] + argv[1:]), "commit": commit}
+  return {"command": shlex.join(["python", *script] + argv[1:]), "commit": commit}
 
 
 def plateau_episodes(success: np.ndarray, log_every: int, smooth_windows: int,

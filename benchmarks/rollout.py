@@ -1,6 +1,7 @@
 """The rollouts the throughput benchmarks time: lakejax's best env-stepping loop and its timer.
 
-Shared by `env_throughput.py` and `gymnax_throughput.py` (a helper module, like `_pin.py`).
+Shared by `benchmarks.env_throughput` and `benchmarks.gymnax_throughput` (a helper module, like
+`benchmarks.pin`).
 """
 
 from __future__ import annotations

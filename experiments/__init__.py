@@ -1,0 +1,1 @@
+"""The study scripts: `python -m experiments.<name>` (see each module's docstring)."""

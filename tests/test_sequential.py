@@ -179,33 +179,48 @@ def test_paired_difference_covers_and_is_narrower_with_common_random_numbers():
 # The intervals themselves
 
 
-def _betting_reference(x, level, grid_size):
+def _betting_reference(x, level, grid_size, bets="bounded"):
   """Accepted grid points `[n, grid + 1]` from the hedged capital, products written out.
 
-  The bets are capped at 1/2 (the module's choice; the paper caps at 1/(2m) and 1/(2(1 - m))).
+  `"flat"` caps every bet at 1/2. `"bounded"` caps the + bets at `min(B_t, 0.9 / m)` and the -
+  bets at `min(B_t, 0.9 / (1 - m))`, `B_t = max(1/2, 1 / (32 v_{t-1}))` with `v_{t-1} = (1 +
+  sum_{i<t} (x_i - mu_i)^2) / (t + 3)`.
   """
   alpha = 1.0 - level
   n = len(x)
   t = np.arange(1, n + 1)
   mu = np.array([(0.5 + x[:i + 1].sum()) / (i + 2) for i in range(n)])
-  var = np.array([(0.25 + ((x[:i + 1] - mu[:i + 1]) ** 2).sum()) / (i + 2) for i in range(n)])
+  sq_sum = np.array([((x[:i + 1] - mu[:i + 1]) ** 2).sum() for i in range(n)])
+  var = (0.25 + sq_sum) / (t + 1)
   lam = np.sqrt(2 * math.log(2 / alpha) / (np.r_[0.25, var[:-1]] * t * np.log(1 + t)))
+  v = (1.0 + np.r_[0.0, sq_sum[:-1]]) / (t + 3)
+  cap = np.full(n, 0.5) if bets == "flat" else np.maximum(0.5, 1.0 / (32.0 * v))
   accepted = np.zeros((n, grid_size + 1), bool)
   for j, m in enumerate(np.arange(grid_size + 1) / grid_size):
-    k_plus = np.cumprod(1 + np.minimum(lam, 0.5) * (x - m))
-    k_minus = np.cumprod(1 - np.minimum(lam, 0.5) * (x - m))
+    bound_plus = 0.9 / m if bets == "bounded" and m > 0 else np.inf
+    bound_minus = 0.9 / (1 - m) if bets == "bounded" and m < 1 else np.inf
+    k_plus = np.cumprod(1 + np.minimum(np.minimum(lam, cap), bound_plus) * (x - m))
+    k_minus = np.cumprod(1 - np.minimum(np.minimum(lam, cap), bound_minus) * (x - m))
     accepted[:, j] = np.maximum(k_plus, k_minus) / 2 < 1 / alpha
   return accepted
 
 
-@pytest.mark.parametrize("name,sample,mean", [DISTRIBUTIONS[0], DISTRIBUTIONS[3]],
-                         ids=[DISTRIBUTIONS[0][0], DISTRIBUTIONS[3][0]])
-def test_betting_matches_the_capital_process_on_every_grid_point(name, sample, mean):
-  del mean
+def _concentrated(rng, shape):
+  """Mostly 0 with a few successes: the bounded bets' cap rises above 1/2 here."""
+  return (rng.random(shape) < 0.03).astype(np.float64)
+
+
+@pytest.mark.parametrize("bets", sq.BETS)
+@pytest.mark.parametrize("name,sample", [(DISTRIBUTIONS[0][0], DISTRIBUTIONS[0][1]),
+                                         (DISTRIBUTIONS[3][0], DISTRIBUTIONS[3][1]),
+                                         ("concentrated", _concentrated)],
+                         ids=[DISTRIBUTIONS[0][0], DISTRIBUTIONS[3][0], "concentrated"])
+def test_betting_matches_the_capital_process_on_every_grid_point(name, sample, bets):
   n, grid = 80, 100
-  x = sample(np.random.default_rng(5), (n,))
-  accepted = _betting_reference(x, LEVEL, grid)
-  cs = sq.confidence_sequence(x, method="betting", grid_size=grid, running_intersection=False)
+  x = sample(np.random.default_rng(5 + zlib.crc32(name.encode()) % 7), (n,))
+  accepted = _betting_reference(x, LEVEL, grid, bets)
+  cs = sq.confidence_sequence(x, method="betting", grid_size=grid, running_intersection=False,
+                              bets=bets)
   for i in range(n):
     idx = np.flatnonzero(accepted[i])
     # The accepted set is an interval of grid points (monotone capitals)...
@@ -213,6 +228,83 @@ def test_betting_matches_the_capital_process_on_every_grid_point(name, sample, m
     # ...and the reported ends are its neighbours outside (rounded outward).
     assert float(cs.low[i]) == pytest.approx(max(idx[0] - 1, 0) / grid, abs=1e-6), i
     assert float(cs.high[i]) == pytest.approx(min(idx[-1] + 1, grid) / grid, abs=1e-6), i
+
+
+@pytest.mark.parametrize("name,sample", [("zeros", lambda rng, s: np.zeros(s)),
+                                         ("ones", lambda rng, s: np.ones(s)),
+                                         ("concentrated", _concentrated),
+                                         (DISTRIBUTIONS[3][0], DISTRIBUTIONS[3][1])],
+                         ids=["zeros", "ones", "concentrated", DISTRIBUTIONS[3][0]])
+def test_bounded_bets_keep_every_capital_factor_positive(name, sample):
+  # The worst case of 1 + l (x - m) over x in [0, 1] is 1 - l m for the + side and 1 - l (1 - m)
+  # for the - side (x = 1): each must stay >= 1 - c > 0 at every grid point and seed, or the
+  # capital could go negative and the martingale argument fails.
+  x = sample(np.random.default_rng(3), (300, 4))
+  lam, _, var_prev = sq._plugin_bets(x, 1.0 - LEVEL)  # pylint: disable=protected-access
+  lam = sq._seed_caps(lam, var_prev, True)  # pylint: disable=protected-access
+  m = np.arange(2001) / 2000
+  cap_plus, cap_minus = sq._side_caps(m, True)  # pylint: disable=protected-access
+  bet_plus = np.minimum(lam[..., None], cap_plus)
+  bet_minus = np.minimum(lam[..., None], cap_minus)
+  assert sq.BET_BOUND_FRACTION < 1
+  floor = 1 - sq.BET_BOUND_FRACTION - 1e-12
+  assert (1 - bet_plus * m).min() >= floor, name
+  assert (1 - bet_minus * (1 - m)).min() >= floor, name
+  assert lam.max() > sq.BET_TRUNCATION or name == DISTRIBUTIONS[3][0]  # The cap did rise.
+
+
+def _clopper_pearson_upper(successes, n, level=LEVEL):
+  return float(scipy.stats.beta.ppf(1 - (1 - level) / 2, successes + 1, n - successes))
+
+
+def test_width_near_0_and_1_is_close_to_clopper_pearson():
+  # 96 seeds without a success: the exact Clopper-Pearson upper bound is 0.0377; bets capped at
+  # 1/2 give 0.0785, bets up to 0.9 of the bound about 0.047. A regression to the flat cap fails.
+  n = 96
+  cp = _clopper_pearson_upper(0, n)
+  assert cp == pytest.approx(0.0377, abs=1e-4)
+  zeros, ones = np.zeros(n), np.ones(n)
+  high = float(sq.confidence_sequence(zeros).high[-1])
+  low = float(sq.confidence_sequence(ones).low[-1])
+  assert high <= 1.3 * cp and 1 - low <= 1.3 * cp, (high, low)
+  assert float(sq.confidence_sequence(zeros, bets="flat").high[-1]) > 1.9 * cp
+  # Paired arms that never differ: the difference's bound is 1 at d = 0, not 1/4.
+  d = sq.difference_sequence(zeros, zeros, paired=True)
+  assert float(d.high[-1]) <= 1.6 * cp and float(d.low[-1]) >= -1.6 * cp
+  assert float(sq.difference_sequence(zeros, zeros, paired=True, bets="flat").high[-1]) > 0.15
+
+
+@pytest.mark.parametrize("p", [0.2, 0.5, P_4X4])
+def test_bounded_bets_are_no_wider_at_typical_means(p):
+  # Same studies under both truncations: the bounded bets keep the flat cap here, so the mean
+  # width may not grow by more than 3 standard errors of the paired difference.
+  n, reps = 96, 200
+  x = _bernoulli(p)(np.random.default_rng(int(1000 * p)), (n, reps))
+  def width(bets):
+    cs = sq.confidence_sequence(x, grid_size=500, bets=bets)
+    return np.asarray(cs.high[-1]) - np.asarray(cs.low[-1])
+  diff = width("bounded") - width("flat")
+  assert diff.mean() <= 3 * diff.std(ddof=1) / math.sqrt(reps) + 1e-9, (p, diff.mean())
+
+
+NEAR_BOUNDS = [("bernoulli_0.002", _bernoulli(0.002), 0.002),
+               ("bernoulli_0.02", _bernoulli(0.02), 0.02),
+               ("bernoulli_0.98", _bernoulli(0.98), 0.98)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,sample,mean", NEAR_BOUNDS, ids=[d[0] for d in NEAR_BOUNDS])
+def test_betting_covers_near_0_and_1(name, sample, mean):
+  # Where the bounded bets are largest. A grid of 1000 keeps the outward rounding (0.001) below
+  # the means themselves.
+  reps, budget = 500, 512
+  x = sample(np.random.default_rng(zlib.crc32(name.encode()) + 2), (budget, reps))
+  cs = sq.confidence_sequence(x, level=LEVEL, method="betting", grid_size=1000)
+  stop = sq.first_stop(cs, halfwidth=0.01, null=mean, batch=8)
+  coverage = _covers(stop.interval, mean).mean()
+  assert coverage >= LEVEL - 3 * _se(LEVEL, reps), (name, coverage)
+  ever_missed = (~_covers(cs, mean)).any(axis=0).mean()
+  assert ever_missed <= 1 - LEVEL + 3 * _se(LEVEL, reps), (name, ever_missed)
 
 
 def test_eb_matches_the_closed_form_written_out():
@@ -317,6 +409,7 @@ def test_stop_reasons():
     (lambda: sq.confidence_sequence([0.5], level=1.0), r"level must be a number in \(0, 1\)"),
     (lambda: sq.confidence_sequence([0.5], level="high"), "level must be"),
     (lambda: sq.confidence_sequence([0.5], method="normal"), "method must be one of"),
+    (lambda: sq.confidence_sequence([0.5], bets="kelly"), "bets must be one of"),
     (lambda: sq.confidence_sequence([0.5], grid_size=1), "grid_size must be an int >= 2"),
     (lambda: sq.confidence_sequence([0.5], optimize_at=0), "optimize_at must be an int >= 1"),
     (lambda: sq.difference_sequence([0.5], [0.5, 0.5]), "same shape"),

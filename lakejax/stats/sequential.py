@@ -16,23 +16,41 @@ independent with a common mean `mu` (i.i.d. seeds suffice). Two CSs are implemen
 Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by betting", JRSS-B:
 
 * `method="betting"` (default, narrower): the hedged capital process
-  `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i
-  (x_i - m))`, predictable plug-in bets `lambda_i = min(sqrt(2 log(2 / alpha) / (sigma2_{i-1} i
-  log(1 + i))), c)` with `c = 1/2`, and `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 +
-  sum (x_i - mu_hat_i)^2) / (t + 1)`. At m = mu every factor is >= 1 - c > 0 with conditional
-  mean 1, so `(K_t^+(mu) + K_t^-(mu)) / 2 >= K_t(mu)` is a nonnegative martingale starting at 1,
-  and by Ville's inequality `C_t = {m : K_t(m) < 1 / alpha}` is a CS. Each factor is nonincreasing in `m` for `K^+` and
-  nondecreasing for `K^-`, so `C_t` is an interval; its ends are found on a grid of `grid_size +
-  1` values of `m` in [0, 1] and rounded outward to the grid (conservative by at most
-  `1 / grid_size` at each end). The paper truncates the bets at `c / m` (for `+`) and
-  `c / (1 - m)` (for `-`) instead of `c`; that allows bets near 2 early on at m = 0.74, whose
-  losses stay in the capital: on Bernoulli(0.744) seeds it measured 22% wider at 1600 seeds
-  (mean width 0.0873 against 0.0718 with the cap at c, 100 studies; EB: 0.0846). Any
-  predictable bets in [0, 1/2] keep the guarantee.
+  `K_t(m) = max(K_t^+(m), K_t^-(m)) / 2` with `K_t^+-(m) = prod_{i<=t} (1 +- lambda_i^+-(m)
+  (x_i - m))`, and `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 + sum (x_i -
+  mu_hat_i)^2) / (t + 1)`. The bets are the paper's predictable plug-in `lambda_i =
+  sqrt(2 log(2 / alpha) / (sigma2_{i-1} i log(1 + i)))`, truncated per side at a fraction `c`
+  of the bound that keeps that side's capital nonnegative at m (their Section 3: `1 + lambda (x
+  - m) >= 0` for every x in [0, 1] iff `-1 / (1 - m) <= lambda <= 1 / m`) and at a cap `B_i`:
+
+      lambda_i^+(m) = min(lambda_i, B_i, c / m),  lambda_i^-(m) = min(lambda_i, B_i, c / (1 - m)),
+      B_i = max(1/2, 1 / (32 v_{i-1})),  c = 0.9 (`BET_BOUND_FRACTION`),
+
+  where `v_t = (1 + sum_{i<=t} (x_i - mu_hat_i)^2) / (t + 4)` is `sigma2_t` with its prior 1/4
+  worth 4 seeds instead of 1, so that a short early run of equal scores does not raise the cap.
+
+  At m = mu every factor is >= 1 - c > 0 with conditional mean 1, so `(K_t^+(mu) + K_t^-(mu)) / 2
+  >= K_t(mu)` is a nonnegative martingale starting at 1, and by Ville's inequality `C_t = {m :
+  K_t(m) < 1 / alpha}` is a CS. Each cap `b(m)` above has `m b(m)` nondecreasing and `(1 - m)
+  b(m)` nonincreasing, which makes every factor nonincreasing in m for `K^+` and nondecreasing
+  for `K^-`, so `C_t` is an interval; its ends are found on a grid of `grid_size + 1` values of
+  m in [0, 1] and rounded outward to the grid (conservative by at most `1 / grid_size` at each
+  end). Why two caps: near 0 (or 1) the upper (lower) end moves in only as fast as the bets
+  near the bound allow: after n scores of 0, `K_n^-(m) <= (1 + lambda m)^n`, so the upper end
+  is about `log(2 / alpha) / (lambda n)`: 0.077 at n = 96 with bets capped at 1/2, 0.043 with
+  bets at 0.9 of the bound (the exact Clopper-Pearson bound is 0.038). With scores of high
+  variance, though, the plug-in bets of the first few dozen seeds are far larger than the
+  growth-optimal bet at the ends, and their losses stay in the capital: capping them at `c / m`
+  and `c / (1 - m)` alone made the CS 22% wider at 1600 Bernoulli(0.744) seeds. `B_i` keeps the
+  flat cap 1/2 while the predictable variance estimate `v` is >= 1/16 (Bernoulli means in [0.07,
+  0.93]) and lets the bets rise to the bound as the scores concentrate (success rates near 0 or
+  1, paired differences that mostly cancel).
+  `bets="flat"` gives the flat cap `min(lambda_i, 1/2)` on both sides, for comparison.
 * `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
   `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
   with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at
-  `c`. Cheaper (no grid), and wider than betting (17% at 1600 Bernoulli(0.744) seeds).
+  `BET_TRUNCATION` = 1/2 (psi needs bets below 1). Cheaper (no grid), and wider than betting
+  (17% at 1600 Bernoulli(0.744) seeds).
 
 The bets above spread the width over all t; `optimize_at=n*` sizes them for n* seeds instead,
 which on Bernoulli(0.744) seeds brought the betting CS from 1.71x to 1.22x the fixed-n normal
@@ -63,6 +81,8 @@ from lakejax.stats._checks import check_level
 from lakejax.stats.intervals import Interval
 
 __all__ = (
+    "BETS",
+    "BET_BOUND_FRACTION",
     "BET_TRUNCATION",
     "DEFAULT_GRID_SIZE",
     "Decision",
@@ -78,8 +98,18 @@ __all__ = (
 )
 
 SEQUENCE_METHODS = ("betting", "eb")
-# Truncation of the bets (W-S & R suggest 1/2 or 3/4): keeps every capital factor >= 1 - c.
+# Flat cap of the bets while the scores look spread out (and of every EB bet).
 BET_TRUNCATION = 0.5
+# Fraction c of the bound 1/m (1/(1 - m)) that a betting CS's + (-) bets may reach at m: every
+# capital factor stays >= 1 - c > 0.
+BET_BOUND_FRACTION = 0.9
+# Below this predictable variance estimate the betting cap rises above BET_TRUNCATION.
+_SPREAD_VARIANCE = 1.0 / 16.0
+# Seeds' worth of the prior variance 1/4 in that estimate.
+_PRIOR_SEEDS = 4
+# How a betting CS truncates its bets: "bounded" (up to c times the bound at m, the default) or
+# "flat" (at BET_TRUNCATION on both sides).
+BETS = ("bounded", "flat")
 DEFAULT_GRID_SIZE = 2000
 # The reasons a stopping rule gives, in the order of the integer codes of `first_stop`.
 STOP_REASONS = ("continue", "target_met", "decided", "max_seeds")
@@ -97,12 +127,19 @@ def _method(method) -> str:
   return method
 
 
+def _bets_rule(bets) -> str:
+  if bets not in BETS:
+    raise ValueError(f"bets must be one of {BETS}, got {bets!r}")
+  return bets
+
+
 # ------------------------------------------------------------------------------------------------
 # Confidence sequences
 
 
 def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
-  """Predictable plug-in bets for `x: [n, k]`: `(lambda [n, k] untruncated, mu_hat_{t-1} [n, k])`.
+  """Predictable plug-in bets for `x: [n, k]`: `(lambda, mu_hat_{t-1}, sigma2_{t-1})`, each
+  `[n, k]`, lambda untruncated.
 
   `lambda_t` and `mu_hat_{t-1}` use only `x_1 .. x_{t-1}` (predictable), with the prior
   observation 1/2 (mean) and 1/4 (variance) so that the first bet is defined. `t log(1 + t)`
@@ -118,12 +155,12 @@ def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
   var_prev = np.concatenate([np.full_like(x[:1], 0.25), var[:-1]], axis=0)
   spread = t * np.log1p(t) if optimize_at is None else float(optimize_at)
   lam = np.sqrt(2.0 * math.log(2.0 / alpha) / (var_prev * spread))
-  return lam, mu_prev
+  return lam, mu_prev, var_prev
 
 
 def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
   """PrPl-EB CS ends (no running intersection) for `x: [n, k]`."""
-  lam, mu_prev = _plugin_bets(x, alpha, optimize_at)
+  lam, mu_prev, _ = _plugin_bets(x, alpha, optimize_at)
   lam = np.minimum(lam, BET_TRUNCATION)
   psi = -np.log1p(-lam) - lam
   sum_lam = np.cumsum(lam, axis=0)
@@ -132,24 +169,56 @@ def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
   return np.maximum(center - margin, 0.0), np.minimum(center + margin, 1.0)
 
 
-@functools.partial(jax.jit, static_argnames=("alpha", "grid_size"))
-def _betting_counts(x, lam, alpha, grid_size):
+def _side_caps(m, bounded: bool):
+  """Caps `(b^+(m), b^-(m))` of the two sides' bets at the grid values `m: [G + 1]` (NumPy).
+
+  `bounded`: `BET_BOUND_FRACTION` times the bound that keeps each side's capital nonnegative at
+  m (`1 / m` for `K^+`, `1 / (1 - m)` for `K^-`; infinite at the end where the side cannot
+  lose); otherwise no cap beyond the per-seed one. Both keep `m b(m)` nondecreasing and
+  `(1 - m) b(m)` nonincreasing, so the capitals stay monotone in m.
+  """
+  m = np.asarray(m, np.float64)
+  if not bounded:
+    return np.full_like(m, np.inf), np.full_like(m, np.inf)
+  with np.errstate(divide="ignore"):
+    return BET_BOUND_FRACTION / m, BET_BOUND_FRACTION / (1.0 - m)
+
+
+def _seed_caps(lam: np.ndarray, var_prev: np.ndarray, bounded: bool) -> np.ndarray:
+  """The plug-in bets `[n, k]` truncated at the per-seed cap `B_t` (flat 1/2 if not bounded).
+
+  `var_prev` is `sigma2_{t-1} = (1/4 + S_{t-1}) / t` (row t - 1); `B_t` uses `v_{t-1} = (1 +
+  S_{t-1}) / (t + 3)`, the same sum with a prior of 1/4 worth 4 seeds.
+  """
+  if not bounded:
+    return np.minimum(lam, BET_TRUNCATION)
+  t = np.arange(1, lam.shape[0] + 1, dtype=np.float64)[:, None]
+  v = (var_prev * t + 0.25 * (_PRIOR_SEEDS - 1)) / (t - 1 + _PRIOR_SEEDS)
+  cap = np.maximum(BET_TRUNCATION, BET_TRUNCATION * _SPREAD_VARIANCE / v)
+  return np.minimum(lam, cap)
+
+
+@functools.partial(jax.jit, static_argnames=("alpha", "grid_size", "bounded"))
+def _betting_counts(x, lam, alpha, grid_size, bounded):
   """Grid points rejected from below and above after each prefix, for `x, lam: [n, k]`.
 
   With `theta = 1/2`, m is rejected at t when `log K_t^+(m) >= log(2 / alpha)` or the same for
   `K^-`. `K^+` rejects an initial run of grid points (it decreases in m) and `K^-` a final run, so
   counting the rejected points gives the ends. One scan over seeds carries the `[k, grid]` log
-  capitals, so memory does not grow with n.
+  capitals, so memory does not grow with n. `lam` is already truncated per seed; the bets at m
+  are `min(lam, b^+-(m))` (`_side_caps`).
   """
   threshold = math.log(2.0 / alpha)
-  m = jnp.arange(grid_size + 1, dtype=x.dtype) / grid_size
+  m_np = np.arange(grid_size + 1, dtype=np.float64) / grid_size
+  cap_plus, cap_minus = (jnp.asarray(c, x.dtype) for c in _side_caps(m_np, bounded))
+  m = jnp.asarray(m_np, x.dtype)
 
   def step(carry, xl):
     log_plus, log_minus = carry  # [k, G + 1]
     xt, lt = xl  # [k]
-    bet = lt[:, None] * (xt[:, None] - m[None, :])
-    log_plus = log_plus + jnp.log1p(bet)
-    log_minus = log_minus + jnp.log1p(-bet)
+    d = xt[:, None] - m[None, :]
+    log_plus = log_plus + jnp.log1p(jnp.minimum(lt[:, None], cap_plus[None, :]) * d)
+    log_minus = log_minus + jnp.log1p(-jnp.minimum(lt[:, None], cap_minus[None, :]) * d)
     counts = ((log_plus >= threshold).sum(axis=1, dtype=jnp.int32),
               (log_minus >= threshold).sum(axis=1, dtype=jnp.int32))
     return (log_plus, log_minus), counts
@@ -159,9 +228,11 @@ def _betting_counts(x, lam, alpha, grid_size):
   return lo_count, hi_count
 
 
-def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None):
-  lam, _ = _plugin_bets(x, alpha, optimize_at)
-  lam = np.minimum(lam, BET_TRUNCATION)
+def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None,
+                  bets: str = "bounded"):
+  lam, _, var_prev = _plugin_bets(x, alpha, optimize_at)
+  bounded = bets == "bounded"
+  lam = _seed_caps(lam, var_prev, bounded)
   n, k = x.shape
   # Pad seeds to a power of two with zero bets (factors of exactly 1), so that a harness
   # calling after every batch compiles the scan about log2(n) times rather than once per look;
@@ -176,7 +247,8 @@ def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int 
   lows, highs = [], []
   for j in range(0, cols, block):
     lo_count, hi_count = _betting_counts(jnp.asarray(xp[:, j:j + block], f),
-                                         jnp.asarray(lp[:, j:j + block], f), alpha, grid_size)
+                                         jnp.asarray(lp[:, j:j + block], f), alpha, grid_size,
+                                         bounded)
     lo_count, hi_count = np.asarray(lo_count)[:n], np.asarray(hi_count)[:n]
     # The end lies between the last rejected and the first accepted grid point: report the
     # rejected one (outward rounding keeps the guarantee).
@@ -187,7 +259,7 @@ def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int 
 
 def confidence_sequence(x, level: float = 0.95, method: str = "betting",
                         running_intersection: bool = True, grid_size: int = DEFAULT_GRID_SIZE,
-                        optimize_at: int | None = None) -> Interval:
+                        optimize_at: int | None = None, bets: str = "bounded") -> Interval:
   """Time-uniform confidence sequence for the mean of scores in [0, 1], after every prefix.
 
   Args:
@@ -203,6 +275,9 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
       seeds n* where the study expects to stop (e.g. from `seeds_for_halfwidth`): the bets are
       tuned for n*, so the CS is narrowest near n* and wider far from it. Valid at every t
       either way; choose it before seeing the data.
+    bets: truncation of the `"betting"` bets, one of `BETS`: `"bounded"` (up to
+      `BET_BOUND_FRACTION` of the bound at m once the scores concentrate: narrower near 0 and 1)
+      or `"flat"` (at `BET_TRUNCATION`); ignored by `"eb"`.
 
   Returns:
     `Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
@@ -211,6 +286,7 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
   a = check_scores("x", x)
   level = check_level(level)
   method = _method(method)
+  bets = _bets_rule(bets)
   grid_size = check_int("grid_size", grid_size, minimum=2)
   if optimize_at is not None:
     optimize_at = check_int("optimize_at", optimize_at, 1)
@@ -220,7 +296,7 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
   if method == "eb":
     low, high = _eb_ends(cols, alpha, optimize_at)
   else:
-    low, high = _betting_ends(cols, alpha, grid_size, optimize_at)
+    low, high = _betting_ends(cols, alpha, grid_size, optimize_at, bets)
   if running_intersection:
     low = np.maximum.accumulate(low, axis=0)
     high = np.minimum.accumulate(high, axis=0)
@@ -268,7 +344,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> Interval:
 def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
                         paired: bool = False, running_intersection: bool = True,
                         grid_size: int = DEFAULT_GRID_SIZE,
-                        optimize_at: int | None = None) -> Interval:
+                        optimize_at: int | None = None, bets: str = "bounded") -> Interval:
   """Confidence sequence for `mean(x) - mean(y)`, two arms observed in step (prefix t of each).
 
   Independent arms (`paired=False`): a CS for each arm at level `1 - (1 - level) / 2` and the
@@ -279,10 +355,15 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
   Paired arms (`paired=True`, seed i of x and of y share randomness, e.g. the same map or env
   keys): a CS at `level` for the mean of `(x_i - y_i + 1) / 2` in [0, 1], mapped back to the
   difference. Narrower when the pairing removes shared noise; also valid for independent pairs.
+  A bet `lambda` on `(x - y + 1) / 2 - m` is a bet `lambda / 2` on `d - (2 m - 1)` for `d = x -
+  y` in [-1, 1], so the betting bound `c / m`, `c / (1 - m)` is the difference's own: `1 + l (d
+  - m_d) >= 0` for every d in [-1, 1] iff `-1 / (1 - m_d) <= l <= 1 / (1 + m_d)`. Arms that
+  rarely differ (both near 0 or both near 1) concentrate `d` at 0, and their bets rise to it.
 
   Args:
     x: `[n, ...]` scores in [0, 1] of arm X; y: `[n, ...]` of arm Y, same shape.
-    level, method, running_intersection, grid_size, optimize_at: as in `confidence_sequence`.
+    level, method, running_intersection, grid_size, optimize_at, bets: as in
+      `confidence_sequence`.
 
   Returns:
     `Interval` with fields `[n, ...]`, estimate the running difference of means.
@@ -294,7 +375,7 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
                      f"and {b.shape}")
   level = check_level(level)
   kw = dict(method=method, running_intersection=running_intersection, grid_size=grid_size,
-            optimize_at=optimize_at)
+            optimize_at=optimize_at, bets=bets)
   if paired:
     cs = confidence_sequence((a - b + 1.0) / 2.0, level=level, **kw)
     return Interval(2.0 * cs.estimate - 1.0, 2.0 * cs.low - 1.0, 2.0 * cs.high - 1.0,

@@ -2,6 +2,7 @@
 
     python benchmarks/sequential_precision.py              # the numbers in docs/studies_precision.md
     python benchmarks/sequential_precision.py --reps 50    # quicker, noisier
+    python benchmarks/sequential_precision.py --part bounds   # part 4 alone, about 3 minutes
 
 Every simulated study draws per-seed successes at the exact 4x4 optimum (`optimal_success`,
 0.744). Part 1: mean interval width at n = 100, 400, 1600 seeds for the fixed-n normal and
@@ -13,7 +14,11 @@ fixed-n plan (`stats.seeds_for_halfwidth` at the exact standard deviation) and a
 naive rule that peeks at the fixed-n normal interval. Part 3: coverage when the rule also stops
 as soon as the interval excludes the true value (the classic peeking inflation). Betting rows
 cap their studies so that seeds x studies x grid stays under 4e9 (the studies column says how
-many); about 10 minutes on one loaded CPU core.
+many); about 10 minutes on one loaded CPU core. Part 4: near 0 and 1, the betting CS with its
+bets up to 0.9 of the bound at m (`bets="bounded"`, the default) against the flat cap 1/2
+(`bets="flat"`), the bootstrap and the exact Clopper-Pearson interval, at means 0.002 to 0.98 on
+Bernoulli seeds and on a continuous per-seed score, and the coverage when the rule stops as soon
+as the interval excludes the truth at means 0.002, 0.02 and 0.98.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import math
 import time
 
 import numpy as np
+import scipy.stats
 
 import lakejax
 from lakejax.stats import sequential
@@ -121,16 +127,93 @@ def peeking(p, reps, rng):
   print()
 
 
+BOUNDS_MEANS = (0.002, 0.02, 0.2, 0.5, 0.744, 0.98)
+
+
+def _rates(rng, p, shape, episodes=100, concentration=4.0):
+  """Per-seed success rate over `episodes` final episodes, each seed's own probability drawn
+  from Beta(concentration p, concentration (1 - p)): continuous scores in [0, 1] of mean p."""
+  q = rng.beta(concentration * p, concentration * (1.0 - p), shape)
+  return rng.binomial(episodes, q) / episodes
+
+
+def _clopper_pearson_width(p, n, level=0.95):
+  """Expected width of the exact Clopper-Pearson interval over Binomial(n, p) success counts."""
+  k = np.arange(n + 1)
+  a = (1.0 - level) / 2.0
+  low = np.where(k == 0, 0.0, scipy.stats.beta.ppf(a, np.maximum(k, 1), n - k + 1))
+  high = np.where(k == n, 1.0, scipy.stats.beta.ppf(1.0 - a, k + 1, np.maximum(n - k, 1)))
+  return float(np.sum(scipy.stats.binom.pmf(k, n, p) * (high - low)))
+
+
+def near_bounds(reps, rng, ns=(32, 96, 400)):
+  print(f"## Mean width of 95% intervals near 0 and 1, {reps} studies per row")
+  print("Clopper-Pearson: the exact Bernoulli interval at the same n and mean (its expected width"
+        " over the binomial counts), the reference on both kinds of scores.")
+  print()
+  print("| scores | mean | n | CS, bets up to 0.9 x bound | CS, flat cap 1/2 | bounded / flat |"
+        " bootstrap | Clopper-Pearson | bounded / CP |")
+  print("|---|---|---|---|---|---|---|---|---|")
+  for label, draw in (("Bernoulli", _bernoulli), ("rate of 100 episodes", _rates)):
+    for p in BOUNDS_MEANS:
+      for n in ns:
+        x = draw(rng, p, (n, reps))
+        w = {}
+        for bets in sequential.BETS:
+          cs = sequential.confidence_sequence(x, bets=bets)
+          w[bets] = np.asarray(cs.high[-1]) - np.asarray(cs.low[-1])
+        boot = stats.mean_ci(x, method="bootstrap")
+        bw, _ = _mean_se(np.asarray(boot.high) - np.asarray(boot.low))
+        (mb, sb), (mf, sf) = _mean_se(w["bounded"]), _mean_se(w["flat"])
+        cp = _clopper_pearson_width(p, n)
+        print(f"| {label} | {p} | {n} | {mb:.4f} +- {sb:.4f} | {mf:.4f} +- {sf:.4f} | "
+              f"{mb / mf:.2f} | {bw:.4f} | {cp:.4f} | {mb / cp:.2f} |", flush=True)
+  print()
+
+
+def coverage_near_bounds(reps, rng, budget=512, batch=8, halfwidth=0.01):
+  print(f"## Coverage near 0 and 1 when the rule stops as soon as the interval excludes the truth"
+        f" (or is +-{halfwidth} narrow), batches of {batch}, budget {budget}")
+  print("| mean | CS | studies | coverage at stop (+- SE) | ever missed in the budget |"
+        " mean seeds |")
+  print("|---|---|---|---|---|---|")
+  for p in (0.002, 0.02, 0.98):
+    x = _bernoulli(rng, p, (budget, reps))
+    for label, kw in (("betting, bounded bets", dict(bets="bounded")),
+                      ("betting, flat cap 1/2", dict(bets="flat")), ("EB", dict(method="eb"))):
+      cs = sequential.confidence_sequence(x, **kw)
+      stop = sequential.first_stop(cs, halfwidth=halfwidth, null=p, batch=batch)
+      cov = float(((stop.interval.low <= p) & (p <= stop.interval.high)).mean())
+      missed = float(((np.asarray(cs.low) > p) | (np.asarray(cs.high) < p)).any(axis=0).mean())
+      se = math.sqrt(max(cov * (1 - cov), 0.95 * 0.05) / reps)
+      print(f"| {p} | {label} | {reps} | {cov:.3f} +- {se:.3f} | {missed:.3f} | "
+            f"{stop.n.mean():.0f} |", flush=True)
+  print()
+
+
+PARTS = ("all", "fixed_n", "stopping", "peeking", "bounds")
+
+
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   parser.add_argument("--reps", type=int, default=400, help="simulated studies per row")
   parser.add_argument("--seed", type=int, default=0)
+  parser.add_argument("--part", choices=PARTS, default="all",
+                      help="run one part (bounds: part 4, with reps capped at 200)")
   args = parser.parse_args(argv)
   p = float(lakejax.optimal_success(lakejax.make("FrozenLake-v1")).success)
   rng = np.random.default_rng(args.seed)
-  widths(p, args.reps, rng)
-  seeds_to_stop(p, args.reps, rng)
-  peeking(p, args.reps, rng)
+  if args.part in ("all", "fixed_n"):
+    widths(p, args.reps, rng)
+  if args.part in ("all", "stopping"):
+    seeds_to_stop(p, args.reps, rng)
+  if args.part in ("all", "peeking"):
+    peeking(p, args.reps, rng)
+  if args.part in ("all", "bounds"):
+    t0 = time.time()
+    near_bounds(min(args.reps, 200), rng)
+    coverage_near_bounds(min(args.reps, 200) * 2, rng)
+    print(f"<!-- part 4: {time.time() - t0:.0f} s -->")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
   (x_i - m))`, and `mu_hat_t = (1/2 + sum x) / (t + 1)`, `sigma2_t = (1/4 + sum (x_i -
   mu_hat_i)^2) / (t + 1)`. The bets are the paper's predictable plug-in `lambda_i =
   sqrt(2 log(2 / alpha) / (sigma2_{i-1} i log(1 + i)))`, truncated per side at a fraction `c`
-  of the bound that keeps that side's capital nonnegative at m (their Section 3: `1 + lambda (x
+  of the bound that keeps that side's capital nonnegative at m (as in the paper: `1 + lambda (x
   - m) >= 0` for every x in [0, 1] iff `-1 / (1 - m) <= lambda <= 1 / m`) and at a cap `B_i`:
 
       lambda_i^+(m) = min(lambda_i, B_i, c / m),  lambda_i^-(m) = min(lambda_i, B_i, c / (1 - m)),
@@ -37,15 +37,16 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
   m in [0, 1] and rounded outward to the grid (conservative by at most `1 / grid_size` at each
   end). Why two caps: near 0 (or 1) the upper (lower) end moves in only as fast as the bets
   near the bound allow: after n scores of 0, `K_n^-(m) <= (1 + lambda m)^n`, so the upper end
-  is about `log(2 / alpha) / (lambda n)`: 0.077 at n = 96 with bets capped at 1/2, 0.043 with
-  bets at 0.9 of the bound (the exact Clopper-Pearson bound is 0.038). With scores of high
-  variance, though, the plug-in bets of the first few dozen seeds are far larger than the
-  growth-optimal bet at the ends, and their losses stay in the capital: capping them at `c / m`
-  and `c / (1 - m)` alone made the CS 22% wider at 1600 Bernoulli(0.744) seeds. `B_i` keeps the
-  flat cap 1/2 while the predictable variance estimate `v` is >= 1/16 (Bernoulli means in [0.07,
-  0.93]) and lets the bets rise to the bound as the scores concentrate (success rates near 0 or
-  1, paired differences that mostly cancel).
-  `bets="flat"` gives the flat cap `min(lambda_i, 1/2)` on both sides, for comparison.
+  is about `log(2 / alpha) / (lambda n)`: 0.0785 at n = 96 with bets capped at 1/2, 0.047 with
+  the bets above (the exact Clopper-Pearson bound is 0.0377). With scores of high variance,
+  though, the plug-in bets of the first few dozen seeds are far larger than the growth-optimal
+  bet at the ends, and their losses stay in the capital: capping them at `c / m` and `c / (1 -
+  m)` alone made the CS 22% wider at 1600 Bernoulli(0.744) seeds. `B_i` keeps the flat cap 1/2
+  while the predictable variance estimate `v` is >= 1/16 (Bernoulli means in [0.07, 0.93]) and
+  lets the bets rise to the bound as the scores concentrate (success rates near 0 or 1, paired
+  differences that mostly cancel). The price: at Bernoulli means near 0.02 or 0.98 with a few
+  hundred seeds the large early bets lose on the rare successes (1.03x the flat-cap width at
+  400 seeds; docs/studies_precision.md has the widths across means). `bets="flat"` gives the flat cap `min(lambda_i, 1/2)` on both sides, for comparison.
 * `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
   `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
   with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at

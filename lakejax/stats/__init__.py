@@ -44,6 +44,8 @@ from lakejax.stats.intervals import median_ci
 from lakejax.stats.intervals import probability_of_improvement
 from lakejax.stats.planning import seeds_for_difference
 from lakejax.stats.planning import seeds_for_halfwidth
+from lakejax.stats.sequential import BETS
+from lakejax.stats.sequential import BET_BOUND_FRACTION
 from lakejax.stats.sequential import BET_TRUNCATION
 from lakejax.stats.sequential import DEFAULT_GRID_SIZE
 from lakejax.stats.sequential import Decision
@@ -58,6 +60,8 @@ from lakejax.stats.sequential import stop_when
 from lakejax.stats.sequential import stop_when_difference
 
 __all__ = (
+    "BETS",
+    "BET_BOUND_FRACTION",
     "BET_TRUNCATION",
     "DEFAULT_GRID_SIZE",
     "DEFAULT_NUM_RESAMPLES",

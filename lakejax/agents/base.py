@@ -44,8 +44,8 @@ from typing import Callable, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import maps
 
@@ -194,14 +194,5 @@ def tie_probabilities(values: jax.Array, mask: jax.Array | None = None) -> jax.A
 
 def check_exploration_constant(c, name: str = "c", strict: bool = False) -> None:
   """`ValueError` unless `c` is a finite real number >= 0 (> 0 with `strict`: e.g. PSRL's prior);
-  tracers pass (checked by the caller)."""
-  if isinstance(c, jax.core.Tracer):
-    return
-  message = f"{name} must be a finite real number {'>' if strict else '>='} 0, got {c!r}"
-  # Real numbers only: no strings, bools, complex numbers or other objects.
-  kind = np.asarray(c).dtype.kind if not isinstance(c, (str, bytes)) else "U"
-  if kind not in "iuf":
-    raise ValueError(message)
-  v = np.asarray(c, np.float64)
-  if not (v.ndim == 0 and np.isfinite(v) and (v > 0.0 if strict else v >= 0.0)):
-    raise ValueError(message)
+  tracers pass (checked by the caller). `lakejax._checks.check_real` with the lower end 0."""
+  _checks.check_real(name, c, 0, low_open=strict)

@@ -62,8 +62,8 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
@@ -314,15 +314,6 @@ def plan_chunk(p: PlanState, key: jax.Array, c: jax.Array, env: env_lib.FrozenLa
 # The agent.
 
 
-def _check_persistent(persistent):
-  if isinstance(persistent, (bool, np.bool_, jax.core.Tracer)):
-    return
-  if (isinstance(persistent, (np.ndarray, jax.Array)) and persistent.shape == ()
-      and persistent.dtype == bool):
-    return
-  raise ValueError(f"persistent must be a bool, got {persistent!r}")
-
-
 def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base.Agent:
   """The paper's "MCTS with Policy" (see the module docstring for exactly what it does).
 
@@ -336,12 +327,9 @@ def mcts_with_policy(c=1.4, num_simulations: int = 100, persistent=True) -> base
     An `Agent`; its state is a `MCTSWithPolicyState`. Its greedy policy is the most visited
     action per state, ties to the lowest index.
   """
-  base.check_exploration_constant(c)
-  if (not isinstance(num_simulations, (int, np.integer)) or isinstance(num_simulations, bool)
-      or num_simulations < 1):
-    raise ValueError(f"num_simulations must be an int >= 1, got {num_simulations!r}")
-  num_simulations = int(num_simulations)
-  _check_persistent(persistent)
+  _checks.check_real("c", c, 0)
+  num_simulations = _checks.check_int("num_simulations", num_simulations, 1)
+  _checks.check_bool("persistent", persistent)
 
   def start_plan(state: MCTSWithPolicyState) -> PlanState:
     keep = state.params.persistent

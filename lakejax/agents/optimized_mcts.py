@@ -42,8 +42,8 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax.agents import base
 from lakejax.agents import uct
@@ -93,9 +93,8 @@ def optimized_mcts(c=1.4, first_visit: bool = False) -> base.Agent:
   Returns:
     An `Agent`; its state is an `OptimizedMCTSState`.
   """
-  base.check_exploration_constant(c)
-  if not isinstance(first_visit, (bool, np.bool_)):
-    raise ValueError(f"first_visit must be a bool, got {first_visit!r}")
+  _checks.check_real("c", c, 0)
+  _checks.check_bool("first_visit", first_visit, static=True)
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> OptimizedMCTSState:
     _, env_state = env_lib.reset(key, env)

@@ -32,6 +32,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
@@ -94,7 +95,7 @@ def psrl(prior=1.0) -> base.Agent:
     An `Agent` with `begin_episode`, `step_in_episode` and `episode_policy`; its state is a
     `PSRLState`.
   """
-  base.check_exploration_constant(prior, "prior", strict=True)
+  _checks.check_real("prior", prior, 0, low_open=True)
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> PSRLState:
     _, env_state = env_lib.reset(key, env)

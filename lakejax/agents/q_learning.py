@@ -29,9 +29,9 @@ from typing import Callable
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax.agents import base
 
@@ -74,20 +74,6 @@ def default_epsilon_schedule(num_episodes: int) -> optax.Schedule:
   return optax.linear_schedule(1.0, 0.01, transition_steps=max(1, num_episodes // 2))
 
 
-def _check_unit_interval(name, value, low_open=False):
-  if isinstance(value, jax.core.Tracer):
-    return
-  interval = "(0, 1]" if low_open else "[0, 1]"
-  # Real numbers only: no strings, bools, complex numbers or other objects.
-  kind = np.asarray(value).dtype.kind if not isinstance(value, (str, bytes)) else "U"
-  if kind not in "iuf":
-    raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
-  v = np.asarray(value, np.float64)
-  ok = v.ndim == 0 and np.isfinite(v) and (0.0 < v <= 1.0 if low_open else 0.0 <= v <= 1.0)
-  if not ok:
-    raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
-
-
 def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
                num_episodes: int | None = None) -> base.Agent:
   """Tabular Q-learning.
@@ -105,11 +91,9 @@ def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
   Returns:
     An `Agent`; its state is a `QLearningState`.
   """
-  _check_unit_interval("alpha", alpha, low_open=True)
-  _check_unit_interval("gamma", gamma)
-  if num_episodes is not None and (not isinstance(num_episodes, (int, np.integer))
-                                   or isinstance(num_episodes, bool) or num_episodes < 1):
-    raise ValueError(f"num_episodes must be an int >= 1 or None, got {num_episodes!r}")
+  _checks.check_real("alpha", alpha, 0, 1, low_open=True)
+  _checks.check_real("gamma", gamma, 0, 1)
+  _checks.check_int("num_episodes", num_episodes, 1, allow_none=True)
   if epsilon is None:
     if num_episodes is None:
       # Unbound until a runner lays it over its run; one agent per length, so jit caches hit.
@@ -123,7 +107,7 @@ def q_learning(alpha=0.1, gamma=0.99, epsilon: float | Callable | None = None,
                      f"epsilon={epsilon!r} given, leave num_episodes=None")
   if callable(epsilon):
     return _agent(alpha, gamma, epsilon, None)
-  _check_unit_interval("epsilon", epsilon)
+  _checks.check_real("epsilon", epsilon, 0, 1)
   return _agent(alpha, gamma, None, epsilon)
 
 

@@ -35,6 +35,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax.agents import base
@@ -89,7 +90,7 @@ def ucb_q_learning(c=1e-4) -> base.Agent:
   Returns:
     An `Agent` with `episode_policy`; its state is a `UCBQLearningState`.
   """
-  base.check_exploration_constant(c)
+  _checks.check_real("c", c, 0)
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> UCBQLearningState:
     _, env_state = env_lib.reset(key, env)

@@ -38,6 +38,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax.agents import base
 from lakejax.agents import model_based
@@ -108,7 +109,7 @@ def ucbvi(c=0.003) -> base.Agent:
     An `Agent` with `begin_episode`, `step_in_episode` and `episode_policy`; its state is a
     `UCBVIState`.
   """
-  base.check_exploration_constant(c)
+  _checks.check_real("c", c, 0)
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> UCBVIState:
     _, env_state = env_lib.reset(key, env)

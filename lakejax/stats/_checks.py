@@ -3,6 +3,8 @@
 Validation runs in Python on concrete inputs and raises `ValueError` naming the argument and
 the allowed range (empty, NaN or infinite values, bad `level`, `axis`, `method`,
 `num_resamples`). Under a JAX trace the value checks are skipped; shape checks still run.
+`check_int` and `is_traced` come from `lakejax._checks`, the checks of scalar arguments that
+the agents use.
 """
 
 from __future__ import annotations
@@ -12,6 +14,9 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from lakejax._checks import check_int
+from lakejax._checks import is_traced
 
 METHODS = ("bootstrap", "normal")
 
@@ -33,10 +38,6 @@ def json_value(x):
 
     return clean(obj)
   return a.tolist()
-
-
-def is_traced(x) -> bool:
-  return isinstance(x, jax.core.Tracer)
 
 
 def check_numpy(name: str, x, min_ndim: int = 0) -> np.ndarray:
@@ -84,13 +85,6 @@ def check_method(method) -> str:
   if method not in METHODS:
     raise ValueError(f"method must be one of {METHODS}, got {method!r}")
   return method
-
-
-def check_int(name: str, value, minimum: int) -> int:
-  """A Python or NumPy int (not a bool) >= `minimum`."""
-  if (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum):
-    raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-  return int(value)
 
 
 def check_num_resamples(num_resamples) -> int:

@@ -21,6 +21,7 @@ from lakejax import env as env_lib
 from lakejax.agents import base
 
 mp = importlib.import_module("lakejax.agents.mctx_planner")
+model_lib = importlib.import_module("lakejax.agents._mctx_model")
 
 NUM_SE = 3.5  # statistical bounds: this many standard errors
 
@@ -108,17 +109,20 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
   # sees out-of-range indices in the branch mctx then discards.
   env = lakejax.make()
   horizon = env.max_episode_steps
-  sample_step_fn, decision_fn, chance_fn = mp._make_fns("rollout")[2:5]
+  model = model_lib.make_model("rollout")
+  sample_step_fn, decision_fn, chance_fn = model.sample_step, model.decision, model.chance
   agent = lakejax.agents.mctx_planner("stochastic_muzero", "rollout", num_simulations=4)
   state = agent.init(jax.random.PRNGKey(0), env)
-  m = mp._Model(env=env, chance=lakejax.chance_model(env), prior_logits=state.prior_logits,
-                value=state.value, optimal_values=state.optimal_values)
+  m = model_lib.ModelArrays(env=env, chance=lakejax.chance_model(env),
+                            prior_logits=state.prior_logits, value=state.value,
+                            optimal_values=state.optimal_values)
   false = jnp.asarray(False)
 
   @jax.jit
   def calls(key):
-    node = mp.NodeState(pos=jnp.int32(0), time=jnp.int32(0), done=false, steps=jnp.int32(0))
-    after = lambda pos, time, action: mp.AfterState(
+    node = model_lib.NodeState(pos=jnp.int32(0), time=jnp.int32(0), done=false,
+                               steps=jnp.int32(0))
+    after = lambda pos, time, action: model_lib.AfterState(
         pos=jnp.int32(pos), time=jnp.int32(time), action=jnp.int32(action), done=false,
         steps=jnp.int32(0))
     return {

@@ -288,20 +288,44 @@ def _lookahead_move(env, v_star, state, slip_words, tie_word):
   return env_lib.choose_index(tie_word, qs == qs.max())
 
 
-def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
+def _sampled_lookahead_success(env, v_star):
+  """The exact success probability of the move rule of `_lookahead_move` with independent slip
+  words: at `(t, s)` each root action's one outcome `c_a` is drawn from its slip probabilities,
+  independently across actions, and the move is uniform over the maximal `r + V*[t + 1, s']`
+  (float32, as the search computes them). Enumerates the `C^A = 81` joint outcomes of every
+  `(t, s)` into a `[T, S, A]` policy and scores it with `evaluate_policy`."""
+  cm = lakejax.chance_model(env)
+  horizon, num_actions = env.max_episode_steps, env.num_actions
+  prob, reward = np.asarray(cm.prob, np.float64), np.asarray(cm.reward, np.float32)
+  nxt, terminal = np.asarray(cm.next_state), np.asarray(cm.terminal)
+  v = np.asarray(v_star, np.float32)  # [T + 1, S]
+  t = np.arange(horizon)[:, None, None, None]
+  live = ~terminal[None] & (t + 1 < horizon)  # [T, S, A, C]
+  q = reward[None] + np.where(live, v[np.minimum(t + 1, horizon), nxt[None]], np.float32(0))
+  joint = np.stack(np.meshgrid(*[np.arange(cm.prob.shape[-1])] * num_actions, indexing="ij"),
+                   -1).reshape(-1, num_actions)  # [K, A]: the outcome of each root action
+  arange = np.arange(num_actions)
+  q_joint = q[:, :, arange, joint]  # [T, S, K, A]
+  p_joint = prob[:, arange, joint].prod(-1)  # [S, K]
+  best = q_joint == q_joint.max(-1, keepdims=True)
+  policy = np.einsum("sk,tska->tsa", p_joint, best / best.sum(-1, keepdims=True))
+  return float(lakejax.evaluate_policy(env, jnp.asarray(policy, jnp.float32)).success)
+
+
+def test_honest_planner_succeeds_as_its_move_rule_does_and_a_cheating_one_beats_the_optimum():
   # muzero with exact leaves and 4 simulations, the root rule on: each root edge samples one
-  # slip outcome with a word of the search's own key. The agent itself (public API) cannot beat
-  # the optimum. The reference search `_lookahead_move` (the same move rule) given independent
-  # words (the control) plans as the agent does, so it succeeds as often; given the real env's
-  # own next slip word for every root edge (what a deepcopy of a gymnasium env amounts to), the
-  # sampled outcome of every root action is the one the real step will produce, so it steers a
-  # lake that no longer slips and beats the optimum by far. Measured with these 128 seeds: agent
-  # 0.023, control 0.078, cheat 1.000; with 2048 others, agent 0.041 and control 0.034 (s.e. of
-  # the difference 0.006).
+  # slip outcome with a word of the search's own key, so its move is `_lookahead_move`'s rule
+  # with independent words, whose success probability `_sampled_lookahead_success` gives
+  # exactly. The agent (public API) and the reference search given independent words (the
+  # control) each succeed as that probability says, within NUM_SE standard errors: an agent
+  # whose search saw a real slip word steers better and fails it. Given the real env's own next
+  # slip word for every root edge (what a deepcopy of a gymnasium env amounts to), the
+  # reference knows where every root action lands and beats the optimum by far.
   env = lakejax.make()
   opt = lakejax.optimal_success(env)
   optimum, v_star = float(opt.success), opt.values
-  n = 128
+  honest = _sampled_lookahead_success(env, v_star)
+  n = 2048  # one episode each: the bound is +-0.015 around 0.038
   agent_success, _, _ = _public_runner("muzero", "optimal", 4)(_keys(4, n), env, 1)
 
   @jax.jit
@@ -328,13 +352,12 @@ def test_honest_planner_never_beats_the_optimum_and_a_cheating_one_does():
     return episodes(False), episodes(True)
 
   control, cheat = run(_keys(4, n))
-  bound = optimum + NUM_SE * _se(optimum, n)
   agent_rate, control_rate = float(agent_success.mean()), float(control.mean())
-  assert agent_rate <= bound, agent_rate
-  assert control_rate <= bound, control_rate
+  tolerance = NUM_SE * _se(honest, n)
+  assert abs(agent_rate - honest) <= tolerance, (agent_rate, honest, tolerance)
+  assert abs(control_rate - honest) <= tolerance, (control_rate, honest, tolerance)
   # The reference is the agent's move rule: the two rates agree within their standard errors.
-  p = (agent_rate + control_rate) / 2
-  assert abs(agent_rate - control_rate) <= NUM_SE * math.sqrt(2) * _se(max(p, 1 / n), n), (
+  assert abs(agent_rate - control_rate) <= NUM_SE * math.sqrt(2) * _se(honest, n), (
       agent_rate, control_rate)
   assert float(cheat.mean()) > optimum + 4 * _se(optimum, n), float(cheat.mean())
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib.metadata
 import math
 import os
+import platform
 import shlex
 import subprocess
 import sys
@@ -77,8 +78,8 @@ def versions() -> dict:
 
 
 def provenance(argv=None) -> dict:
-  """The command that ran (`python SCRIPT ARGS`) and the git commit of the code, with `+dirty`
-  when the work tree has changes (None outside a git checkout)."""
+  """The command that ran (`python SCRIPT ARGS`), the git commit of the code, with `+dirty`
+  when the work tree has changes (None outside a git checkout), and the `machine`."""
   argv = list(sys.argv if argv is None else argv)
   script = os.path.relpath(argv[0]) if argv and argv[0].endswith(".py") else (argv[0] if argv else "")
   here = os.path.dirname(os.path.abspath(__file__))
@@ -90,7 +91,27 @@ def provenance(argv=None) -> dict:
     commit += "+dirty" if dirty else ""
   except (OSError, subprocess.SubprocessError):
     commit = None
-  return {"command": shlex.join(["python", script] + argv[1:]), "commit": commit}
+  return {"command": shlex.join(["python", script] + argv[1:]), "commit": commit,
+          "machine": _machine()}
+
+
+def _machine() -> dict:
+  """Where the run ran, read at run time: `cores` (`os.cpu_count()`), `cpu` (the model name of
+  `/proc/cpuinfo`, else `platform.processor()`, else None) and `load_1min` (the 1-minute load
+  average as the run starts, None where the platform has none), so that a wall time can be read
+  against the machine and how busy it was."""
+  cpu = None
+  try:
+    with open("/proc/cpuinfo", encoding="utf-8") as f:
+      cpu = next((line.split(":", 1)[1].strip() for line in f
+                  if line.lower().startswith("model name")), None)
+  except OSError:
+    pass
+  try:
+    load = round(os.getloadavg()[0], 2)
+  except (AttributeError, OSError):
+    load = None
+  return {"cores": os.cpu_count(), "cpu": cpu or platform.processor() or None, "load_1min": load}
 
 
 def plateau_episodes(success: np.ndarray, log_every: int, smooth_windows: int,

@@ -2,9 +2,11 @@ site_name: lakejax
 site_description: Monte Carlo Tree Search and tabular RL on FrozenLake in pure JAX
 docs_dir: docs
 site_dir: site
-# The page generator lives beside the pages it writes; it is not part of the site.
+# The page generator and the results runner live beside the pages they write; they are not part
+# of the site.
 exclude_docs: |
   build_experiment_pages.py
+  results.py
 
 theme:
   name: material
@@ -52,6 +54,7 @@ nav:
   - Studies:
       - studies.md
       - studies_precision.md
+  - What the studies found: findings.md
   - Experiments:
       - experiments/index.md
       - experiments/paper.md

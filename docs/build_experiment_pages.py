@@ -1,21 +1,29 @@
-"""Writes one docs page per study from what the study itself wrote.
+"""Writes the experiment pages, their index table and the findings from what the studies wrote.
 
 For each `RESULTS/<study>/REPORT.md` (default RESULTS: `results/`), writes
-`docs/experiments/<study>.md`: the report as the study wrote it, a note saying which command and
-which commit made it, the commands that run the study (the `Examples:` of its script's docstring,
-`experiments/<study>.py`), and every PNG figure of the study, copied to
-`docs/experiments/<study>/`. The numbers on the site are therefore the study's own, never typed
-by hand. Pages of studies without a `REPORT.md` under RESULTS are left as they are.
+`docs/experiments/<study>.md`: the report as the study wrote it, the run's provenance (the command
+with a repository-relative `--out`, the commit, the study's wall time, the machine it ran on and
+the preset), the commands that run the study (the `Examples:` of `experiments/<study>.py`'s
+docstring), and every PNG figure of the study, copied to `docs/experiments/<study>/`. Each page
+opens with one machine-readable line,
+`<!-- lakejax-page: study=paper preset=default commit=8b10069 wall_s=512.3 -->`, which the
+tests and `docs/results.py` read. Pages of studies without a `REPORT.md` under RESULTS are left
+as they are.
 
-The command and commit are read from `summary.json`'s `provenance` (`{"command": ..., "commit":
-...}`) when it has one, else from `--command` and `--commit`; a page without either says that
-it was not recorded.
+Then, from every page's line and every `RESULTS/<study>/summary.json`, it rewrites the table
+between the `lakejax-index` markers of `docs/experiments/index.md`, `docs/findings.md` (each
+study's question and its answer in one sentence with its 95% interval, and the budget table read
+from the arms' `greedy_milestones`), and the README's "What the studies found" section between
+the `lakejax-findings` markers. Every number is the run's own, never typed by hand.
+
+Provenance comes from `summary.json`'s `provenance` (`command`, `commit`, `machine`), else from
+`--command` and `--commit`; what neither gives is "not recorded". The wall time is the summary's
+`wall_time_s` when the study records one, else the sum of its arms' run and compile times.
 
 Examples:
   python docs/build_experiment_pages.py                       # every study under results/
-  python docs/build_experiment_pages.py --results /tmp/baseline paper ablate_c \\
-      --command "python experiments/{study}.py --quick --out /tmp/baseline/{study} --no-progress" \\
-      --commit fac593c
+  python docs/build_experiment_pages.py --results baseline paper ablate_c \\
+      --command "python -m experiments.{study} --quick --out baseline/{study}" --commit fac593c
 """
 
 from __future__ import annotations
@@ -23,13 +31,26 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import math
 import os
 import re
+import shlex
 import shutil
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOT_RECORDED = "not recorded"
+PAGE_TAG = "lakejax-page"
+INDEX_MARKERS = ("<!-- lakejax-index:start -->", "<!-- lakejax-index:end -->")
+README_MARKERS = ("<!-- lakejax-findings:start -->", "<!-- lakejax-findings:end -->")
+MILESTONES = ("0.5", "0.9")
+# Flags that say where and how a run writes, not what it computes: a run with only these is the
+# study's default.
+NEUTRAL_FLAGS = {"--out": 1, "--no-progress": 0, "--progress": 0, "--resume": 0, "--no-resume": 0}
+
+
+# ------------------------------------------------------------------------------------------------
+# Reading a run.
 
 
 def script_examples(study: str) -> list[str]:
@@ -50,33 +71,127 @@ def script_examples(study: str) -> list[str]:
   return lines
 
 
-def provenance(summary_path: str, command: str | None, commit: str | None, study: str):
-  """`(command, commit)`: summary.json's `provenance` first, then the arguments."""
-  recorded = {}
-  if os.path.exists(summary_path):
-    with open(summary_path, encoding="utf-8") as f:
-      recorded = json.load(f).get("provenance") or {}
+def read_summary(folder: str) -> dict:
+  path = os.path.join(folder, "summary.json")
+  if not os.path.exists(path):
+    return {}
+  with open(path, encoding="utf-8") as f:
+    return json.load(f)
+
+
+def relative_path(token: str, root: str = ROOT) -> str:
+  """An absolute path under `root` as a repository-relative one; any other absolute path as
+  `OUT` (a folder of the machine that ran it, which means nothing elsewhere)."""
+  if not os.path.isabs(token):
+    return token
+  rel = os.path.relpath(token, root)
+  return "OUT" if rel == ".." or rel.startswith(".." + os.sep) else rel
+
+
+def portable_command(command: str, root: str = ROOT) -> str:
+  """`command` with every absolute path argument (`--out /x/y`, `--out=/x/y`, a script path)
+  made repository-relative (`relative_path`)."""
+  try:
+    tokens = shlex.split(command)
+  except ValueError:
+    return command
+  out = []
+  for token in tokens:
+    flag, eq, value = token.partition("=")
+    if eq and flag.startswith("--"):
+      out.append(f"{flag}={relative_path(value, root)}")
+    else:
+      out.append(relative_path(token, root))
+  return shlex.join(out)
+
+
+def preset_of(summary: dict, command: str | None) -> str:
+  """`quick` (the config says so, or the command has `--quick`), `default` (no flag but
+  `NEUTRAL_FLAGS`), `custom` (other flags), or `not recorded` (no command, no config)."""
+  config = summary.get("config") or {}
+  if config.get("quick") or (command and "--quick" in shlex.split(command)):
+    return "quick"
+  if not command:
+    return NOT_RECORDED
+  tokens = shlex.split(command)
+  start = 3 if tokens[1:2] == ["-m"] else 2  # after `python -m experiments.X` or `python X.py`
+  rest, i = tokens[start:], 0
+  while i < len(rest):
+    flag = rest[i].split("=", 1)[0]
+    if flag not in NEUTRAL_FLAGS:
+      return "custom"
+    i += 1 + (NEUTRAL_FLAGS[flag] if "=" not in rest[i] else 0)
+  return "default"
+
+
+def wall_seconds(summary: dict) -> float | None:
+  """The study's recorded wall time, else the sum of its arms' run and compile seconds."""
+  if isinstance(summary.get("wall_time_s"), (int, float)):
+    return float(summary["wall_time_s"])
+  arms = (summary.get("arms") or {}).values()
+  times = [float(a.get("wall_time_s") or 0) + float(a.get("compile_time_s") or 0) for a in arms
+           if isinstance(a, dict) and "wall_time_s" in a]
+  return sum(times) if times else None
+
+
+def format_seconds(s: float | None) -> str:
+  if s is None:
+    return NOT_RECORDED
+  if s < 60:
+    return f"{s:.0f} s"
+  m, sec = divmod(int(round(s)), 60)
+  return f"{m} min {sec} s" if m < 60 else f"{m // 60} h {m % 60} min"
+
+
+def machine_text(machine) -> str:
+  """`"2 cores, Intel(R) Xeon(R) ..., load 1.5 at the start"` from the run's record."""
+  if not isinstance(machine, dict) or not machine.get("cores"):
+    return NOT_RECORDED
+  text = f"{machine['cores']} cores, {machine.get('cpu') or 'CPU model not recorded'}"
+  if machine.get("load_1min") is not None:
+    text += f", 1-minute load {machine['load_1min']:g} at the start"
+  return text
+
+
+def provenance(summary: dict, command: str | None, commit: str | None, study: str) -> dict:
+  """What made the run: `command` (portable), `commit`, `machine`, `wall_s`, `preset`."""
+  recorded = summary.get("provenance") or {}
   command = recorded.get("command") or (command.format(study=study) if command else None)
-  commit = recorded.get("commit") or commit
-  return command or NOT_RECORDED, commit or NOT_RECORDED
+  command = portable_command(command) if command else None
+  return {"command": command or NOT_RECORDED, "commit": recorded.get("commit") or commit or
+          NOT_RECORDED, "machine": machine_text(recorded.get("machine")),
+          "wall_s": wall_seconds(summary), "preset": preset_of(summary, command)}
 
 
-def is_quick(summary_path: str, command: str) -> bool:
-  if "--quick" in command.split():
-    return True
-  if os.path.exists(summary_path):
-    with open(summary_path, encoding="utf-8") as f:
-      return bool((json.load(f).get("config") or {}).get("quick"))
-  return False
+def page_line(study: str, prov: dict) -> str:
+  wall = "none" if prov["wall_s"] is None else f"{prov['wall_s']:.1f}"
+  commit = prov["commit"].replace(" ", "-")
+  return f"<!-- {PAGE_TAG}: study={study} preset={prov['preset'].replace(' ', '-')} " \
+         f"commit={commit} wall_s={wall} -->"
+
+
+def read_page_line(path: str) -> dict | None:
+  """The fields of a page's `lakejax-page` line, or None where the page has none."""
+  with open(path, encoding="utf-8") as f:
+    match = re.search(rf"<!-- {PAGE_TAG}: (.*?) -->", f.read())
+  if not match:
+    return None
+  fields = dict(item.split("=", 1) for item in match.group(1).split())
+  fields["wall_s"] = None if fields.get("wall_s") in (None, "none") else float(fields["wall_s"])
+  return fields
+
+
+# ------------------------------------------------------------------------------------------------
+# A page.
 
 
 def build_page(study: str, results: str, out: str, command: str | None, commit: str | None) -> str:
   """Writes `out/<study>.md` and `out/<study>/*.png`; returns the page's path."""
   folder = os.path.join(results, study)
-  summary = os.path.join(folder, "summary.json")
+  summary = read_summary(folder)
   with open(os.path.join(folder, "REPORT.md"), encoding="utf-8") as f:
     report = f.read().strip("\n").splitlines()
-  command, commit = provenance(summary, command, commit, study)
+  prov = provenance(summary, command, commit, study)
 
   figures_dir = os.path.join(out, study)
   shutil.rmtree(figures_dir, ignore_errors=True)  # no figure outlives the run that made it
@@ -89,20 +204,26 @@ def build_page(study: str, results: str, out: str, command: str | None, commit: 
   title = report[0] if report and report[0].startswith("# ") else f"# {study}"
   body = report[1:] if report and report[0].startswith("# ") else report
   page = [
+      page_line(study, prov),
       f"<!-- Generated by docs/build_experiment_pages.py from {study}/REPORT.md: edit the study, "
       "not this page. -->",
       "",
       title,
       "",
   ]
-  if is_quick(summary, command):
+  if prov["preset"] == "quick":
     page += ['!!! warning "A quick smoke run"',
              "    These numbers come from the study's `--quick` preset: a few seeds and episodes, "
              "to show what the study writes. They are not the study's results; run it without "
              "`--quick` for those.",
              ""]
-  page += [f"Made by `{command}` at commit `{commit}`; this page is generated from the "
-           f"`REPORT.md` and figures that run wrote (`docs/build_experiment_pages.py`).", ""]
+  page += ["| made by | |", "|---|---|",
+           f"| command | `{prov['command']}` |", f"| commit | `{prov['commit']}` |",
+           f"| preset | {prov['preset']} |",
+           f"| wall time | {format_seconds(prov['wall_s'])} (run and compile, every arm) |",
+           f"| machine | {prov['machine']} |", "",
+           "This page is generated from the `REPORT.md` and figures that run wrote "
+           "(`docs/build_experiment_pages.py`).", ""]
   examples = script_examples(study)
   if examples:
     page += ["## Run it", "", "```bash", *examples, "```", ""]
@@ -118,17 +239,229 @@ def build_page(study: str, results: str, out: str, command: str | None, commit: 
   return path
 
 
+def study_title(results: str, study: str) -> str:
+  path = os.path.join(results, study, "REPORT.md")
+  if os.path.exists(path):
+    with open(path, encoding="utf-8") as f:
+      first = f.readline().strip()
+    if first.startswith("# "):
+      return first[2:]
+  return study
+
+
+# ------------------------------------------------------------------------------------------------
+# The findings: one sentence per study, built from its summary.json.
+
+
+def _fmt(x: dict | None, digits: int = 2, sign: bool = False) -> str:
+  if not isinstance(x, dict) or x.get("estimate") is None:
+    return NOT_RECORDED
+  s = "+" if sign else ""
+  end = lambda v: "-" if v is None else f"{v:{s}.{digits}f}"
+  return f"{x['estimate']:{s}.{digits}f} [{end(x.get('low'))}, {end(x.get('high'))}]"
+
+
+def _label(arm: dict, name: str) -> str:
+  return arm.get("label") or name
+
+
+def _nothing_learned(summary: dict) -> str | None:
+  flag = summary.get("nothing_learned")
+  if not flag:
+    return None
+  if isinstance(flag, dict):
+    return flag.get("message") or flag.get("reason") or "no arm learned within the budget"
+  return flag if isinstance(flag, str) else "no arm learned within the budget"
+
+
+def _side(diff: dict) -> str:
+  low, high = diff.get("low"), diff.get("high")
+  if low is not None and low > 0:
+    return "ends above"
+  if high is not None and high < 0:
+    return "ends below"
+  return "is not separated from"
+
+
+def comparison_sentence(summary: dict) -> str | None:
+  """The comparison of the arm with the highest final success with its closest rival."""
+  arms = summary.get("arms") or {}
+  rows = []
+  for c in summary.get("comparisons") or []:
+    diff = (c.get("final_success") or {}).get("difference")
+    if not diff or c.get("x") not in arms or c.get("y") not in arms:
+      continue
+    x, y = arms[c["x"]], arms[c["y"]]
+    if diff["estimate"] < 0:  # orient it to favour the better arm
+      x, y, diff = y, x, {**diff, "estimate": -diff["estimate"], "low": _neg(diff.get("high")),
+                          "high": _neg(diff.get("low"))}
+    rows.append((x, y, diff))
+  if not rows:
+    return None
+  best = max(_estimate(x) for x, _, _ in rows)
+  x, y, diff = min((r for r in rows if _estimate(r[0]) == best), key=lambda r: r[2]["estimate"])
+  tag = (x.get("tags") or {}).get("map")
+  where = f" on {tag}" if tag else ""
+  seeds = sorted({x.get("num_seeds"), y.get("num_seeds")} - {None})
+  return (f"{_label(x, 'x')} {_side(diff)} {_label(y, 'y')}{where}: {_fmt(diff, sign=True)} "
+          f"final success, {' and '.join(str(s) for s in seeds)} seeds")
+
+
+def _neg(v):
+  return None if v is None else -v
+
+
+def _estimate(arm: dict) -> float:
+  return float((arm.get("final_success") or {}).get("estimate") or -math.inf)
+
+
+def leader_sentence(summary: dict) -> str | None:
+  arms = {n: a for n, a in (summary.get("arms") or {}).items() if "final_success" in a}
+  if not arms:
+    return None
+  name, best = max(arms.items(), key=lambda kv: _estimate(kv[1]))
+  return (f"{_label(best, name)} has the highest final success: {_fmt(best['final_success'])}, "
+          f"{best.get('num_seeds')} seeds")
+
+
+def ablate_c_sentence(summary: dict) -> str | None:
+  groups = summary.get("which_c")
+  if not groups:
+    return None
+  c = lambda v: "sqrt(2)" if math.isclose(v, math.sqrt(2)) else f"{v:g}"
+  parts = []
+  for g in groups.values():
+    where = lambda p: ("best" if p["is_best"] else "in the set" if p["in_set"] else "worse") \
+        if p else "not run"
+    parts.append(f"{g['label']}: c = {c(g['best_c'])} ({_fmt(g['best'])}; not decided worse: "
+                 f"{', '.join(c(v) for v in g['not_decided_worse'])}; 1.4 {where(g['paper_c'])}, "
+                 f"sqrt(2) {where(g['sqrt2'])})")
+  return "best c by final success: " + "; ".join(parts)
+
+
+SENTENCES = {"ablate_c": ablate_c_sentence}
+
+
+def study_sentence(study: str, summary: dict) -> str:
+  """The study's answer in one sentence: nothing learned, its own builder, its comparisons, or
+  its leader."""
+  nothing = _nothing_learned(summary)
+  if nothing:
+    return f"{nothing}; nothing is ranked"
+  for build in (SENTENCES.get(study), comparison_sentence, leader_sentence):
+    sentence = build(summary) if build else None
+    if sentence:
+      return sentence
+  return "the summary holds no comparison to report"
+
+
+def budget_rows(study: str, summary: dict) -> list[str]:
+  """One table row per arm with a map: episodes to 50% and 90% of its final exact greedy
+  success (`greedy_milestones`), or "not recorded"."""
+  rows = []
+  for name, arm in (summary.get("arms") or {}).items():
+    if not isinstance(arm, dict) or "label" not in arm:
+      continue
+    milestones = arm.get("greedy_milestones") or {}
+    cells = []
+    for m in MILESTONES:
+      block = milestones.get(m)
+      if not isinstance(block, dict) or block.get("estimate") is None:
+        cells.append(NOT_RECORDED)
+        continue
+      high = "inf" if block.get("high") is None else f"{block['high']:,.0f}"
+      low = "-" if block.get("low") is None else f"{block['low']:,.0f}"
+      reached = block.get("fraction_reached")
+      cells.append(f"{block['estimate']:,.0f} [{low}, {high}]" +
+                   ("" if reached is None else f", {reached:.0%} of seeds"))
+    tags = {"map": (summary.get("config") or {}).get("map_name", "-"), **(arm.get("tags") or {})}
+    episodes = arm.get("num_episodes")
+    episodes = f"{episodes:,}" if isinstance(episodes, int) else "-"
+    rows.append(f"| [{study}](experiments/{study}.md) | {arm['label']} | {tags.get('map', '-')} "
+                f"| {episodes} | {cells[0]} | {cells[1]} |")
+  return rows
+
+
+def findings(results: str, studies: list[str], pages: str) -> tuple[str, list[str]]:
+  """`(docs/findings.md's text, the README section's lines)`."""
+  lines = ["<!-- Generated by docs/build_experiment_pages.py from results/<study>/summary.json: "
+           "rerun the studies, not this page. -->", "", "# What the studies found", "",
+           "Each line is built by code from the study's `summary.json`; intervals are 95%. The "
+           "page of each study gives its command, commit, wall time and machine.", ""]
+  readme = []
+  budget = []
+  if not studies:
+    lines.append("No results under `results/`: `make results` runs every study and writes this "
+                 "page.")
+  for study in studies:
+    summary = read_summary(os.path.join(results, study))
+    page = os.path.join(pages, f"{study}.md")
+    fields = read_page_line(page) if os.path.exists(page) else None
+    preset = (fields or {}).get("preset") or preset_of(summary, (summary.get("provenance") or {})
+                                                       .get("command"))
+    note = f" (a {preset} run: not the study's result)" if preset == "quick" else ""
+    sentence = study_sentence(study, summary)
+    title = study_title(results, study)
+    lines.append(f"- **[{title}](experiments/{study}.md)**: {sentence}.{note}")
+    lines.append(f"  <!-- {PAGE_TAG.replace('page', 'finding')}: study={study} preset="
+                 f"{preset.replace(' ', '-')} -->")
+    readme.append(f"- [{study}](docs/experiments/{study}.md): {sentence}.{note}")
+    budget += budget_rows(study, summary)
+  lines += ["", "## Budgets: episodes to half and 90% of the final exact greedy success", "",
+            "Read from each arm's `greedy_milestones`: the median over seeds with its 95% interval "
+            "(inf: too few seeds reach it) and the fraction of seeds that reach it.", "",
+            "| study | agent | map | episodes run | to 50% | to 90% |", "|---|---|---|---|---|---|",
+            *budget]
+  return "\n".join(lines) + "\n", readme[:8]
+
+
+def replace_between(text: str, markers: tuple[str, str], body: list[str]) -> str:
+  start, end = markers
+  block = "\n".join([start, *body, end])
+  if start in text and end in text:
+    return text[:text.index(start)] + block + text[text.index(end) + len(end):]
+  return text.rstrip("\n") + "\n\n" + block + "\n"
+
+
+def index_rows(results: str, pages: str) -> list[str]:
+  rows = ["| study | what it asks | preset | wall time | machine |", "|---|---|---|---|---|"]
+  for name in sorted(os.listdir(pages)):
+    if not name.endswith(".md") or name == "index.md":
+      continue
+    fields = read_page_line(os.path.join(pages, name)) or {
+        "study": name[:-len(".md")], "preset": NOT_RECORDED, "wall_s": None}
+    study = fields["study"]
+    with open(os.path.join(pages, name), encoding="utf-8") as f:
+      text = f.read()
+    title = next((l[2:] for l in text.splitlines() if l.startswith("# ")), study)
+    machine = re.search(r"^\| machine \| (.*) \|$", text, re.M)
+    rows.append(f"| [{study}]({name}) | {title} | {fields['preset']} | "
+                f"{format_seconds(fields['wall_s'])} | "
+                f"{machine.group(1) if machine else NOT_RECORDED} |")
+  return rows
+
+
 def main(argv=None) -> list[str]:
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   parser.add_argument("studies", nargs="*",
                       help="studies to build (default: every RESULTS/<study>/REPORT.md)")
   parser.add_argument("--results", default=os.path.join(ROOT, "results"),
                       help="the folder holding one output folder per study")
-  parser.add_argument("--out", default=os.path.join(ROOT, "docs", "experiments"))
+  parser.add_argument("--out", default=None, help="the pages' folder (default "
+                      "docs/experiments; then the index, findings and README are rewritten too)")
+  parser.add_argument("--findings", default=None, help="where to write the findings page "
+                      "(default: docs/findings.md when --out is the default, else nowhere)")
+  parser.add_argument("--readme", default=None, help="the README whose findings section to "
+                      "rewrite (default: README.md when --out is the default, else none)")
   parser.add_argument("--command", help="the command that made the results, when summary.json "
                       "has no provenance; {study} is replaced by the study's name")
   parser.add_argument("--commit", help="the commit that made them, likewise")
   args = parser.parse_args(argv)
+  default_out = args.out is None
+  out = os.path.join(ROOT, "docs", "experiments") if default_out else args.out
+  findings_path = args.findings or (os.path.join(ROOT, "docs", "findings.md") if default_out
+                                    else None)
+  readme_path = args.readme or (os.path.join(ROOT, "README.md") if default_out else None)
   studies = args.studies or sorted(
       name for name in (os.listdir(args.results) if os.path.isdir(args.results) else [])
       if os.path.exists(os.path.join(args.results, name, "REPORT.md")))
@@ -137,10 +470,35 @@ def main(argv=None) -> list[str]:
     parser.error(f"no REPORT.md for {', '.join(missing)} under {args.results}")
   if not re.fullmatch(r"[0-9a-f]{7,40}|", args.commit or ""):
     parser.error(f"--commit must be a commit hash, got {args.commit!r}")
-  os.makedirs(args.out, exist_ok=True)
-  paths = [build_page(s, args.results, args.out, args.command, args.commit) for s in studies]
+  os.makedirs(out, exist_ok=True)
+  paths = [build_page(s, args.results, out, args.command, args.commit) for s in studies]
   for path in paths:
     print("wrote", os.path.relpath(path, ROOT))
+  index = os.path.join(out, "index.md")
+  if default_out and os.path.exists(index):
+    with open(index, encoding="utf-8") as f:
+      text = f.read()
+    with open(index, "w", encoding="utf-8") as f:
+      f.write(replace_between(text, INDEX_MARKERS, index_rows(args.results, out)))
+  if findings_path or readme_path:
+    every = sorted(name for name in os.listdir(args.results)
+                   if os.path.exists(os.path.join(args.results, name, "summary.json")))
+    page, readme = findings(args.results, every, out)
+    if findings_path:
+      with open(findings_path, "w", encoding="utf-8") as f:
+        f.write(page)
+      print("wrote", os.path.relpath(findings_path, ROOT))
+    if readme_path:
+      text = ""
+      if os.path.exists(readme_path):
+        with open(readme_path, encoding="utf-8") as f:
+          text = f.read()
+      body = ["## What the studies found", "",
+              *readme] if readme else ["## What the studies found", "",
+                                    "No results under `results/`: `make results` runs every study "
+                                    "and writes this section."]
+      with open(readme_path, "w", encoding="utf-8") as f:
+        f.write(replace_between(text, README_MARKERS, body))
   return paths
 
 

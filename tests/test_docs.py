@@ -238,4 +238,4 @@ def test_experiment_pages_are_generated_from_the_report(tmp_path):
   assert "`python experiments/paper.py --quick`" in text and "`abc1234`" in text  # provenance wins
   assert "A quick smoke run" in text and "![fig](paper/fig.png)" in text
   assert sorted(os.listdir(out / "paper")) == ["fig.png"]
-  assert "python experiments/paper.py --quick    # a smoke run" in text  # the script's examples
+  assert "python -m experiments.paper --quick    # a smoke run" in text  # the script's examples

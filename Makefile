@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?= -n 2
 
-.PHONY: test check paper bench docs clean
+.PHONY: test check paper results bench docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,11 @@ check: $(STAMP)
 
 paper: $(STAMP)
 	$(BIN)/python experiments/paper.py $(ARGS)
+
+# Every study's default run in turn into results/<study>/ (each resumes from its checkpoints, so
+# a killed run continues), the expected time printed first, then the pages and the findings.
+results: $(STAMP)
+	$(BIN)/python docs/results.py $(ARGS)
 
 BENCH_STAMP := $(VENV)/.installed-bench
 

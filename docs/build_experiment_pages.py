@@ -300,7 +300,7 @@ def comparison_sentence(summary: dict) -> str | None:
     return None
   best = max(_estimate(x) for x, _, _ in rows)
   x, y, diff = min((r for r in rows if _estimate(r[0]) == best), key=lambda r: r[2]["estimate"])
-  tag = (x.get("tags") or {}).get("map")
+  tag = (x.get("tags") or {}).get("map") or (summary.get("config") or {}).get("map_name")
   where = f" on {tag}" if tag else ""
   seeds = sorted({x.get("num_seeds"), y.get("num_seeds")} - {None})
   return (f"{_label(x, 'x')} {_side(diff)} {_label(y, 'y')}{where}: {_fmt(diff, sign=True)} "
@@ -324,11 +324,17 @@ def leader_sentence(summary: dict) -> str | None:
           f"{best.get('num_seeds')} seeds")
 
 
-def ablate_c_sentence(summary: dict) -> str | None:
+def ablate_c_sentence(summary: dict, short: bool = False) -> str | None:
   groups = summary.get("which_c")
   if not groups:
     return None
   c = lambda v: "sqrt(2)" if math.isclose(v, math.sqrt(2)) else f"{v:g}"
+  if short:
+    kept = lambda key: sum(bool(g[key] and g[key]["in_set"]) for g in groups.values())
+    return ("best c by final success: " + "; ".join(
+        f"{g['label']} {c(g['best_c'])}" for g in groups.values()) +
+            f"; c = 1.4 not decided worse than the best in {kept('paper_c')} of {len(groups)} "
+            f"groups, sqrt(2) in {kept('sqrt2')}")
   parts = []
   for g in groups.values():
     where = lambda p: ("best" if p["is_best"] else "in the set" if p["in_set"] else "worse") \
@@ -339,16 +345,36 @@ def ablate_c_sentence(summary: dict) -> str | None:
   return "best c by final success: " + "; ".join(parts)
 
 
-SENTENCES = {"ablate_c": ablate_c_sentence}
+def exploration_sentence(summary: dict, short: bool = False) -> str | None:
+  """Per map, the explorer with the least cumulative regret at the largest budget."""
+  del short
+  maps = summary.get("exploration")
+  if not isinstance(maps, dict):
+    return None
+  parts = []
+  for map_name, block in maps.items():
+    leaders = (block or {}).get("leaders") if isinstance(block, dict) else None
+    if not leaders:
+      continue
+    last = leaders[-1]
+    n = (last.get("leader_regret") or {}).get("n")
+    parts.append(f"on {map_name} {last['leader']} has the least cumulative regret after "
+                 f"{last['episodes']:,} episodes, {last['runner_up']} "
+                 f"{_fmt(last['difference'], sign=True)} more" + (f" ({n} seeds)" if n else ""))
+  return "; ".join(parts) or None
 
 
-def study_sentence(study: str, summary: dict) -> str:
+SENTENCES = {"ablate_c": ablate_c_sentence, "exploration": exploration_sentence}
+
+
+def study_sentence(study: str, summary: dict, short: bool = False) -> str:
   """The study's answer in one sentence: nothing learned, its own builder, its comparisons, or
-  its leader."""
+  its leader; `short` for the README."""
   nothing = _nothing_learned(summary)
   if nothing:
     return f"{nothing}; nothing is ranked"
-  for build in (SENTENCES.get(study), comparison_sentence, leader_sentence):
+  own = SENTENCES.get(study)
+  for build in ((lambda s: own(s, short)) if own else None, comparison_sentence, leader_sentence):
     sentence = build(summary) if build else None
     if sentence:
       return sentence
@@ -360,8 +386,8 @@ def budget_rows(study: str, summary: dict) -> list[str]:
   success (`greedy_milestones`), or "not recorded"."""
   rows = []
   for name, arm in (summary.get("arms") or {}).items():
-    if not isinstance(arm, dict) or "label" not in arm:
-      continue
+    if not isinstance(arm, dict) or "label" not in arm or "c" in (arm.get("tags") or {}):
+      continue  # an arm per value of c (ablate_c) is a point of a sweep, not an agent's budget
     milestones = arm.get("greedy_milestones") or {}
     cells = []
     for m in MILESTONES:
@@ -405,7 +431,8 @@ def findings(results: str, studies: list[str], pages: str) -> tuple[str, list[st
     lines.append(f"- **[{title}](experiments/{study}.md)**: {sentence}.{note}")
     lines.append(f"  <!-- {PAGE_TAG.replace('page', 'finding')}: study={study} preset="
                  f"{preset.replace(' ', '-')} -->")
-    readme.append(f"- [{study}](docs/experiments/{study}.md): {sentence}.{note}")
+    readme.append(f"- [{study}](docs/experiments/{study}.md): "
+                  f"{study_sentence(study, summary, short=True)}.{note}")
     budget += budget_rows(study, summary)
   lines += ["", "## Budgets: episodes to half and 90% of the final exact greedy success", "",
             "Read from each arm's `greedy_milestones`: the median over seeds with its 95% interval "

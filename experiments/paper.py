@@ -4,9 +4,9 @@ Q-learning, Optimized MCTS and MCTS with Policy on slippery FrozenLake with the 
 over many seeds; the paper's claims beside our measurements (95% CIs) with verdicts.
 
 Examples:
-  python experiments/paper.py            # the full run (make paper), about 8 minutes
-  python experiments/paper.py --quick    # a smoke run, under a minute
-  python experiments/paper.py --seeds 100 --out results/paper100
+  python -m experiments.paper            # the default run (make paper), about 9 minutes on 2 cores
+  python -m experiments.paper --quick    # a smoke run, under a minute
+  python -m experiments.paper --seeds 1000 --policy-halfwidth 0.04 --out results/paper1000
 """
 
 from __future__ import annotations
@@ -38,16 +38,21 @@ class PaperConfig(study.Launch):
   """The paper's protocol on slippery FrozenLake (100-step limit, reward 1 at the goal)."""
 
   out: str = "results/paper"
-  seeds: int = 1000
-  """seeds for Q-learning and Optimized MCTS"""
+  seeds: int = 128
+  """seeds for Q-learning and Optimized MCTS: at 100,000 episodes a seed's final success (over its
+  last 10,000 episodes) varies little from seed to seed, so 128 seeds already pin each mean to
+  about +-0.01, and the two agents' cost grows with the seeds (10 minutes for `make paper`
+  leaves room for few)"""
   episodes: int = 100_000
   """episodes per seed for Q-learning and Optimized MCTS"""
-  policy_seeds: int = 512
+  policy_seeds: int = 256
   """the most seeds for MCTS with Policy (it plans `simulations` rollouts before every real
   step); it runs in batches until its final success is known to `policy_halfwidth`"""
-  policy_halfwidth: float | None = 0.04
+  policy_halfwidth: float | None = 0.05
   """target half-width of MCTS with Policy's final success (a confidence sequence, valid at
-  the stopping time); None: run all `policy_seeds`"""
+  the stopping time); None: run all `policy_seeds`. Its 100-episode runs score 0 to 1 in steps
+  of 0.1, so its seeds are the bulk of the run's time: +-0.05 takes about 190 seeds (+-0.04
+  about 290, past 10 minutes on 2 cores), enough to place it against the paper's 35%"""
   policy_batch: int | None = None
   """seeds added to MCTS with Policy per look (default min(32, policy_seeds))"""
   policy_episodes: int = 100

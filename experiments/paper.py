@@ -39,10 +39,10 @@ class PaperConfig(study.Launch):
 
   out: str = "results/paper"
   seeds: int = 128
-  """seeds for Q-learning and Optimized MCTS: at 100,000 episodes a seed's final success (over its
-  last 10,000 episodes) varies little from seed to seed, so 128 seeds already pin each mean to
-  about +-0.01, and the two agents' cost grows with the seeds (10 minutes for `make paper`
-  leaves room for few)"""
+  """seeds for Q-learning and Optimized MCTS: 128 pin Q-learning's final success to well under
+  +-0.01 and Optimized MCTS's (whose seeds split into groups of different plateaus) to about
+  +-0.02, enough to rank them; their cost grows with the seeds, and `make paper` is to finish
+  in 10 minutes on 2 cores with MCTS with Policy's seeds taking most of them"""
   episodes: int = 100_000
   """episodes per seed for Q-learning and Optimized MCTS"""
   policy_seeds: int = 256

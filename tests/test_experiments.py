@@ -169,24 +169,28 @@ def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsy
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_ablate_c_end_to_end(tmp_path):
   out = str(tmp_path)
-  run(ablate_c, ["--out", out, "--maps", "4x4", "--grid", "0", "1.4", "8", "--seeds", "4",
-                 "--episodes-4x4", "40", "--log-every", "10", "--policy-seeds", "4",
-                 "--policy-episodes", "4", "--policy-simulations", "2", "--policy-log-every", "1",
+  grid = [0.0, 1.4, 2 ** 0.5, 8.0]
+  run(ablate_c, ["--out", out, "--maps", "4x4", "--grid", *map(repr, grid), "--max-seeds", "4",
+                 "--batch", "4", "--episodes-4x4", "40", "--log-every", "10",
+                 "--policy-maps", "4x4", "--policy-simulations", "2", "--policy-max-seeds", "4",
+                 "--policy-batch", "4", "--policy-episodes-4x4", "4", "--policy-log-every", "1",
                  "--no-progress"])
-  summary, report, curves = _outputs(out, [
-      "success_vs_c_4x4", "learning_curves_4x4_optimized_mcts", "greedy_curves_4x4_optimized_mcts",
-      "learning_curves_4x4_mcts_with_policy", "greedy_curves_4x4_mcts_with_policy"])
-  for name, block in summary["arms"].items():
-    assert block["sweep"]["c"] == [0.0, 1.4, 8.0] and len(block["values"]) == 3
-    for metric in ("final_success", "greedy_success"):
-      best = block["best"][metric]
-      means = [v[metric]["estimate"] for v in block["values"]]
-      assert best["best_values"]["c"] == block["sweep"]["c"][int(np.argmax(means))]
-      assert best["reference"] == "c = 1.4"
-  assert len(summary["best_c_table"]) == 4
-  assert curves["4x4_optimized_mcts/success"].shape == (3, 4, 4)  # [P, seeds, windows]
-  assert curves["4x4_mcts_with_policy/success"].shape == (3, 4, 4)
-  assert "## Optimized MCTS 4x4: best value against c = 1.4" in report
+  summary, report, curves = _outputs(out, ["success_vs_c"])
+  assert sorted(summary["which_c"]) == ["4x4_mcts_with_policy_2", "4x4_optimized_mcts"]
+  for name, group in summary["which_c"].items():
+    values = group["values"]
+    assert [v["c"] for v in values] == grid  # 1.4 and sqrt(2) are two arms
+    means = [v["final_success"]["estimate"] for v in values]
+    assert group["best_c"] == grid[int(np.argmax(means))]
+    assert group["best_c"] in group["not_decided_worse"]
+    assert group["paper_c"]["c"] == 1.4 and group["sqrt2"]["c"] == 2 ** 0.5
+    for v in values:
+      if v["c"] != group["best_c"]:
+        _interval_ok(v["best_minus_c"])
+        assert v["decided_worse"] == (v["best_minus_c"]["low"] > 0)
+        assert (v["c"] in group["not_decided_worse"]) != v["decided_worse"]
+    assert curves[f"{name}_c1.4/success"].shape == (4, 4)  # [seeds, windows]
+  assert "## Optimized MCTS 4x4" in report and "## MCTS with Policy 4x4, 2 sims" in report
 
 
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)

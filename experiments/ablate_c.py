@@ -258,6 +258,29 @@ def group_lines(g: dict) -> list[str]:
   return lines + [""]
 
 
+def moves(groups: list[dict]) -> list[str]:
+  """Plain lines where the best c of one agent differs between its groups (maps, budgets): the
+  best c "moves" when each group's best is decided worse in the other group, else it differs
+  only within the noise (one of the two bests is not decided worse in the other group)."""
+  lines = []
+  by_agent = {}
+  for g in groups:
+    by_agent.setdefault(g["algorithm"], []).append(g)
+  for agent_groups in by_agent.values():
+    for i, a in enumerate(agent_groups):
+      for b in agent_groups[i + 1:]:
+        if a["best_c"] == b["best_c"]:
+          continue
+        moved = (a["best_c"] not in b["not_decided_worse"]
+                 and b["best_c"] not in a["not_decided_worse"])
+        lines.append(
+            f"- The best c {'moves' if moved else 'differs, within the noise,'} between "
+            f"{a['label']} (c = {_fmt_c(a['best_c'])}) and {b['label']} (c = "
+            f"{_fmt_c(b['best_c'])})" + (": each is decided worse than the other's best." if moved
+                                         else ": one of them lies in the other's set."))
+  return lines
+
+
 def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
   """Per group the best c and its set (`which_c`), the report's tables, `success_vs_c`."""
   del config  # everything is read off the arms' tags
@@ -266,6 +289,9 @@ def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
            "stopped at). A value is decided worse when the paired difference sequence of the "
            "best minus it lies above 0; each value is compared with the best on its own, with no "
            "correction for the number of values.", ""]
+  shifts = moves(list(groups.values()))
+  if shifts:
+    lines += ["## Does the best c move with the map or the budget?", "", *shifts, ""]
   for g in groups.values():
     lines += group_lines(g)
 

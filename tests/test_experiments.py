@@ -193,6 +193,16 @@ def test_ablate_c_end_to_end(tmp_path):
   assert "## Optimized MCTS 4x4" in report and "## MCTS with Policy 4x4, 2 sims" in report
 
 
+def test_ablate_c_says_when_the_best_c_moves():
+  group = lambda label, best, kept: dict(label=label, algorithm="optimized_mcts", best_c=best,
+                                         not_decided_worse=kept)
+  moved = ablate_c.moves([group("4x4", 1.0, [1.0]), group("8x8", 4.0, [4.0])])
+  assert len(moved) == 1 and moved[0].startswith("- The best c moves between 4x4 (c = 1)")
+  noise = ablate_c.moves([group("4x4", 1.0, [1.0, 4.0]), group("8x8", 4.0, [4.0])])
+  assert len(noise) == 1 and "within the noise" in noise[0]
+  assert not ablate_c.moves([group("4x4", 1.0, [1.0]), group("8x8", 1.0, [1.0])])
+
+
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
 def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   out = str(tmp_path)

@@ -332,11 +332,15 @@ def ablate_c_sentence(summary: dict, short: bool = False) -> str | None:
   if short:
     kept = lambda key: sum(bool(g[key] and g[key]["in_set"]) for g in groups.values())
     return ("best c by final success: " + "; ".join(
-        f"{g['label']} {c(g['best_c'])}" for g in groups.values()) +
+        f"{g['label']} " + ("none learned" if g.get("nothing_learned") else c(g["best_c"]))
+        for g in groups.values()) +
             f"; c = 1.4 not decided worse than the best in {kept('paper_c')} of {len(groups)} "
             f"groups, sqrt(2) in {kept('sqrt2')}")
   parts = []
   for g in groups.values():
+    if g.get("nothing_learned"):
+      parts.append(f"{g['label']}: no value of c learned within the budget, nothing ranked")
+      continue
     where = lambda p: ("best" if p["is_best"] else "in the set" if p["in_set"] else "worse") \
         if p else "not run"
     parts.append(f"{g['label']}: c = {c(g['best_c'])} ({_fmt(g['best'])}; not decided worse: "

@@ -42,6 +42,7 @@ LABELS = {"optimized_mcts": "Optimized MCTS", "mcts_with_policy": "MCTS with Pol
 SQRT2 = math.sqrt(2.0)
 PAPER_C = 1.4
 METRIC = "final_success"
+LEARNED_FRACTION = 0.1  # below this fraction of the exact optimum, no value of c has learned
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,7 +200,8 @@ def answer_group(arms: list[study.ArmResult]) -> dict:
   for a in arms:
     y = scores(a)
     n = min(len(x), len(y))
-    row = {"c": a.tags["c"], "final_success": a.block[METRIC], "n": int(len(y))}
+    cs = (a.block.get("stopping") or {}).get("confidence_sequence")
+    row = {"c": a.tags["c"], "final_success": cs or a.block[METRIC], "n": int(len(y))}
     if a is not best:
       diff = sequential.difference_sequence(x[:n], y[:n], paired=True)
       row["best_minus_c"] = interval_dict(diff, n)
@@ -225,6 +227,7 @@ def answer_group(arms: list[study.ArmResult]) -> dict:
           "map": best.tags["map"], "algorithm": best.tags["algorithm"],
           "simulations": best.tags["simulations"] or None,
           "optimal_success": float(best.optimum), "best_c": best.tags["c"],
+          "nothing_learned": bool(max(means) < LEARNED_FRACTION * float(best.optimum)),
           "best": stopping.get("confidence_sequence") or best.block[METRIC],
           "values": rows, "not_decided_worse": kept, "paper_c": place(PAPER_C),
           "sqrt2": place(SQRT2)}
@@ -236,6 +239,12 @@ def _fmt_c(c: float) -> str:
 
 def group_lines(g: dict) -> list[str]:
   fi = study.format_interval
+  if g["nothing_learned"]:
+    return [f"## {g['label']}", "",
+            f"No value of c learned within the budget: every final success is below "
+            f"{LEARNED_FRACTION:.0%} of the exact optimum {g['optimal_success']:.4f} (the best, "
+            f"c = {_fmt_c(g['best_c'])}, {fi(g['best'], 3)}). Nothing is ranked; raise the "
+            "episodes.", ""]
   lines = [f"## {g['label']}", "",
            f"Best c = {_fmt_c(g['best_c'])}: final success {fi(g['best'], 3)} (exact optimum "
            f"{g['optimal_success']:.4f}). Not decided worse than it: c in "
@@ -249,7 +258,7 @@ def group_lines(g: dict) -> list[str]:
     diff = "" if p["best_minus_c"] is None else (
         f"; best minus it {study.format_difference(p['best_minus_c'], 3)}")
     lines.append(f"- c = {_fmt_c(p['c'])}: rank {p['rank']} of {len(g['values'])}, {where}{diff}")
-  lines += ["", "| c | final success | seeds | best minus c (paired sequence) | decided worse |",
+  lines += ["", "| c | final success (sequence) | seeds | best minus c (paired sequence) | decided worse |",
             "|---|---|---|---|---|"]
   for r in g["values"]:
     diff = "-" if r["best_minus_c"] is None else study.format_difference(r["best_minus_c"], 3)
@@ -269,7 +278,7 @@ def moves(groups: list[dict]) -> list[str]:
   for agent_groups in by_agent.values():
     for i, a in enumerate(agent_groups):
       for b in agent_groups[i + 1:]:
-        if a["best_c"] == b["best_c"]:
+        if a["best_c"] == b["best_c"] or a["nothing_learned"] or b["nothing_learned"]:
           continue
         moved = (a["best_c"] not in b["not_decided_worse"]
                  and b["best_c"] not in a["not_decided_worse"])

@@ -268,3 +268,14 @@ def test_make_results_runs_every_study_script():
   scripts = {name[:-3] for name in os.listdir(os.path.join(ROOT, "experiments"))
              if name.endswith(".py") and not name.startswith("_")}
   assert scripts <= set(_results_runner().STUDIES), scripts - set(_results_runner().STUDIES)
+
+
+def test_ablate_c_sentence_ranks_no_c_where_nothing_was_learned():
+  group = {"label": "Optimized MCTS 8x8", "best_c": 4.0, "nothing_learned": True,
+           "best": {"estimate": 0.002, "low": 0.0, "high": 0.2}, "not_decided_worse": [4.0],
+           "paper_c": None, "sqrt2": None}
+  sentence = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}})
+  assert "Optimized MCTS 8x8: no value of c learned within the budget, nothing ranked" in sentence
+  assert "c = 4" not in sentence
+  short = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}}, short=True)
+  assert "Optimized MCTS 8x8 none learned" in short

@@ -195,7 +195,7 @@ def test_ablate_c_end_to_end(tmp_path):
 
 def test_ablate_c_says_when_the_best_c_moves():
   group = lambda label, best, kept: dict(label=label, algorithm="optimized_mcts", best_c=best,
-                                         not_decided_worse=kept)
+                                         not_decided_worse=kept, nothing_learned=False)
   moved = ablate_c.moves([group("4x4", 1.0, [1.0]), group("8x8", 4.0, [4.0])])
   assert len(moved) == 1 and moved[0].startswith("- The best c moves between 4x4 (c = 1)")
   noise = ablate_c.moves([group("4x4", 1.0, [1.0, 4.0]), group("8x8", 4.0, [4.0])])

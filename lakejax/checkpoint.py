@@ -82,6 +82,22 @@ def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
   return arrays, meta
 
 
+def load_meta(path: str | os.PathLike) -> dict:
+  """The metadata `save_arrays` wrote, without reading the arrays; errors as `load_arrays`."""
+  path = os.fspath(path)
+  try:
+    with zipfile.ZipFile(path) as z:
+      with z.open(_META_KEY + ".npy") as f:
+        meta = json.loads(str(np.lib.format.read_array(f, allow_pickle=False)))
+  except FileNotFoundError:
+    raise
+  except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as e:
+    raise ValueError(f"cannot load {path!r} as a lakejax .npz (no pickles allowed): {e}") from e
+  if not isinstance(meta, dict):
+    raise ValueError(f"cannot load {path!r}: its metadata is not a JSON object")
+  return meta
+
+
 def tree_to_arrays(tree, prefix: str) -> dict[str, np.ndarray]:
   """Flattens a pytree of arrays into `{f"{prefix}/{i}": leaf}` (leaf order of `jax.tree`)."""
   leaves = jax.tree.leaves(tree)

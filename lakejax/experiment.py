@@ -198,6 +198,9 @@ class Progress(NamedTuple):
   metrics: dict  # name -> [runs, windows or evals] float32, zeros where not yet run
   chunks_done: int
   run_s: float  # seconds spent running chunks, over every process that worked on the run
+  # Seconds to lower and compile the run's chunk program, as measured by the process that last
+  # ran chunks of it; None where the file does not record it.
+  compile_s: float | None = None
 
 
 def _empty_progress(num_runs: int, layout: RunLayout, regret: bool = False) -> Progress:
@@ -231,9 +234,21 @@ def restore_checkpoint(path: str, identity: dict, states_like, layout: RunLayout
         raise ValueError(f"metrics/{name} has shape {value.shape}, expected {empty.shape}")
       progress.metrics[name] = value
     chunks_done, run_s = int(meta["chunks_done"]), float(meta["run_s"])
+    compile_s = meta.get("compile_s")  # absent from files that predate its record
+    compile_s = None if compile_s is None else float(compile_s)
   except (KeyError, TypeError, ValueError) as e:
     raise ValueError(f"checkpoint {path} is damaged ({e}); delete it to start this run over") from e
-  return states, progress._replace(chunks_done=chunks_done, run_s=run_s)
+  return states, progress._replace(chunks_done=chunks_done, run_s=run_s, compile_s=compile_s)
+
+
+def checkpoint_progress(path) -> tuple[int, int] | None:
+  """`(chunks_done, num_chunks)` of the checkpoint at `path`, from its metadata alone; None
+  where there is no file or it cannot be read (a run then says so when it resumes)."""
+  try:
+    meta = checkpoint.load_meta(path)
+    return int(meta["chunks_done"]), int(meta["num_chunks"])
+  except (FileNotFoundError, ValueError, KeyError, TypeError):
+    return None
 
 
 def save_checkpoint(path: str, identity: dict, host_states, progress: Progress,
@@ -243,7 +258,7 @@ def save_checkpoint(path: str, identity: dict, host_states, progress: Progress,
   arrays.update({f"metrics/{k}": v for k, v in progress.metrics.items()})
   checkpoint.save_arrays(path, arrays, {
       "identity": identity, "chunks_done": progress.chunks_done, "num_chunks": num_chunks,
-      "run_s": progress.run_s})
+      "run_s": progress.run_s, "compile_s": progress.compile_s})
 
 
 # ------------------------------------------------------------------------------------------------
@@ -342,8 +357,11 @@ def run_experiment(agent: Agent, env: env_lib.FrozenLake, keys, num_episodes: in
   Returns:
     `(TrainResult, Timing)` with NumPy arrays. `Timing.run_s` is the time spent running chunks
     (compilation excluded) summed over every process that worked on this checkpoint file, so a
-    resumed run reports its whole cost; `Timing.compile_s` is this process's compile time (0 when
-    the file was already complete). With `sweep`, every array has a leading `[P]` axis.
+    resumed run reports its whole cost; `Timing.compile_s` is the time to lower and compile the
+    run's chunk program, as measured by the process that last ran chunks of it and recorded in
+    the checkpoint (a complete file reports it without compiling; a program compiled earlier in
+    this process reports what compiling it took then; None where a file does not record it).
+    With `sweep`, every array has a leading `[P]` axis.
   """
   return run_prepared(prepare_run(
       agent, env, keys, num_episodes, log_every=log_every, eval_every=eval_every,
@@ -427,12 +445,10 @@ def run_prepared(run: PreparedRun):
                             restored)
     states = jax.device_put(restored, sharding)
 
-  compile_s = 0.0
   if done.chunks_done < num_chunks:
-    t0 = time.perf_counter()
-    compiled = _compiled_advance(agent, env if maps is None else None, layout, chunk_evals, mesh,
-                                 regret, inputs, states)
-    compile_s = time.perf_counter() - t0
+    compiled, compile_s = _compiled_advance(agent, env if maps is None else None, layout,
+                                            chunk_evals, mesh, regret, inputs, states)
+    done = done._replace(compile_s=compile_s)
     bar = tqdm.tqdm(total=layout.num_episodes,
                     initial=done.chunks_done * chunk_evals * layout.eval_every, unit="ep",
                     desc=run.description or agent.name, disable=not run.progress,
@@ -447,19 +463,23 @@ def run_prepared(run: PreparedRun):
   if run.sweep or maps is not None:
     lead = run.num_values if run.sweep else maps
     result = jax.tree.map(lambda x: np.reshape(x, (lead, -1) + np.shape(x)[1:]), result)
-  return result, Timing(compile_s=compile_s, run_s=done.run_s)
+  return result, Timing(compile_s=done.compile_s, run_s=done.run_s)
 
 
 # Compiled chunk programs by their lowered program text (exact: shapes, shardings, constants), so
-# that runs of one program in one process (the seed batches of a `study.Until` arm) compile once.
+# that runs of one program in one process (the seed batches of a `study.Until` arm) compile once;
+# each with the seconds its lowering and compiling took, which every run of it reports.
 _COMPILED: dict = {}
 _MAX_COMPILED = 8
 
 
 def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, inputs, states):
-  """The compiled chunk program; `inputs`: `(padded keys,)`, or `(padded keys, [runs] V*)`."""
+  """`(compiled chunk program, seconds its lowering and compiling took)`; `inputs`: `(padded
+  keys,)`, or `(padded keys, [runs] V*)`. A program compiled earlier in this process is reused
+  with the seconds it took then, so a run's compile time does not depend on what ran before."""
   import hashlib  # pylint: disable=g-import-not-at-top
 
+  t0 = time.perf_counter()
   keys, *optima = inputs
   lowered = make_advance_fn(agent, shared_env, layout, chunk_evals, mesh, regret,
                             given_optimum=bool(optima)).lower(keys, states, *optima)
@@ -467,7 +487,8 @@ def _compiled_advance(agent, shared_env, layout, chunk_evals, mesh, regret, inpu
   if key not in _COMPILED:
     if len(_COMPILED) >= _MAX_COMPILED:
       _COMPILED.pop(next(iter(_COMPILED)))
-    _COMPILED[key] = lowered.compile()
+    compiled = lowered.compile()
+    _COMPILED[key] = (compiled, time.perf_counter() - t0)
   return _COMPILED[key]
 
 

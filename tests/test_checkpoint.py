@@ -15,6 +15,7 @@ import random
 import signal
 import tempfile
 import time
+from unittest import mock
 
 import jax
 import numpy as np
@@ -26,6 +27,7 @@ from absl.testing import parameterized
 import _run_worker
 import lakejax
 from lakejax import checkpoint
+from lakejax import experiment
 from lakejax.agents import q_learning
 from lakejax.agents.optimized_mcts import optimized_mcts
 
@@ -167,8 +169,12 @@ class ConfigMismatchTest(parameterized.TestCase):
     super().tearDownClass()
 
   def test_same_config_resumes_without_running(self):
-    result, timing = _small_run(self.path, resume=True)
-    self.assertEqual(timing.compile_s, 0.0)  # every chunk was done: nothing compiled or run
+    with mock.patch.object(experiment, "_compiled_advance", side_effect=AssertionError("ran")):
+      result, timing = _small_run(self.path, resume=True)
+    # Every chunk was done: nothing compiled or ran, and the compile time reported is the one
+    # the run that did the work recorded.
+    self.assertGreater(self.timing.compile_s, 0.0)
+    self.assertEqual(timing.compile_s, self.timing.compile_s)
     # The run time reported is the run's whole cost, spent by the process that ran it.
     self.assertGreater(self.timing.run_s, 0.0)
     self.assertEqual(timing.run_s, self.timing.run_s)
@@ -176,6 +182,19 @@ class ConfigMismatchTest(parameterized.TestCase):
                  self.result)
     _, meta = checkpoint.load_arrays(self.path)
     self.assertEqual(meta["chunks_done"], meta["num_chunks"])
+
+  def test_a_checkpoint_without_a_compile_time_resumes_with_none(self):
+    # As the code before its record wrote them: the compile time is not recorded, never 0.
+    copy = os.path.join(self._tmp.name, "old.npz")
+    arrays, meta = checkpoint.load_arrays(self.path)
+    del meta["compile_s"]
+    checkpoint.save_arrays(copy, arrays, meta)
+    result, timing = _small_run(copy, resume=True)
+    self.assertIsNone(timing.compile_s)
+    self.assertEqual(timing.run_s, self.timing.run_s)
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b, strict=True), result,
+                 self.result)
+    self.assertEqual(checkpoint.load_meta(copy), meta)
 
   @parameterized.named_parameters(
       ("alpha", dict(agent=q_learning(alpha=0.2, num_episodes=400)), "initial_state"),

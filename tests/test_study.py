@@ -278,7 +278,8 @@ def test_a_finished_study_reruns_without_recomputing(finished, tmp_path):
   done = study.run_study(_study_worker.make_study(_study_worker.WorkerConfig(out=copy)), copy,
                          progress=False)
   for name, block in done.summary["arms"].items():
-    assert block["compile_time_s"] == 0.0, name  # nothing was compiled: nothing ran
+    # Nothing ran or compiled: the compile time is the one its checkpoint recorded.
+    assert block["compile_time_s"] == summary["arms"][name]["compile_time_s"] > 0, name
     assert block["wall_time_s"] == summary["arms"][name]["wall_time_s"], name
   _assert_same_curves(copy, reference)
   assert os.path.isfile(os.path.join(copy, "REPORT.md"))

@@ -11,6 +11,7 @@ import pytest
 
 import lakejax
 from lakejax import agents
+from lakejax import checkpoint
 from lakejax import experiment
 from lakejax import study
 
@@ -83,7 +84,7 @@ def test_a_target_met_early_stops_at_a_prefix_of_the_seeds(fixed, tmp_path):
 
 
 @pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate
-def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, monkeypatch):
+def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, monkeypatch, capsys):
   arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.001), key_path=(0,))
   saves = []
   real = experiment.save_checkpoint
@@ -98,9 +99,19 @@ def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, mon
   with pytest.raises(KeyboardInterrupt):
     study.run_study(_study(arm), str(tmp_path), progress=False)
   monkeypatch.setattr(experiment, "save_checkpoint", real)
+  capsys.readouterr()
   done = study.run_study(_study(arm), str(tmp_path), progress=False)
   for k, v in _curves(done, "q").items():
     np.testing.assert_array_equal(v, fixed[k], err_msg=k)
+  # It says what it found, first and once.
+  lines = capsys.readouterr().out.splitlines()
+  assert lines[0].startswith("q: resumed 1 of at most 3 batches (8 seeds) and 1 of ")
+  assert lines[0].endswith(" chunks of the next from checkpoints; at most 2 batches left to run, "
+                           "as its stopping rule decides")
+  assert sum(line.startswith("q:") for line in lines) == 1
+  # Its batches share one program: its compile time counts it once, as the first batch recorded.
+  _, meta = checkpoint.load_arrays(tmp_path / "checkpoints" / "q" / "seeds_0-8.npz")
+  assert done.arms["q"].block["compile_time_s"] == meta["compile_s"] > 0
 
 
 @pytest.mark.slow  # studies of 24 seeds in batches: compiles dominate

@@ -262,7 +262,7 @@ def test_check_range_refuses_naming_the_field_and_range(value, low, high, includ
   config = _Config(rate=value)
   with pytest.raises(ValueError) as e:
     config.check_range("rate", low, high, include_low=include_low, include_high=include_high)
-  assert str(e.value) == f"rate must be a finite number in {bounds}, got {value!r}"
+  assert str(e.value) == f"--rate must be a finite number in {bounds}, got {value!r}"
 
 
 def test_check_range_accepts_values_in_range():
@@ -274,16 +274,16 @@ def test_check_range_accepts_values_in_range():
   # NumPy numbers are numbers too (a config built in Python), as the int checks take np.int64.
   for value in (np.float32(0.5), np.float64(0.5), np.int64(1)):
     _Config(rate=value).check_range("rate", 0, 1)
-  with pytest.raises(ValueError, match=r"^rate must be a finite number in \[0, 1\], got "):
+  with pytest.raises(ValueError, match=r"^--rate must be a finite number in \[0, 1\], got "):
     _Config(rate=np.float32(np.nan)).check_range("rate", 0, 1)
-  with pytest.raises(ValueError, match=r"^rate must be a finite number in \[0, 1\], got "):
+  with pytest.raises(ValueError, match=r"^--rate must be a finite number in \[0, 1\], got "):
     _Config(rate=np.True_).check_range("rate", 0, 1)
 
 
 def test_check_grid_takes_numpy_numbers():
   _Config(sims=(0, 1.5, np.float32(2.5), np.int64(4))).check_grid("sims")
   for bad in ((), (1.0, 1.0), (-1.0,), (math.inf,), (True,), (np.True_,)):
-    with pytest.raises(ValueError, match=r"^sims must be distinct finite numbers >= 0, got "):
+    with pytest.raises(ValueError, match=r"^--sims must be distinct finite numbers >= 0, got "):
       _Config(sims=bad).check_grid("sims")
 
 
@@ -291,20 +291,20 @@ def test_check_multiple_names_the_first_field_that_is_not_a_multiple():
   _Config(log_every=10, episodes=100, episodes_8x8=200).check_multiple(
       "log_every", "episodes", "episodes_8x8")
   config = _Config(log_every=10, episodes=100, episodes_8x8=205)
-  with pytest.raises(ValueError, match=r"^episodes_8x8 \(205\) must be a multiple of "
-                                       r"log_every \(10\)$"):
+  with pytest.raises(ValueError, match=r"^--episodes-8x8 \(205\) must be a multiple of "
+                                       r"--log-every \(10\)$"):
     config.check_multiple("log_every", "episodes", "episodes_8x8")
   config = _Config(log_every=10, episodes=105, episodes_8x8=205)
-  with pytest.raises(ValueError, match=r"^episodes \(105\) must be a multiple"):
+  with pytest.raises(ValueError, match=r"^--episodes \(105\) must be a multiple"):
     config.check_multiple("log_every", "episodes", "episodes_8x8")
 
 
 @pytest.mark.parametrize("sims,oracle_sims,message", [
-    ((4, 16), (0,), "oracle_sims must be distinct ints >= 1, got [0]"),
-    ((4, 4), (8,), "sims must be distinct ints >= 1, got [4, 4]"),
-    ((4, 2.0), (8,), "sims must be distinct ints >= 1, got [4, 2.0]"),
-    ((), (8,), "sims must be distinct ints >= 1, got []"),
-    ((4, 16), (True,), "oracle_sims must be distinct ints >= 1, got [True]"),
+    ((4, 16), (0,), "--oracle-sims must be distinct ints >= 1, got [0]"),
+    ((4, 4), (8,), "--sims must be distinct ints >= 1, got [4, 4]"),
+    ((4, 2.0), (8,), "--sims must be distinct ints >= 1, got [4, 2.0]"),
+    ((), (8,), "--sims must be distinct ints >= 1, got []"),
+    ((4, 16), (True,), "--oracle-sims must be distinct ints >= 1, got [True]"),
 ])
 def test_check_counts_names_the_failing_field(sims, oracle_sims, message):
   config = _Config(sims=sims, oracle_sims=oracle_sims)
@@ -317,6 +317,6 @@ def test_check_counts_accepts_distinct_counts_and_empty_when_allowed():
   _Config(sims=(1, 4, np.int64(16)), oracle_sims=(8,)).check_counts("sims", "oracle_sims")
   config = _Config(sims=(4,), oracle_sims=())
   config.check_counts("sims", "oracle_sims", allow_empty=True)
-  with pytest.raises(ValueError, match=r"^oracle_sims must be distinct ints >= 1 \(or none\), "
+  with pytest.raises(ValueError, match=r"^--oracle-sims must be distinct ints >= 1 \(or none\), "
                                        r"got \[0\]$"):
     _Config(oracle_sims=(0,)).check_counts("sims", "oracle_sims", allow_empty=True)

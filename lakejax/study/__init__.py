@@ -20,10 +20,16 @@ A study is the methods section of an experiment. The package has one module per 
 * `summary.json`, in one schema. Every interval is `{"estimate", "low", "high", "level",
   "method", "n"}` (`method`: `"bootstrap"` percentile over seeds, `"clopper_pearson"` exact
   over the pooled episodes where every seed's success rate is 0 or 1, or `"normal"`). Keys:
-  `study`, `config` (the script's flags but where and how it ran), `versions`, `provenance`
-  (`command`, `commit`), `arms` (name -> block), `comparisons`, then the study's own analysis.
+  `format` (`running.SUMMARY_FORMAT`: the code that wrote it), `inputs_fingerprint` (what it was
+  made from: the study, the config, the checkpoint files), `study`, `config` (the script's flags
+  but where and how it ran), `versions`, `provenance` (`command`, `commit`), `arms` (name ->
+  block), `comparisons`, `nothing_learned` (true when every arm's final success is below 10% of
+  its exact optimum) with `nothing_learned_message` (the line the report opens with, else None),
+  then the study's own analysis.
   An arm's block: `label`, `tags`, `num_seeds`, `num_episodes`, `log_every`, `wall_time_s`,
-  `compile_time_s`, `time_per_seed_s`, `optimal_success` (float64, `[maps]` for a batch of
+  `compile_time_s` (seconds to compile the arm's programs, as recorded in its checkpoints by the
+  runs that did the work; None, "not recorded", for checkpoints that predate the record),
+  `time_per_seed_s`, `optimal_success` (float64, `[maps]` for a batch of
   maps; `num_maps` then), `env_steps`, `env_steps_per_s`, `wall_us_per_env_step` (wall time per
   real env step in microseconds, all seeds, compile excluded), and either the series fields below
   (unswept) or `sweep` (`{param: [P] values}`), `values` (`[P]` series blocks) and, with a
@@ -32,7 +38,11 @@ A study is the methods section of an experiment. The package has one module per 
   block: `num_seeds`, `num_episodes`, `final_episodes_per_seed`, the intervals `final_success`
   (last 10% of episodes), `average_reward`, `steps_per_episode`, `success_all_episodes`,
   `average_reward_all_episodes`, `steps_per_episode_all_episodes`, `greedy_success` (exact, last
-  evaluation), `episodes_to_plateau` (`median` interval, `fraction_reached`, `definition`),
+  evaluation), `episodes_to_plateau` (`median` interval, `fraction_reached`, `definition`; a seed
+  whose plateau is below 10% of the exact optimum never reaches it, so flat curves give `median`
+  None and `fraction_reached` 0), `greedy_milestones` (`{"0.5": m, "0.9": m}`: the episodes at
+  which a seed's exact greedy success first reaches 50% and 90% of its final exact greedy
+  success, `m` the median over seeds as an interval plus `fraction_reached`; see `summary`),
   `env_steps`; with regret `cumulative_regret`, `final_regret`, `final_realized_regret`; for a
   planner `model_steps`, `model_steps_per_env_step`; `above_optimum` (a note or None). A
   comparison: `x`, `y`, and per metric (`final_success`, `greedy_success`) `difference` (x - y)
@@ -48,7 +58,10 @@ A study is the methods section of an experiment. The package has one module per 
 
 Interrupting is safe at any point: a rerun of the same study finishes what was left, its curves
 bit for bit those of an uninterrupted run, and each arm's wall time is the total over every
-process that worked on it; a finished study reruns in seconds and rewrites its outputs. An arm
+process that worked on it (compile time: that of the runs that compiled). A resumed run says
+once per arm what it found on disk. A finished study reruns in seconds and writes nothing; a
+summary written by other code, or over other checkpoints, is rebuilt from them without running
+a seed again. An arm
 whose definition changed is refused with the checkpoint's name. One study runs per output
 folder at a time (a lock that dies with its process, even under `kill -9`). With several
 processes (`jax.distributed`), every process runs the arms and process 0 alone writes.
@@ -66,8 +79,8 @@ from lakejax.study.figures import curve_xscale
 from lakejax.study.figures import standard_figures
 from lakejax.study.report import build_report
 from lakejax.study.report import format_reached
-from lakejax.stats import format_difference
-from lakejax.stats import format_interval
+from lakejax.study.report import format_difference
+from lakejax.study.report import format_interval
 from lakejax.study.report import pivot
 from lakejax.study.report import table
 from lakejax.study.results import ArmResult

@@ -60,7 +60,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
     `(results, decisions)`: arm name -> `(TrainResult, Timing, stopping block)`, and one block
     per `Decide`, in order.
   """
-  state = {a.name: {"arm": a, "parts": [], "timings": [], "n": 0, "reason": None}
+  state = {a.name: {"arm": a, "parts": [], "timings": [], "sizes": [], "n": 0, "reason": None}
            for a in arms}
   pairs = {i: None for i in range(len(study.decide))}  # index -> its stopping Decision
   while any(s["reason"] is None for s in state.values()):
@@ -73,6 +73,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
       result, timing = experiment.run_prepared(prepare(arm, keys[arm.name][lo:hi], path))
       s["parts"].append(result)
       s["timings"].append(timing)
+      s["sizes"].append(hi - lo)
       s["n"] = hi
     so_far = {name: _concat(s["parts"]) for name, s in state.items()}
     scores = lambda name, metric: summary_lib.final_scores(so_far[name], metric)
@@ -101,7 +102,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
   for name, s in state.items():
     u = s["arm"].budget.num_seeds
     result = _concat(s["parts"])
-    timing = Timing(compile_s=sum(t.compile_s for t in s["timings"]),
+    timing = Timing(compile_s=_arm_compile_s(s["sizes"], s["timings"]),
                     run_s=sum(t.run_s for t in s["timings"]))
     x = summary_lib.final_scores(result, u.metric)
     cs = sequential.confidence_sequence(x, level=u.level, method=u.method)
@@ -127,6 +128,19 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
             scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m])["difference"],
                                  "valid": VALID_FIXED}})
   return results, decisions
+
+
+def _arm_compile_s(sizes: list[int], timings: list[Timing]) -> float | None:
+  """An arm's compile time: batches of one size share one program, so each distinct batch size
+  counts once, with the first time recorded for it; None where no batch of a size records one
+  (checkpoints that predate the record)."""
+  per_size = {}
+  for size, t in zip(sizes, timings):
+    if per_size.get(size) is None:
+      per_size[size] = t.compile_s
+  if any(v is None for v in per_size.values()):
+    return None
+  return float(sum(per_size.values()))
 
 
 def _pair_decision(d, scores, m: int, max_seeds: int, u: Until):

@@ -13,6 +13,7 @@ import dataclasses
 import inspect
 import math
 import numbers
+import re
 import sys
 from typing import Any, Callable, Mapping, Sequence
 
@@ -55,14 +56,14 @@ class Launch:
     for name in names:
       value = getattr(self, name)
       if not layout_lib.is_int(value) or value < 1:
-        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        raise ValueError(f"{flag(name)} must be an int >= 1, got {value!r}")
 
   def check_choices(self, name: str, allowed, allow_empty: bool = False) -> None:
     """`ValueError` unless field `name` holds distinct values of `allowed` (at least one)."""
     values = list(getattr(self, name))
     if (not values and not allow_empty) or not set(values) <= set(allowed) or \
         len(set(values)) != len(values):
-      raise ValueError(f"{name} must be distinct names of {sorted(allowed)}"
+      raise ValueError(f"{flag(name)} must be distinct names of {sorted(allowed)}"
                        f"{' (or none)' if allow_empty else ''}, got {values}")
 
   def check_counts(self, *names: str, allow_empty: bool = False) -> None:
@@ -71,8 +72,8 @@ class Launch:
       values = list(getattr(self, name))
       if (not values and not allow_empty) or len(set(values)) != len(values) or any(
           not layout_lib.is_int(v) or v < 1 for v in values):
-        raise ValueError(f"{name} must be distinct ints >= 1{' (or none)' if allow_empty else ''}, "
-                         f"got {values}")
+        none = " (or none)" if allow_empty else ""
+        raise ValueError(f"{flag(name)} must be distinct ints >= 1{none}, got {values}")
 
   def check_range(self, name: str, low: float, high: float = math.inf,
                   include_low: bool = True, include_high: bool = True) -> None:
@@ -84,21 +85,43 @@ class Launch:
             and (value <= high if include_high else value < high)):
       bounds = (f"{'[' if include_low else '('}{low:g}, {high:g}"
                 f"{']' if include_high and math.isfinite(high) else ')'}")
-      raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r}")
+      raise ValueError(f"{flag(name)} must be a finite number in {bounds}, got {value!r}")
 
   def check_multiple(self, of: str, *names: str) -> None:
     """`ValueError` naming the first field of `names` that is not a multiple of field `of`."""
     step = getattr(self, of)
     for name in names:
       if getattr(self, name) % step:
-        raise ValueError(f"{name} ({getattr(self, name)}) must be a multiple of {of} ({step})")
+        raise ValueError(f"{flag(name)} ({getattr(self, name)}) must be a multiple of {flag(of)} "
+                         f"({step})")
 
   def check_grid(self, name: str) -> None:
     """`ValueError` unless field `name` holds distinct finite numbers >= 0 (at least one)."""
     values = list(getattr(self, name))
     if not values or len(set(values)) != len(values) or not all(
         _is_number(v) and math.isfinite(v) and v >= 0 for v in values):
-      raise ValueError(f"{name} must be distinct finite numbers >= 0, got {values}")
+      raise ValueError(f"{flag(name)} must be distinct finite numbers >= 0, got {values}")
+
+
+def flag(name: str) -> str:
+  """The command-line flag of a config field: `max_seeds` -> `--max-seeds`."""
+  return "--" + name.replace("_", "-")
+
+
+def name_flags(message: str, config) -> str:
+  """A library error about a script's study (`arm 'x': budget.num_seeds (Until): max_seeds must
+  be an int >= 1, got 0`) led by the script's flag that holds the offending value (`--seeds:
+  ...`), where exactly one of the config's own fields (not `Launch`'s) holds it; else as it is."""
+  found = re.search(r"got (.+?)\)?$", message)
+  if found is None or not dataclasses.is_dataclass(config):
+    return message
+  launch = {f.name for f in dataclasses.fields(Launch)}
+  value = found.group(1)
+  holders = [f.name for f in dataclasses.fields(config)
+             if f.name not in launch and repr(getattr(config, f.name)) == value]
+  if len(holders) != 1:
+    return message
+  return f"{flag(holders[0])} ({getattr(config, holders[0])!r}): {message}"
 
 
 def _is_number(value) -> bool:
@@ -140,11 +163,13 @@ def main(config_cls, make_study: Callable[[Any], Any], *,
   Extra`, and return the `StudyResult`.
 
   A refusal (`ValueError`: a bad value, a folder in use, a checkpoint of another run) ends the
-  program with a one-line error, and Ctrl-C with a hint to rerun. `description` defaults to the
+  program with a one-line error, led by the script's flag where one holds the bad value
+  (`name_flags`), and Ctrl-C with a hint to rerun. `description` defaults to the
   docstring of the caller's module (the script's `--help`).
   """
   if description is None:
     description = inspect.currentframe().f_back.f_globals.get("__doc__")
+  config = None
   try:
     config = cli(config_cls, argv, presets=presets, description=description)
     hook = None if analyse is None else (lambda done: analyse(done, config))
@@ -153,7 +178,7 @@ def main(config_cls, make_study: Callable[[Any], Any], *,
                      analyse=hook, resume=config.resume, progress=config.progress,
                      provenance=provenance(command))
   except ValueError as e:
-    raise SystemExit(f"error: {e}") from None
+    raise SystemExit(f"error: {name_flags(str(e), config)}") from None
   except KeyboardInterrupt:
     raise SystemExit("interrupted: rerun the same command to continue where it stopped") from None
 

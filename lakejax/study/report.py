@@ -1,21 +1,83 @@
 """`REPORT.md`: the arms' table, the comparisons, the best swept values, and the tables every
 study script builds its own sections with (`table`, `pivot`; intervals formatted by
-`stats.format_interval` and `stats.format_difference`, re-exported as `study.format_*`)."""
+`format_interval` and `format_difference`, re-exported as `study.format_*`).
+
+When no arm learned (`summary["nothing_learned"]`), the report says so under its title and
+leaves out the comparisons and the best swept values: differences between arms that all sit
+near 0 rank noise.
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
 from lakejax import stats
 
-__all__ = ("build_report", "format_reached", "pivot", "table")
+__all__ = ("WIDE_RATIO", "build_report", "format_difference", "format_interval",
+           "format_reached", "pivot", "significant_decimals", "table")
 
-# One formatter for an interval and one for a difference, in every report: `lakejax.stats`'s.
-format_interval = stats.format_interval
-format_difference = stats.format_difference
+# A valid interval more than this many times the bootstrap's width gets a line saying why.
+WIDE_RATIO = 3.0
 
+
+def significant_decimals(x, digits: int = 3, significant: int = 2) -> int:
+  """Decimals that show `significant` digits of an interval's estimate (of its largest end where
+  the estimate is 0) when `digits` decimals would show fewer: 0.0014 keeps 4 (`0.0014`, not
+  `0.001`). At most 8; `digits` for values of 0.01 and above, or all zero, or not finite."""
+  get = x.to_dict() if hasattr(x, "to_dict") else x
+  values = [get.get(k) for k in ("estimate", "low", "high")]
+  finite = [abs(float(v)) for v in values if v is not None and math.isfinite(float(v))]
+  est = get.get("estimate")
+  scale = abs(float(est)) if est is not None and math.isfinite(float(est)) and est != 0 else (
+      max(finite, default=0.0))
+  if scale == 0 or scale >= 10.0 ** -(digits - significant + 1):
+    return digits
+  return min(8, max(digits, significant - 1 - math.floor(math.log10(scale))))
+
+
+def format_interval(x, digits: int = 3, thousands: bool = False) -> str:
+  """`stats.format_interval` with significant digits for small values: `"0.615 [0.600, 0.630]"`,
+  and `"0.0014 [0.0000, 0.0030]"` rather than `"0.001 [0.000, 0.003]"` (`significant_decimals`).
+  `digits=0` (episodes, counts) is left as it is."""
+  if digits > 0:
+    digits = significant_decimals(x, digits)
+  return stats.format_interval(x, digits, thousands=thousands)
+
+
+def format_difference(x, digits: int = 3) -> str:
+  """`stats.format_difference` (every number signed) with `format_interval`'s digits."""
+  return stats.format_difference(x, significant_decimals(x, digits) if digits > 0 else digits)
+
+
+def _width(x: dict) -> float | None:
+  low, high = x.get("low"), x.get("high")
+  if low is None or high is None:
+    return None
+  return float(high) - float(low)
+
+
+def _wide_line(wide: list[tuple[str, dict, dict, int, float]]) -> str | None:
+  """One line for the intervals (`(label, valid, bootstrap, n, level)`) whose valid interval is
+  over `WIDE_RATIO` times the bootstrap's width, saying why; None when there are none."""
+  named, smallest = [], None
+  for label, valid, bootstrap, n, level in wide:
+    w, b = _width(valid), _width(bootstrap)
+    if w is None or b is None or w <= WIDE_RATIO * b:
+      continue
+    named.append(f"{label}: {w:.3g} wide against 0" if b == 0 else f"{label}: {w / b:.0f}x")
+    if smallest is None or n < smallest[0]:
+      smallest = (n, level)
+  if not named:
+    return None
+  n, level = smallest
+  return (f"Valid intervals much wider than the bootstrap's ({'; '.join(named)}): a confidence "
+          "sequence over per-seed scores in [0, 1] cannot exclude small means from above (nor "
+          f"means near 1 from below) with few seeds, roughly log(2/alpha)/n = "
+          f"{math.log(2 / (1 - level)) / max(1, n):.3f} at n = {n}; see "
+          "docs/studies_precision.md.")
 
 def format_reached(t: dict) -> str:
   """An episodes-to-threshold dict (`threshold_episodes`, `plateau_episodes`) as text: the median
@@ -49,12 +111,17 @@ def _stopping_sections(done) -> list[str]:
   stopped = [a for a in done.arms.values() if "stopping" in a.block]
   if not stopped:
     return []
-  rows = []
+  rows, wide = [], []
   for a in stopped:
     st = a.block["stopping"]
     rule = st["rule"]
-    target = "its decisions" if rule["halfwidth"] is None else f"+-{rule['halfwidth']:g}"
-    rows.append([a.arm.display, f"{rule['metric']} {target}",
+    pairs = [d for d in done.study.decide if a.arm.name in (d.x, d.y)]
+    target = [] if rule["halfwidth"] is None else [f"{rule['metric']} to +-{rule['halfwidth']:g}"]
+    if pairs:
+      target.append(f"its Decide pair{'s' if len(pairs) > 1 else ''}")
+    wide.append((a.arm.display, st["confidence_sequence"], st["fixed_n_interval"],
+                 st["num_seeds"], rule["level"]))
+    rows.append([a.arm.display, " and ".join(target) or "-",
                  f"{st['num_seeds']} of {rule['max_seeds']} ({st['batches']} x {rule['batch']})",
                  st["reason"], format_interval(st["confidence_sequence"]),
                  format_interval(st["fixed_n_interval"]), f"{st['halfwidth_reached']:.3f}",
@@ -69,14 +136,21 @@ def _stopping_sections(done) -> list[str]:
   lines += table(["arm", "target", "seeds", "stopped", "sequence at the stop (valid)",
                   "bootstrap (fixed-n)", "half-width reached", "seeds not run (time saved)"], rows)
   decisions = done.summary.get("decisions", [])
+  labels = {a.arm.name: a.arm.display for a in done.arms.values()}
+  levels = {a.arm.name: a.block["stopping"]["rule"]["level"] for a in stopped}
+  for d in decisions:
+    wide.append((f"{labels[d['x']]} vs {labels[d['y']]}", d["difference_sequence"],
+                 d["bootstrap_difference"], d["num_seeds"], levels.get(d["x"], 0.95)))
   if decisions:
-    labels = {a.arm.name: a.arm.display for a in done.arms.values()}
     lines += ["", "## Decisions", ""] + table(
         ["x vs y", "metric", "stopped", "seeds each", "difference x - y, sequence (valid)",
          "bootstrap (fixed-n)"],
         [[f"{labels[d['x']]} vs {labels[d['y']]}", d["metric"], d["reason"], d["num_seeds"],
           format_difference(d["difference_sequence"]), format_difference(d["bootstrap_difference"])]
          for d in decisions])
+  note = _wide_line(wide)
+  if note:
+    lines += ["", note]
   return lines
 
 
@@ -91,7 +165,13 @@ def build_report(done) -> str:
       "pooled episodes where every seed's success rate is 0 or 1). 'Final' is the last 10% of "
       "each run's episodes (exploration included); 'exact greedy' is the exact success "
       "probability of the greedy policy after the last episode (finite-horizon DP, no sampling "
-      "noise).", "", "## Arms", ""]
+      "noise).", ""]
+  flat = done.summary.get("nothing_learned")
+  if flat:
+    lines += [f"**{done.summary['nothing_learned_message'][0].upper()}"
+              f"{done.summary['nothing_learned_message'][1:]}.** The arms are not ranked and "
+              "their differences are not reported: every arm is near 0.", ""]
+  lines += ["## Arms", ""]
   rows, notes = [], []
   for a in done.arms.values():
     optimum = a.block["optimal_success"]
@@ -115,7 +195,7 @@ def build_report(done) -> str:
     lines += ["", "A swept arm's wall time covers all its values (one compiled program)."]
   if notes:
     lines += ["", "Sampled means above the exact optimum:", ""] + notes
-  comparisons = done.summary["comparisons"]
+  comparisons = [] if flat else done.summary["comparisons"]
   if comparisons:
     labels = {a.arm.name: a.arm.display for a in done.arms.values()}
     lines += ["", "## Comparisons", ""] + table(
@@ -126,7 +206,7 @@ def build_report(done) -> str:
     lines += ["", "A difference whose CI contains 0, or a P(x > y) whose CI contains 0.5, is no "
               "evidence of a difference. P(x > y) is how often a random run of x beats a random "
               "run of y; with bimodal per-seed scores it can sit at 0.5 while the means differ."]
-  for a in sweeps:
+  for a in [] if flat else sweeps:
     if "best" not in a.block:
       continue
     lines += ["", f"## {a.arm.display}: best value against "

@@ -4,7 +4,11 @@
 `experiment.prepare_run`) before anything compiles, runs one `run_experiment` per arm with its
 checkpoint file under `OUT/checkpoints/`, and writes `summary.json`, `curves.npz`, the figures
 and `REPORT.md`, each atomically. Interrupting is safe at any point: a rerun finishes what was
-left, bit for bit; a finished study reruns in seconds. One study runs per output folder at a time.
+left, bit for bit, and says once per arm what it found on disk. A finished study reruns in
+seconds and writes nothing (`up_to_date`): `summary.json` records the format of the code that
+wrote it (`SUMMARY_FORMAT`) and a fingerprint of the study's inputs and checkpoint files, so a
+summary written by other code, for other arms or over other checkpoints is rebuilt from the
+checkpoints, no seed run again. One study runs per output folder at a time.
 
 The exact optimum is computed once per distinct env, in float64 (`exact_optimum`): the summary
 reports it and an arm with regret measures its regret from it (rounded once to float32, the
@@ -17,6 +21,8 @@ import contextlib
 import dataclasses
 import errno
 import fractions
+import hashlib
+import importlib.metadata
 import json
 import os
 from typing import Callable
@@ -42,6 +48,7 @@ from lakejax.study.spec import check_study
 
 __all__ = (
     "CURVE_FIELDS",
+    "SUMMARY_FORMAT",
     "arm_keys",
     "check_out",
     "exact_optimum",
@@ -49,8 +56,13 @@ __all__ = (
     "random_policy_regret",
     "run_study",
     "save_curves",
+    "up_to_date",
     "write_json",
 )
+
+# The format of the `summary.json` this code writes (its key `format`). A summary without it, or
+# with another, was written by other code: a rerun rebuilds it from the checkpoints.
+SUMMARY_FORMAT = "lakejax.study/2"
 
 CURVE_FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps",
                 "model_steps", "regret", "realized_regret")
@@ -147,6 +159,116 @@ def _optima(arms) -> dict[str, object]:
   return out
 
 
+def _inputs_fingerprint(study: Study, config: dict, out: str) -> str:
+  """A hash of what a study's outputs are made from: this code's `SUMMARY_FORMAT` and lakejax
+  version, the study's definition (arms: names, agents' names, envs, where their seed keys come
+  from, budgets, sweeps, tags; comparisons, decisions, text), the script's `config`, and the
+  bytes of every checkpoint file under `OUT/checkpoints/`. It runs nothing on a device and reads
+  no agent program: an agent changed in code under the same name and config is caught by a
+  `--no-resume` run (or by deleting `summary.json`)."""
+  spec = {
+      "format": SUMMARY_FORMAT, "lakejax": importlib.metadata.version("lakejax"), "config": config,
+      "study": [study.name, study.title, study.intro, study.smooth_windows, study.seed,
+                repr(study.comparisons), repr(study.decide),
+                repr(study.figure_stems())],
+      # An arm's keys come from (study.seed, its key path or index) or are its own `keys`.
+      "arms": [[arm.name, arm.display, arm.agent.name, experiment.fingerprint(arm.env),
+                arm.env.max_episode_steps, i, repr(arm.key_path),
+                None if arm.keys is None else experiment.fingerprint(arm.keys),
+                repr(arm.budget), repr(arm.sweep), repr(dict(arm.tags)), arm.regret,
+                arm.num_maps, repr(arm.reference)] for i, arm in enumerate(study.arms)],
+  }
+  digest = hashlib.sha256(json.dumps(spec, sort_keys=True, default=repr).encode())
+  root = os.path.join(out, "checkpoints")
+  for folder, _, files in sorted(os.walk(root)):
+    for name in sorted(f for f in files if not f.startswith(".tmp-")):
+      path = os.path.join(folder, name)
+      digest.update(os.path.relpath(path, root).encode() + b"\0")
+      with open(path, "rb") as f:
+        for block in iter(lambda f=f: f.read(1 << 20), b""):
+          digest.update(block)
+  return digest.hexdigest()[:32]
+
+
+def up_to_date(out: str, fingerprint: str) -> dict | None:
+  """The summary in `out` when it, `REPORT.md` and `curves.npz` were written by this code
+  (`SUMMARY_FORMAT`) from the inputs of `fingerprint` (`_inputs_fingerprint`); else None."""
+  try:
+    with open(os.path.join(out, "summary.json")) as f:
+      summary = json.load(f)
+  except (OSError, ValueError):
+    return None
+  if not isinstance(summary, dict) or summary.get("format") != SUMMARY_FORMAT or summary.get(
+      "inputs_fingerprint") != fingerprint:
+    return None
+  if not all(os.path.isfile(os.path.join(out, f)) for f in ("REPORT.md", "curves.npz")):
+    return None
+  return summary
+
+
+def _say_resumed(study: Study, out: str, resume: bool) -> None:
+  """Prints, once per arm with checkpoints on disk, what a resumed run found and what is left."""
+  if not resume:
+    return
+  for arm in study.arms:
+    u = arm.budget.num_seeds
+    if not isinstance(u, Until):
+      found = experiment.checkpoint_progress(os.path.join(out, "checkpoints", f"{arm.name}.npz"))
+      if found is None:
+        continue
+      done, total = found
+      if done >= total:
+        print(f"{arm.name}: finished: nothing to run", flush=True)
+      else:
+        per = arm.budget.num_episodes // total
+        print(f"{arm.name}: resumed {done} of {total} chunks ({done * per:,} of "
+              f"{arm.budget.num_episodes:,} episodes per seed) from its checkpoint; "
+              f"{total - done} chunks left to run", flush=True)
+      continue
+    complete, partial, lo = 0, None, 0
+    while lo < u.max_seeds:
+      hi = min(lo + u.batch, u.max_seeds)
+      found = experiment.checkpoint_progress(
+          os.path.join(out, "checkpoints", arm.name, f"seeds_{lo}-{hi}.npz"))
+      if found is None:
+        break
+      if found[0] < found[1]:
+        partial = found
+        break
+      complete, lo = complete + 1, hi
+    if not complete and partial is None:
+      continue
+    batches = -(-u.max_seeds // u.batch)
+    text = f"{arm.name}: resumed {complete} of at most {batches} batches ({lo} seeds)"
+    if partial is not None:
+      text += f" and {partial[0]} of {partial[1]} chunks of the next"
+    left = batches - complete
+    if not left:
+      print(f"{arm.name}: finished: nothing to run (all {u.max_seeds} seeds on disk)", flush=True)
+    else:
+      print(f"{text} from checkpoints; at most {left} batches left to run, as its stopping rule "
+            "decides", flush=True)
+
+
+def nothing_learned(arms: dict[str, ArmResult],
+                    fraction: float = summary_lib.LEARNED_FRACTION) -> bool:
+  """Whether every arm's final success (each series', a batch of maps' mean) is below `fraction`
+  of its exact optimum (the mean optimum over maps); False when no arm has an optimum above 0."""
+  judged = False
+  for a in arms.values():
+    optimum = float(np.mean(a.optimum))
+    if optimum <= 0:
+      continue
+    judged = True
+    if any(s.block["final_success"]["estimate"] >= fraction * optimum for s in a.series):
+      return False
+  return judged
+
+
+NOTHING_LEARNED = ("no arm learned within the budget (every final success is below 10% of its "
+                   "exact optimum): raise the episodes")
+
+
 def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
   """The arm's seed keys (see `Arm.key_path`); for an `Until` budget, `[max_seeds, 2]` of which
   a run takes the first ones."""
@@ -215,6 +337,18 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
   writer = experiment.writes_files()
   out = check_out(out) if writer else os.fspath(out)
   config = json.loads(json.dumps(config or {}))
+  # A finished study is found before any JAX work (seed keys, checks, optima). With several
+  # processes every one runs every arm (their collectives must match), so only a lone process
+  # may find it finished and skip it.
+  if writer and resume and jax.process_count() == 1:
+    with folder_lock(out):
+      found = up_to_date(out, _inputs_fingerprint(study, config, out))
+    if found is not None:
+      for arm in study.arms:
+        print(f"{arm.name}: finished: nothing to run", flush=True)
+      print(f"{out}: summary.json, REPORT.md and curves.npz are up to date; nothing written",
+            flush=True)
+      return StudyResult(study=study, out=out, config=config, arms={}, summary=found)
   check = _prepare(study, out, resume, progress)
   keys = {arm.name: arm_keys(study, i, arm) for i, arm in enumerate(study.arms)}
   until = [arm for arm in study.arms if isinstance(arm.budget.num_seeds, Until)]
@@ -224,6 +358,8 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     check(arm, keys[arm.name][:arm.budget.num_seeds.batch],
           os.path.join(arm.name, f"seeds_0-{arm.budget.num_seeds.batch}.npz"))
   with folder_lock(out) if writer else contextlib.nullcontext():
+    if writer:
+      _say_resumed(study, out, resume)
     optima = _optima(study.arms)  # one DP per distinct env, for the summary and the regret
     runs = {arm.name: experiment.run_prepared(experiment.with_optimal_value(
         prepared[arm.name], optima[arm.name] if arm.regret else None)) + (None,) for arm in fixed}
@@ -238,12 +374,15 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
       arms[arm.name] = summary_lib.summarise_arm(arm, result, timing, optima[arm.name],
                                                  study.smooth_windows, stopping=stopping)
       _print_arm(arms[arm.name])
+    flat = nothing_learned(arms)
     summary = {
-        "study": study.name, "config": config, "versions": summary_lib.versions(),
+        "format": SUMMARY_FORMAT, "study": study.name, "config": config,
+        "versions": summary_lib.versions(),
         "provenance": provenance or summary_lib.provenance(),
         "arms": {name: a.block for name, a in arms.items()},
         "comparisons": summary_lib.comparisons(study, arms),
         **({"decisions": decisions} if study.decide else {}),
+        "nothing_learned": flat, "nothing_learned_message": NOTHING_LEARNED if flat else None,
     }
     done = StudyResult(study=study, out=out, config=config, arms=arms, summary=summary)
     extra = analyse(done) if analyse is not None else Extra()
@@ -252,9 +391,13 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
       figures_lib.standard_figures(done)
       if extra.figures is not None:
         extra.figures(out)
-      write_json(os.path.join(out, "summary.json"), {**summary, **extra.summary})
       checkpoint.atomic_write_text(os.path.join(out, "REPORT.md"),
                                    report_lib.build_report(done) + extra.report)
+      # Last, with the fingerprint of the checkpoints as they now are: a summary on disk with
+      # this code's format means every output beside it is complete.
+      write_json(os.path.join(out, "summary.json"),
+                 {**summary, **extra.summary,
+                  "inputs_fingerprint": _inputs_fingerprint(study, config, out)})
       print(f"wrote {out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
   return dataclasses.replace(done, summary={**summary, **extra.summary})
 
@@ -264,8 +407,9 @@ def _print_arm(a: ArmResult) -> None:
     f, g = s.block["final_success"], s.block["greedy_success"]
     print(f"  {s.label}: final success {report_lib.format_interval(f, 4)}, exact greedy "
           f"{g['estimate']:.4f}", flush=True)
-  print(f"  {a.arm.display}: {a.timing.run_s:.1f} s run + {a.timing.compile_s:.1f} s compile",
-        flush=True)
+  compile_s = a.timing.compile_s
+  compiled = "compile not recorded" if compile_s is None else f"{compile_s:.1f} s compile"
+  print(f"  {a.arm.display}: {a.timing.run_s:.1f} s run + {compiled}", flush=True)
 
 
 def write_json(path: str, obj) -> None:

@@ -61,9 +61,11 @@ class Until:
   """Seeds sized by a precision target: run an arm in batches until its answer is known.
 
   After every batch of seeds the arm's per-seed `metric` (a score in [0, 1]) gets a time-uniform
-  confidence sequence (`lakejax.stats.sequential`, valid at whatever batch the run stops); the arm
-  stops when its half-width is at most `halfwidth` ("target_met"), when every `Decide` it is in
-  has stopped, or at `max_seeds`. A seed's results do not depend on the batches: the arm's keys
+  confidence sequence (`lakejax.stats.sequential`, valid at whatever batch the run stops). The
+  arm stops when both hold: its half-width is at most `halfwidth` (no condition when None), and
+  every `Decide` it is in has stopped (its difference sequence excludes 0, "decided", or is within
+  +-delta, "target_met"); at `max_seeds` at the latest. An arm with neither a `halfwidth` nor a
+  `Decide` runs to `max_seeds`. A seed's results do not depend on the batches: the arm's keys
   are the first seeds of `split(key, max_seeds)`, and each batch is its own checkpoint file, so
   extending an arm runs only its new seeds and a run stopped at n seeds equals, bit for bit, a
   run launched with those n keys.

@@ -3,6 +3,15 @@
 Every interval in `summary.json` has one schema (`interval`): `{"estimate", "low", "high",
 "level", "method", "n"}`, the keys of `stats.Interval.to_dict()` plus the number of seeds. The
 blocks are documented field by field in `lakejax.study` (the package docstring).
+
+A series block's `greedy_milestones` is a budget table's row: `{"0.5": m, "0.9": m}`, where `m`
+is an interval (`estimate`, `low`, `high`, `level`, `method`, `n`) of the median over seeds of
+the episodes at which the seed's exact greedy success first reaches 50% (90%) of its own final
+exact greedy success, plus `fraction_reached`, the fraction of seeds that reach it. A seed whose
+final exact greedy success is below 10% of the exact optimum (`LEARNED_FRACTION`) learned
+nothing and never reaches a milestone (it counts as infinite), so an arm that learned nothing
+gives `estimate` None and `fraction_reached` 0. The episodes are those of the evaluations
+(multiples of `eval_every`). `episodes_to_plateau` treats such a flat curve the same way.
 """
 
 from __future__ import annotations
@@ -30,12 +39,15 @@ from lakejax.study.spec import value_label
 __all__ = (
     "SAMPLED_RATES",
     "Leader",
+    "LEARNED_FRACTION",
+    "MILESTONES",
     "above_optimum_note",
     "best_value",
     "compare",
     "comparisons",
     "cumulative_regret_curve",
     "final_scores",
+    "greedy_milestones",
     "interval",
     "leader",
     "plateau_episodes",
@@ -93,19 +105,81 @@ def provenance(argv=None) -> dict:
   return {"command": shlex.join(["python", script] + argv[1:]), "commit": commit}
 
 
+# A seed whose final level is below this fraction of its exact optimum learned nothing: its
+# curve is flat, and it has no plateau or milestone to reach (`plateau_episodes`).
+LEARNED_FRACTION = 0.1
+
+# Fractions of a seed's final exact greedy success whose first episode `greedy_milestones` gives.
+MILESTONES = (0.5, 0.9)
+
+# A threshold no success rate reaches (they lie in [0, 1]; `episodes_to_threshold` takes only
+# finite thresholds): a seed given it counts as never reaching.
+_NEVER = 2.0
+
+
+def _per_seed(optimum, num_seeds: int) -> np.ndarray:
+  """`[seeds]` exact optimum of each seed's run (a batch of maps' runs are map-major)."""
+  optimum = np.asarray(optimum, np.float64)
+  return np.broadcast_to(optimum, (num_seeds,)) if optimum.ndim == 0 else np.repeat(
+      optimum, num_seeds // optimum.shape[0])
+
+
 def plateau_episodes(success: np.ndarray, log_every: int, smooth_windows: int,
-                     fraction: float = 0.95) -> dict:
+                     fraction: float = 0.95, optimum=None) -> dict:
   """Episodes until each seed's smoothed success first reaches `fraction` of its own plateau
   (the mean of its last 10% of windows): the median over seeds as an interval (bounds None where
-  they fall on seeds that never reach it), and the fraction of seeds that reach it."""
+  they fall on seeds that never reach it), and the fraction of seeds that reach it.
+
+  With `optimum` (a number, or `[maps]` for map-major runs), a seed whose plateau is below
+  `LEARNED_FRACTION` of its exact optimum has a flat curve and never reaches a plateau (it counts
+  as infinite): curves that stay flat give `median` None and `fraction_reached` 0, not the first
+  window."""
   smoothed = stats.smooth(success, smooth_windows)
   plateau = stats.tail_mean(smoothed, FINAL_FRACTION)
-  result = stats.episodes_to_threshold(smoothed, fraction * plateau, episodes_per_window=log_every)
+  threshold = fraction * plateau
+  flat = ""
+  if optimum is not None:
+    threshold = np.where(plateau < LEARNED_FRACTION * _per_seed(optimum, success.shape[0]),
+                         _NEVER, threshold)
+    flat = (f"; a seed whose plateau is below {LEARNED_FRACTION:.0%} of the exact optimum "
+            "(a flat curve) never reaches it")
+  result = stats.episodes_to_threshold(smoothed, threshold, episodes_per_window=log_every)
   return {"median": {**result.median.to_dict(), "n": int(success.shape[0])},
           "fraction_reached": float(result.fraction_reached),
           "definition": f"first window whose trailing {smooth_windows}-window mean of success "
                         f"reaches {fraction:.0%} of the seed's own plateau (mean of its last 10% "
-                        "of windows)"}
+                        f"of windows){flat}"}
+
+
+def greedy_milestones(greedy: np.ndarray, num_episodes: int, optimum) -> dict:
+  """Per fraction f of `MILESTONES`: the episodes at which each seed's exact greedy success first
+  reaches f times its final exact greedy success (its last evaluation), as the median over seeds
+  with its CI, and the fraction of seeds that reach it.
+
+  Args:
+    greedy: `[seeds, evals]` exact greedy success at each evaluation (evenly spaced, the last at
+      `num_episodes`).
+    num_episodes: episodes per run.
+    optimum: the exact optimum (a number, or `[maps]` for map-major runs). A seed whose final
+      exact greedy success is below `LEARNED_FRACTION` of it learned nothing and never reaches a
+      milestone (it counts as infinite).
+
+  Returns:
+    `{"0.5": {estimate, low, high, level, method, n, fraction_reached}, "0.9": {...}}`; the
+    estimate or bounds are None where they fall on seeds that never reach it.
+  """
+  greedy = np.asarray(greedy, np.float64)
+  seeds, evals = greedy.shape
+  episodes = (np.arange(1, evals + 1) * (num_episodes // evals)).astype(np.float64)
+  final = greedy[:, -1]
+  learned = final >= LEARNED_FRACTION * _per_seed(optimum, seeds)
+  out = {}
+  for f in MILESTONES:
+    threshold = np.where(learned, f * final, _NEVER)
+    result = stats.episodes_to_threshold(greedy, threshold, episodes=episodes)
+    out[f"{f:g}"] = {**result.median.to_dict(), "n": int(seeds),
+                     "fraction_reached": float(result.fraction_reached)}
+  return out
 
 
 def threshold_episodes(curves, threshold, episodes) -> dict:
@@ -187,7 +261,10 @@ def series_block(result: TrainResult, log_every: int, smooth_windows: int, optim
       "average_reward_all_episodes": interval(np.asarray(result.episode_return).mean(1)),
       "steps_per_episode_all_episodes": interval(np.asarray(result.episode_length).mean(1)),
       "greedy_success": interval(np.asarray(result.greedy_success)[:, -1]),
-      "episodes_to_plateau": plateau_episodes(success, log_every, smooth_windows),
+      "episodes_to_plateau": plateau_episodes(success, log_every, smooth_windows,
+                                              optimum=optimum),
+      "greedy_milestones": greedy_milestones(result.greedy_success, num_windows * log_every,
+                                             optimum),
       "env_steps": int(np.asarray(result.env_steps, np.int64).sum()),
   }
   if result.regret is not None:
@@ -268,7 +345,8 @@ def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int
   runs = num_seeds * sweep_size(arm.sweep) * (arm.num_maps or 1)
   block = {"label": arm.display, "tags": dict(arm.tags), "num_seeds": num_seeds,
            "num_episodes": b.num_episodes, "log_every": b.log_every,
-           "wall_time_s": float(timing.run_s), "compile_time_s": float(timing.compile_s),
+           "wall_time_s": float(timing.run_s),
+           "compile_time_s": None if timing.compile_s is None else float(timing.compile_s),
            "time_per_seed_s": float(timing.run_s) / runs}
   if arm.num_maps is not None:
     block["num_maps"] = arm.num_maps

@@ -237,8 +237,10 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
             "plain NumPy + gymnasium loop, extrapolated to one lakejax seed's env steps (s) |",
             "|---|---|---|---|---|"]
   for name, a in done.arms.items():
+    compiled = a.block["compile_time_s"]
+    compiled = "compile not recorded" if compiled is None else f"+{compiled:.1f} compile"
     lines.append(f"| {LABELS[name]} | {PAPER_SECONDS[name]:,.2f} | {a.block['wall_time_s']:.1f} "
-                 f"(+{a.block['compile_time_s']:.1f} compile) | {a.block['num_seeds']} x "
+                 f"({compiled}) | {a.block['num_seeds']} x "
                  f"{a.block['num_episodes']:,} | {plain[name]['extrapolated_seconds']:.1f} |")
 
   def figures(out):

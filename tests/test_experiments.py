@@ -121,7 +121,8 @@ def test_paper_rerun_reports_without_recomputing(paper_run):
   out, done = paper_run
   again = run(paper, PAPER_ARGV + ["--out", out])
   for name, block in again.summary["arms"].items():
-    assert block["compile_time_s"] == 0.0
+    # The times are those of the run that did the work, not of the rerun.
+    assert block["compile_time_s"] == done.summary["arms"][name]["compile_time_s"]
     assert block["wall_time_s"] == done.summary["arms"][name]["wall_time_s"]
   # The plain loops were timed once, for this folder.
   assert again.summary["plain_loops"] == done.summary["plain_loops"]

@@ -26,6 +26,7 @@ from lakejax import study
 ALGORITHMS = ("q_learning", "optimized_mcts", "mcts_with_policy")
 LABELS = {"q_learning": "Q-learning", "optimized_mcts": "Optimized MCTS",
           "mcts_with_policy": "MCTS with Policy"}
+# Execution times the paper reports: seconds for 100,000 episodes, one run, on its machine.
 PAPER_SECONDS = {"q_learning": 42.74, "optimized_mcts": 48.41, "mcts_with_policy": 1758.52}
 
 
@@ -237,14 +238,16 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
                  f"{a.block['num_episodes']:,} | {plain[name]['extrapolated_seconds']:.1f} |")
 
   def figures(out):
-    from lakejax import plots  # pylint: disable=g-import-not-at-top
+    from lakejax import plots  # matplotlib, imported only when figures are drawn
 
     blocks = done.summary["arms"]
     plots.execution_times(
         {"lakejax, all seeds": {LABELS[n]: b["wall_time_s"] for n, b in blocks.items()},
          "lakejax, per seed": {LABELS[n]: b["time_per_seed_s"] for n, b in blocks.items()},
          "plain loop (extrapolated)": {LABELS[n]: plain[n]["extrapolated_seconds"] for n in blocks}},
-        os.path.join(out, "fig5_execution_time"))
+        os.path.join(out, "fig5_execution_time"),
+        paper={LABELS[n]: PAPER_SECONDS[n] for n in ALGORITHMS},
+        subtitle="paper: one run of 100,000 episodes")
 
   return study.Extra(summary={"optimal_success": optimum, "best_stationary_success": stationary,
                               "plain_loops": plain, "paper_seconds": PAPER_SECONDS},

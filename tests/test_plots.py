@@ -49,7 +49,7 @@ class FilesMixin:
       self.assertEqual(f.read(5), b"%PDF-")
     # No temporary files left behind.
     folder = os.path.dirname(png)
-    self.assertEqual([n for n in os.listdir(folder) if ".tmp." in n], [])
+    self.assertEqual([n for n in os.listdir(folder) if ".tmp" in n], [])
 
   def stem(self, name):
     folder = tempfile.mkdtemp(prefix="lakejax_plots_")
@@ -158,7 +158,9 @@ class ExecutionTimesTest(FilesMixin, absltest.TestCase):
     stem = self.stem("times")
     ours = {"lakejax, 100 seeds": {"q_learning": 3.0, "optimized_mcts": 60.0, "mcts_policy": 90.0},
             "lakejax per seed": {"q_learning": 0.03, "optimized_mcts": 0.6}}
-    fig = plots.execution_times(ours, stem, aliases={"mcts_policy": "MCTS with Policy"})
+    published = {"Optimized MCTS": 48.41, "MCTS with Policy": 1758.52, "Q-Learning": 42.74}
+    fig = plots.execution_times(ours, stem, paper=published, paper_label="published",
+                                aliases={"mcts_policy": "MCTS with Policy"})
     self.check_files(stem, COLUMN_PIXELS)
     (ax,) = fig.axes
     self.assertEqual(ax.get_yscale(), "log")
@@ -170,11 +172,11 @@ class ExecutionTimesTest(FilesMixin, absltest.TestCase):
     texts = {t.get_text() for t in ax.texts}
     self.assertTrue({"48.4", "1,759", "42.7", "0.03"} <= texts)
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
-    self.assertEqual(legend, [plots.PAPER_LABEL, "lakejax, 100 seeds", "lakejax per seed"])
+    self.assertEqual(legend, ["published", "lakejax, 100 seeds", "lakejax per seed"])
     self.assertIn("log scale", ax.get_ylabel())
 
   def test_single_series_without_paper(self):
-    fig = plots.execution_times({"a": 1.0, "b": 2.0}, paper=None)
+    fig = plots.execution_times({"a": 1.0, "b": 2.0})  # no published series by default
     self.assertLen(fig.axes[0].patches, 2)
     with self.assertRaisesRegex(ValueError, "positive"):
       plots.execution_times({"a": 0.0})

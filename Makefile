@@ -11,8 +11,8 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
 # Reinstall only when the package metadata changes. --no-compile: pip would byte-compile every
-# file of every installed package (about 25 of the install's 44 CPU s here); Python compiles the
-# modules a process actually imports on their first import instead.
+# file of every installed package (most of the install's CPU time); Python compiles the modules a
+# process actually imports on their first import instead.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --no-compile -e ".[test]"

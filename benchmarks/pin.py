@@ -1,8 +1,8 @@
 """One core per device, for the benchmarks: imported and called before JAX starts.
 
 With one CPU device on a two-core machine, XLA's thread pool spreads the many small kernels of
-each step over both cores, and the step loops run about 30% slower than on one core (measured
-here). "One device" is therefore measured on one core, and `--devices N` on N cores.
+each step over both cores, and the step loops run about 30% slower than on one core
+(docs/speed.md). "One device" is therefore measured on one core, and `--devices N` on N cores.
 """
 
 from __future__ import annotations

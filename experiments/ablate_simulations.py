@@ -119,7 +119,7 @@ def analyse(done: study.StudyResult, config: AblateSimulationsConfig) -> study.E
        for metric, (x, y) in ((m, (b["best"], b["cheapest_within_ci"])) for m, b in best.items())])
 
   def figures(out):
-    from lakejax import plots  # pylint: disable=g-import-not-at-top
+    from lakejax import plots
 
     colors = plots.sequential_colors([f"c = {c:g}" for c in grid])
 

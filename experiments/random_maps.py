@@ -150,7 +150,7 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
                    f"{p['metric']}: {ci(p)}" for p in pairs]
 
   def figures(out):
-    from lakejax import plots  # pylint: disable=g-import-not-at-top
+    from lakejax import plots
 
     colors = plots.algorithm_colors(list(done.arms))
     label = lambda n: f"{done.arms[n].arm.display} ({done.arms[n].arm.num_maps} maps)"

@@ -47,7 +47,7 @@ def gymnax_env(env: FrozenLake):
 
   Imports `lakejax.gymnax_adapter` (and with it gymnax) on call; see that module.
   """
-  from lakejax import gymnax_adapter  # pylint: disable=g-import-not-at-top
+  from lakejax import gymnax_adapter
 
   return gymnax_adapter.gymnax_env(env)
 

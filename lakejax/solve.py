@@ -28,7 +28,7 @@ def enable_x64():
   """
   if hasattr(jax, "enable_x64"):
     return jax.enable_x64(True)
-  from jax.experimental import enable_x64 as legacy  # pylint: disable=g-import-not-at-top
+  from jax.experimental import enable_x64 as legacy
   return legacy()
 
 

@@ -150,7 +150,7 @@ _CPU_LOG = os.environ.get("LAKEJAX_TEST_CPU_LOG")
 
 
 def _cpu_times():
-  import resource  # pylint: disable=g-import-not-at-top
+  import resource
   children = resource.getrusage(resource.RUSAGE_CHILDREN)
   return time.perf_counter(), time.process_time(), children.ru_utime + children.ru_stime
 

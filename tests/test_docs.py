@@ -111,7 +111,7 @@ def run_block(code: str, filename: str) -> dict[int, str]:
     if file is not None:
       print(*args, sep=sep, end=end, file=file)
       return
-    frame = sys._getframe(1)  # pylint: disable=protected-access
+    frame = sys._getframe(1)
     while frame is not None and frame.f_code.co_filename != filename:
       frame = frame.f_back
     line = frame.f_lineno if frame is not None else 0
@@ -123,7 +123,7 @@ def run_block(code: str, filename: str) -> dict[int, str]:
   module.print = recording_print
   sys.modules[module.__name__] = module
   try:
-    exec(compile(code, filename, "exec"), module.__dict__)  # pylint: disable=exec-used
+    exec(compile(code, filename, "exec"), module.__dict__)
   finally:
     del sys.modules[module.__name__]
   return printed
@@ -219,7 +219,7 @@ def test_experiment_pages_are_generated_from_the_report(tmp_path):
   """docs/build_experiment_pages.py: the report's text, its command and commit, its figures."""
   sys.path.insert(0, os.path.join(ROOT, "docs"))
   try:
-    import build_experiment_pages  # pylint: disable=g-import-not-at-top
+    import build_experiment_pages
   finally:
     sys.path.pop(0)
   study = tmp_path / "results" / "paper"

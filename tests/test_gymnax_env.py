@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
+import chex
 import gymnax  # noqa: F401  (in lakejax[test]: an import error here fails, never skips)
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
 import pytest
+from gymnax.environments import spaces
+from gymnax.wrappers import purerl
 
-import chex  # pylint: disable=g-import-not-at-top,wrong-import-position
-from gymnax.environments import spaces  # pylint: disable=g-import-not-at-top
-from gymnax.wrappers import purerl  # pylint: disable=g-import-not-at-top
-import jax  # pylint: disable=g-import-not-at-top
-import jax.numpy as jnp  # pylint: disable=g-import-not-at-top
-import numpy as np  # pylint: disable=g-import-not-at-top
-import optax  # pylint: disable=g-import-not-at-top
-
-import lakejax  # pylint: disable=g-import-not-at-top
-from lakejax import env as env_lib  # pylint: disable=g-import-not-at-top
-from lakejax import gymnax_adapter  # pylint: disable=g-import-not-at-top
-from lakejax.rng import random_words  # pylint: disable=g-import-not-at-top
+import lakejax
+from lakejax import env as env_lib
+from lakejax import gymnax_adapter
+from lakejax.rng import random_words
 
 
 def rollout(environment, params, key, num_envs, num_steps):
@@ -185,6 +184,6 @@ def test_purejaxrl_style_training_learns():
 
 def test_docs_gymnax_example_is_checked():
   """The docs' gymnax example runs in tests/test_docs.py, which checks that it prints (3, 16)."""
-  import test_docs  # pylint: disable=g-import-not-at-top
+  import test_docs
   [code] = [b[4] for b in test_docs.BLOCKS if b[2] == "run" and "lakejax.gymnax_env(" in b[4]]
-  assert "(3, 16)" in test_docs._expected_per_line(code).values()  # pylint: disable=protected-access
+  assert "(3, 16)" in test_docs._expected_per_line(code).values()

@@ -301,7 +301,7 @@ class GlobalStateTest(absltest.TestCase):
     plots.success_curves(_curves(), EPW)
     self.assertEqual(matplotlib.get_backend(), backend)
     self.assertEqual(matplotlib.rcParams["font.size"], rc["font.size"])
-    import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+    import matplotlib.pyplot as plt
     self.assertEqual(plt.get_fignums(), [])
 
 

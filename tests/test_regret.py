@@ -87,7 +87,7 @@ def fixed_policy_agent(pi: jax.Array, name: str) -> base.Agent:
     return FixedState(env_state=env_state, stats=base.init_stats(), params={}, env=env)
 
   def update(state, key):
-    from lakejax import rng  # pylint: disable=g-import-not-at-top
+    from lakejax import rng
     bits = rng.random_words(key, 3)
     probs = pi[state.env_state.time, state.env_state.pos]
     u = lakejax.env.uniform_from_bits(bits[0])
@@ -233,7 +233,7 @@ def test_run_experiment_measures_regret_from_a_given_optimum():
   """`optimal_value`: V* as an input (a study's float64 optimum, rounded once to float32). The
   trajectories are those of the runner's own DP, the regret moves by at most that rounding, a
   seed's values do not depend on the batch, and a batch of maps gets one V* per map."""
-  from lakejax import study  # pylint: disable=g-import-not-at-top
+  from lakejax import study
 
   keys = jax.random.split(jax.random.PRNGKey(6), 3)
   run = lambda k, **kw: lakejax.run_experiment(UNIFORM, ENV, k, 20, log_every=10, progress=False,

@@ -287,6 +287,3 @@ def aggregate_probability_of_improvement(x, y, level: float = 0.95,
   est, low, high = _poi_over_maps_bootstrap(_bootstrap.key_or_default(key), jnp.asarray(x, dtype),
                                             jnp.asarray(y, dtype), level, num_resamples)
   return Interval(est, low, high, level, "bootstrap")
-
-
-# Cumulative regret (issue 13).

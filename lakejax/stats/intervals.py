@@ -268,9 +268,9 @@ def cohens_d(x, y, axis: int = 0) -> jax.Array:
   return ((cx.mean(0) - cy.mean(0)) / pooled).reshape(rest)
 
 
-
 # ------------------------------------------------------------------------------------------------
-# Exact binomial interval (Clopper-Pearson), in float64 Python: scipy is a test-only dependency.
+# Exact binomial interval (Clopper-Pearson), in float64 Python, so that this module does not
+# import scipy (scipy.stats takes about a second to import; lakejax.stats imports it lazily).
 
 
 def _betainc(a: float, b: float, x: float) -> float:

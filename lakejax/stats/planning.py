@@ -47,7 +47,7 @@ def seeds_for_halfwidth(pilot, halfwidth: float, level: float = 0.95,
   """
   halfwidth = check_positive("halfwidth", halfwidth)
   level = check_level(level)
-  import scipy.stats  # pylint: disable=g-import-not-at-top  (lazy: about 1 s to import)
+  import scipy.stats  # lazy: about 1 s to import
   z = scipy.stats.norm.ppf((1.0 + level) / 2.0)
   if bound == "normal":
     p = np.asarray(pilot, np.float64).reshape(-1)
@@ -82,7 +82,7 @@ def _welch_reject(mx, vx, my, vy, n, alpha):
   safe = np.where(spread, se2, 1.0)
   df = safe ** 2 / np.maximum(((vx / n) ** 2 + (vy / n) ** 2) / (n - 1), 1e-300)
   t = np.abs(mx - my) / np.sqrt(safe)
-  import scipy.stats  # pylint: disable=g-import-not-at-top  (lazy: about 1 s to import)
+  import scipy.stats  # lazy: about 1 s to import
   crit = scipy.stats.t.ppf(1.0 - alpha / 2.0, np.maximum(df, 1.0))
   return np.where(spread, t > crit, mx != my)
 
@@ -130,7 +130,7 @@ def seeds_for_difference(pilot_x, pilot_y, delta: float, power: float = 0.8,
     raise ValueError("pilot_x and pilot_y have no spread (all scores equal); use larger pilots")
   if test in ("welch", "t"):
     n = None
-    import scipy.stats  # pylint: disable=g-import-not-at-top  (lazy: about 1 s to import)
+    import scipy.stats  # lazy: about 1 s to import
     seen = set()
     for _ in range(100):
       if n is None:

@@ -22,9 +22,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS) --durations=25
 
-# The edit loop: every test not marked slow. Reruns read compiled programs back from the
-# persistent compilation cache in .pytest_cache/ (see tests/conftest.py).
+# The edit loop: ruff (pyproject.toml's rules and import order), then every test not marked slow.
+# Reruns read compiled programs back from the persistent compilation cache in .pytest_cache/ (see
+# tests/conftest.py).
 check: $(STAMP)
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS) -m "not slow"
 
 paper: $(STAMP)

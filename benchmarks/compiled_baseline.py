@@ -13,8 +13,8 @@ three paper agents with numba (the `bench` extra) and times both sides on the sa
 * MCTS with Policy: `--policy-seeds` seeds x `--policy-episodes` episodes on 4x4 with
   `--simulations` simulations per move, simulated (model) steps/s.
 
-Each arm runs in its own subprocess, pinned to its cores (`benchmarks.pin`): numba with 1 thread on one
-core against lakejax with 1 CPU device on one core, then numba with 2 threads against lakejax
+Each arm runs in its own subprocess, pinned to its cores (`benchmarks.pin`): numba with 1 thread
+on one core against lakejax with 1 CPU device on one core, then numba with 2 threads against lakejax
 with 2 CPU devices (the seed axis split by `run_experiment`), both on both cores. Compile time
 is excluded on both sides (numba compiles on a tiny warm-up call first; lakejax's
 `run_experiment` reports compile and run time apart).
@@ -52,6 +52,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # where `-m 
 
 def run_lakejax(args):
   import jax
+
   import lakejax
   from lakejax import agents
 
@@ -109,8 +110,9 @@ def load():
 
 def run_arm(part, cores, agent, map_name, seeds, episodes, simulations, base_seed, extra_env=None,
             src=None):
-  cmd = [sys.executable, "-m", "benchmarks.compiled_baseline", "--part", part, "--cores", str(cores),
-         "--agent", agent, "--map", map_name, "--seeds", str(seeds), "--episodes", str(episodes),
+  cmd = [sys.executable, "-m", "benchmarks.compiled_baseline", "--part", part,
+         "--cores", str(cores), "--agent", agent, "--map", map_name, "--seeds", str(seeds),
+         "--episodes", str(episodes),
          "--simulations", str(simulations), "--base-seed", str(base_seed)]
   if src:
     cmd += ["--src", os.path.abspath(src)]
@@ -176,8 +178,9 @@ def orchestrate(args):
   return results
 
 
-HEADER = (f"{'agent':17s} {'map':4s} {'cores':>5s} {'numba steps/s':>14s} {'lakejax steps/s':>16s} "
-          f"{'ratio':>6s}  {'greedy success numba | lakejax':>32s}  {'last-10% success':>22s}  load")
+HEADER = (f"{'agent':17s} {'map':4s} {'cores':>5s} {'numba steps/s':>14s} "
+          f"{'lakejax steps/s':>16s} {'ratio':>6s}  {'greedy success numba | lakejax':>32s}  "
+          f"{'last-10% success':>22s}  load")
 
 
 def print_row(row, flush=False):

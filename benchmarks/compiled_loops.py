@@ -16,7 +16,8 @@ import numpy as np
 
 try:
   import numba
-  from numba import njit, prange
+  from numba import njit
+  from numba import prange
 except ImportError:  # pragma: no cover - the bench extra is not installed
   numba = None
 
@@ -323,6 +324,7 @@ def exact_greedy_success(env, policies):
   """`[seeds]` exact success of greedy policies `[seeds, S]` (lakejax.solve)."""
   import jax
   import jax.numpy as jnp
+
   from lakejax import solve
 
   f = jax.jit(jax.vmap(lambda p: solve.evaluate_policy(env, p).success))
@@ -335,7 +337,6 @@ def run_numba(args):
   numba.set_num_threads(args.cores)
   env, tables = env_tables(args.map)
   episodes = args.episodes
-  window = max(1, episodes // 10)
   c, alpha, gamma = 1.4, 0.1, 0.99
 
   def call(seeds, num_episodes, base):

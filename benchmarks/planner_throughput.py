@@ -11,10 +11,10 @@ steps per real move. MCTS with Policy counts every simulated step (tree and roll
 mctx_planner counts each expansion's sampled step and every rollout step (see its docstring).
 
 Part 2, where the time goes: one `update` (one search, then one real step) from `--seeds`
-states (`jit(vmap(update))`, the states mid-episode), timed per call for each search at several simulation counts, with exact leaves
-(tree work only) and with rollout leaves. mctx allocates `[B, num_simulations + 1, A]` tree
-arrays per search and walks the tree from the root in every simulation, so its cost per
-simulation grows with the simulation count.
+states (`jit(vmap(update))`, the states mid-episode), timed per call for each search at several
+simulation counts, with exact leaves (tree work only) and with rollout leaves. mctx allocates
+`[B, num_simulations + 1, A]` tree arrays per search and walks the tree from the root in every
+simulation, so its cost per simulation grows with the simulation count.
 """
 
 from __future__ import annotations
@@ -115,7 +115,8 @@ def profile_rows(args, env):
         per_sim_ns = best / (args.seeds * sims) * 1e9
         model = float(np.asarray(steps, np.float64).sum())
         row = {"search": search, "leaf_value": leaf, "simulations": sims, "search_s": best,
-               "ns_per_simulation_per_seed": per_sim_ns, "model_steps_per_search": model / args.seeds}
+               "ns_per_simulation_per_seed": per_sim_ns,
+               "model_steps_per_search": model / args.seeds}
         rows.append(row)
         print(f"  {leaf:8s} {search:18s} {sims:4d} sims: {best * 1e3:8.1f} ms per search of "
               f"{args.seeds} seeds, {per_sim_ns:7.0f} ns per simulation per seed, "

@@ -1,6 +1,6 @@
 """What a confidence sequence costs against a fixed-n interval, measured on Bernoulli seeds.
 
-    python -m benchmarks.sequential_precision              # the numbers in docs/studies_precision.md
+    python -m benchmarks.sequential_precision           # the numbers in docs/studies_precision.md
     python -m benchmarks.sequential_precision --reps 50    # quicker, noisier
 
 Every simulated study draws per-seed successes at the exact 4x4 optimum (`optimal_success`,
@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 import lakejax
-from lakejax.stats import sequential
 from lakejax import stats
+from lakejax.stats import sequential
 
 _MAX_WORK = 4e9  # Seeds x studies x grid points per betting row: minutes of CPU at most.
 
@@ -109,7 +109,8 @@ def peeking(p, reps, rng):
   print("|---|---|---|---|---|---|")
   budget = 2048
   for h, batch in ((0.02, 8), (0.05, 32)):
-    for label, method in (("naive: fixed-n normal", None), ("CS eb", "eb"), ("CS betting", "betting")):
+    for label, method in (("naive: fixed-n normal", None), ("CS eb", "eb"),
+                          ("CS betting", "betting")):
       r = reps * 5 if method != "betting" else min(reps * 5, int(_MAX_WORK // (budget * 2001)))
       x = _bernoulli(rng, p, (budget, r))
       seq = (sequential.fixed_n_sequence(x) if method is None

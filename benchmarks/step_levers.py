@@ -37,9 +37,12 @@ def main(argv=None):
   import jax
   import jax.numpy as jnp
 
-  from lakejax import agents, rng, runner
+  from lakejax import agents
   from lakejax import env as env_lib
-  from lakejax.agents import base, uct
+  from lakejax import rng
+  from lakejax import runner
+  from lakejax.agents import base
+  from lakejax.agents import uct
   from lakejax.agents.q_learning import default_epsilon_schedule
 
   def chain_choose(bits, mask):
@@ -138,14 +141,18 @@ def main(argv=None):
     compiled = jax.jit(run).lower(states).compile()
     return lambda: compiled(states)
 
-  q_arms = [("main (fold_in + 2 blocks, scatter, cumsum choice)", "same", ("words", "cumsum", "scatter")),
-            ("one Threefry block per step, 4 x 16-bit fields", "changes", ("one_block", "cumsum", "scatter")),
-            ("cheap hash instead of Threefry for the words", "changes", ("hash", "cumsum", "scatter")),
-            ("words materialised once (optimization_barrier)", "same", ("barrier", "cumsum", "scatter")),
+  q_arms = [("lakejax's step (fold_in + 2 blocks, scatter, cumsum choice)", "same",
+             ("words", "cumsum", "scatter")),
+            ("one Threefry block per step, 4 x 16-bit fields", "changes",
+             ("one_block", "cumsum", "scatter")),
+            ("cheap hash instead of Threefry for the words", "changes",
+             ("hash", "cumsum", "scatter")),
+            ("words materialised once (optimization_barrier)", "same",
+             ("barrier", "cumsum", "scatter")),
             ("fused select chain for the action choice", "same", ("words", "chain", "scatter")),
             ("one-hot select table update, no scatter", "same", ("words", "cumsum", "one_hot")),
             ("chain and one-hot", "same", ("words", "chain", "one_hot"))]
-  m_arms = [("main (fold_in + 2 blocks, cumsum choice)", "same", ("words", "cumsum")),
+  m_arms = [("lakejax's step (fold_in + 2 blocks, cumsum choice)", "same", ("words", "cumsum")),
             ("one Threefry block per step, 3 x 16-bit fields", "changes", ("one_block", "cumsum")),
             ("fused select chain for the action choice", "same", ("words", "chain"))]
   print(f"pinned to cores {cores}; {args.slots} slots x {args.steps} steps; least CPU time of "

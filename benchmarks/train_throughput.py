@@ -55,7 +55,6 @@ def main(argv=None):
   import numpy as np
 
   from lakejax import agents
-
   from lakejax import plain_loops as reference_loops
   reference_mcts_with_policy = reference_loops
 
@@ -73,7 +72,8 @@ def main(argv=None):
       log_every = episodes
     else:
       seeds, episodes = args.seeds, args.episodes
-      agent = agents.q_learning(num_episodes=episodes) if name == "q_learning" else agents.optimized_mcts()
+      agent = (agents.q_learning(num_episodes=episodes) if name == "q_learning"
+               else agents.optimized_mcts())
       log_every = 100
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     result, timing = lakejax.run_experiment(agent, env, keys, episodes, log_every=log_every,
@@ -82,7 +82,8 @@ def main(argv=None):
     jax_rate = steps / timing.run_s
     model_rate = None
     if name == "mcts_with_policy":
-      model_rate = float(np.asarray(result.agent_state.model_steps, np.float64).sum()) / timing.run_s
+      model_steps = float(np.asarray(result.agent_state.model_steps, np.float64).sum())
+      model_rate = model_steps / timing.run_s
 
     # The plain loop, one seed, doubled until it has run for the time budget.
     if name == "q_learning":
@@ -118,7 +119,8 @@ def main(argv=None):
     rows.append(row)
     extra = ""
     if model_rate is not None:
-      extra = (f", simulation steps/s {model_rate:.3g} vs plain {row['plain_model_steps_per_s']:.3g}")
+      extra = (f", simulation steps/s {model_rate:.3g} "
+               f"vs plain {row['plain_model_steps_per_s']:.3g}")
     print(f"{name:18s} {seeds} seeds x {episodes} episodes: {jax_rate:.3g} env-steps/s, "
           f"{row['episodes_per_s']:.3g} episodes/s (compile {timing.compile_s:.1f} s, run "
           f"{timing.run_s:.1f} s); plain loop {plain_rate:.3g} env-steps/s, "
@@ -132,7 +134,8 @@ def exploration_row(name, args, env):
   import numpy as np
 
   import lakejax
-  from lakejax import agents, runner
+  from lakejax import agents
+  from lakejax import runner
 
   agent = getattr(agents, name)()
   keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
@@ -158,7 +161,8 @@ def exploration_row(name, args, env):
     jax.block_until_ready(out)
     row["dp_us_per_episode"] = (time.perf_counter() - t0) / reps / k * 1e6
     extra = f"; episode-start DP {row['dp_us_per_episode']:.0f} us per episode ({k} at once)"
-  print(f"{name:18s} {args.seeds} seeds x {episodes} episodes{' (regret on)' if args.regret else ''}: "
+  regret = " (regret on)" if args.regret else ""
+  print(f"{name:18s} {args.seeds} seeds x {episodes} episodes{regret}: "
         f"{row['env_steps_per_s']:.3g} env-steps/s, {row['episodes_per_s']:.3g} episodes/s "
         f"(compile {timing.compile_s:.1f} s, run {timing.run_s:.1f} s){extra}", flush=True)
   return row

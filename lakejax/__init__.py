@@ -19,12 +19,12 @@ from lakejax.env import step
 from lakejax.env import step_auto_reset
 from lakejax.env import to_desc
 from lakejax.env import transitions
-from lakejax.maps import MAPS
-from lakejax.maps import generate_random_map
-from lakejax.maps import random_map
 from lakejax.experiment import run_experiment
 from lakejax.layout import RunLayout
 from lakejax.layout import make_layout
+from lakejax.maps import MAPS
+from lakejax.maps import generate_random_map
+from lakejax.maps import random_map
 from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 from lakejax.runner import train

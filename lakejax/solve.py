@@ -3,8 +3,9 @@
 All functions are pure, jittable and vmappable over envs (of one shape and time limit) and over
 policies. They compute in the env's float dtype: float32 by default, accurate to about 5e-6
 (1/3 is not a float32); with `jax.config.update("jax_enable_x64", True)` before `make`, float64,
-and e.g. `optimal_success` of 4x4 slippery is 0.744190 to 6 digits. The horizon is the env's static `max_episode_steps`: an episode is a success when it
-lands on a goal within that many steps.
+and e.g. `optimal_success` of 4x4 slippery is 0.744190 to 6 digits. The horizon is the env's
+static `max_episode_steps`: an episode is a success when it lands on a goal within that many
+steps.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import jax.numpy as jnp
 
 from lakejax import env as env_lib
 from lakejax import maps
-from lakejax.env import FrozenLake, transitions
+from lakejax.env import FrozenLake
+from lakejax.env import transitions
 
 # Slip outcomes per (s, a): gymnasium's order, the directions `(a - 1) % 4, a, (a + 1) % 4`.
 NUM_OUTCOMES = 3
@@ -124,7 +126,8 @@ def chance_model(env: FrozenLake) -> ChanceModel:
 
 @chex.dataclass(frozen=True)
 class PolicyEvaluation:
-  """Exact value of a (stationary or time-dependent) policy within the time limit, from the start distribution.
+  """Exact value of a (stationary or time-dependent) policy within the time limit, from the start
+  distribution.
 
   Attributes:
     success: `[]`, probability of landing on a goal within the time limit.
@@ -244,7 +247,8 @@ class ValueIterationResult:
   residual: jax.Array
 
 
-def value_iteration(env: FrozenLake, gamma=0.99, num_iterations: int = 2000) -> ValueIterationResult:
+def value_iteration(env: FrozenLake, gamma=0.99,
+                    num_iterations: int = 2000) -> ValueIterationResult:
   """Discounted value iteration under the reward schedule, for reference.
 
   `num_iterations` is static (a `scan` length); `gamma` may be traced (vmap over it). Terminal

@@ -24,7 +24,6 @@ import lakejax
 from lakejax import checkpoint
 from lakejax.agents import q_learning
 
-
 WORKER = os.path.abspath(__file__)
 
 

@@ -3,7 +3,8 @@
 Used by `tests/test_study.py` (SIGKILL at random points, reruns, two runs on one folder) and
 `tests/test_multihost.py` (two processes over `jax.distributed` on localhost). Not a test itself.
 
-  python tests/_study_worker.py --out DIR [--no-progress] [--arms q omcts] [--coordinator-address ... ]
+  python tests/_study_worker.py --out DIR [--no-progress] [--arms q omcts] \
+      [--coordinator-address ... ]
 
 Its three arms (Q-learning, Optimized MCTS with a sweep over c, MCTS with Policy) each save
 several chunks, so a kill can land before, between or after arms, or while the report is written.

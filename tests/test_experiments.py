@@ -19,7 +19,6 @@ import pathlib
 import matplotlib.image
 import numpy as np
 import pytest
-from script_runner import run
 
 from experiments import ablate_c
 from experiments import ablate_simulations
@@ -27,6 +26,7 @@ from experiments import epsilon_schedules
 from experiments import exploration
 from experiments import paper
 from experiments import random_maps
+from script_runner import run
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SCRIPTS = sorted(p for p in (ROOT / "experiments").glob("*.py") if p.name != "__init__.py")

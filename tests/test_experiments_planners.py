@@ -7,11 +7,11 @@ import os
 
 import numpy as np
 import pytest
-from script_runner import run
 
 import lakejax
 from experiments import planners
 from lakejax import study
+from script_runner import run
 
 
 def _config(**kwargs):

@@ -70,7 +70,8 @@ def final_success_distribution(final: Mapping[str, np.ndarray], path=None, *, op
       ax.set_xticks(np.arange(1, len(data) + 1), [f"{n}\n(n={x.size})" for n, x in data.items()])
       ax.set_ylabel(ylabel)
       _figure.optimum_line(ax, optimum, optimum_label)
-      default_subtitle = f"dots: {_figure.seeds_text(counts)}; diamond, bar: mean, {100 * level:g}% CI"
+      default_subtitle = (f"dots: {_figure.seeds_text(counts)}; "
+                          f"diamond, bar: mean, {100 * level:g}% CI")
     else:
       everything = np.concatenate(list(data.values()))
       bins = np.histogram_bin_edges(everything, bins=min(30, max(5, int(np.sqrt(everything.size)))))

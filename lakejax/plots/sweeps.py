@@ -46,7 +46,8 @@ def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlab
     axes = np.atleast_1d(fig.subplots(1, len(panels), sharey=True))
     for ax, (panel, series) in zip(axes, panels.items()):
       ticks = set()
-      for name, (x, estimate, low, high) in _figure.check_mapping(f"panels[{panel!r}]", series).items():
+      series = _figure.check_mapping(f"panels[{panel!r}]", series)
+      for name, (x, estimate, low, high) in series.items():
         x = np.asarray(x, np.float64)
         if not (x.shape == np.shape(estimate) == np.shape(low) == np.shape(high)) or x.ndim != 1:
           raise ValueError(f"panels[{panel!r}][{name!r}] must be four [P] arrays of one length")

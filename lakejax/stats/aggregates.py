@@ -86,8 +86,8 @@ def _stratified_fraction_bootstrap(key, hit, level, num_resamples):
   hit = jnp.concatenate([hit, jnp.zeros((pad, n, num_taus), hit.dtype)]).reshape(
       num_batches, batch, n, num_taus)
   map_ids = jnp.arange(num_batches * batch).reshape(num_batches, batch)
-  counts_of = jax.vmap(lambda m: _bootstrap.resample_counts(jax.random.fold_in(key, m), num_resamples, n,
-                                                  hit.dtype))
+  counts_of = jax.vmap(lambda m: _bootstrap.resample_counts(jax.random.fold_in(key, m),
+                                                             num_resamples, n, hit.dtype))
 
   def add_batch(boot, args):
     ids, hit_b = args  # [B], [B, N, T]

@@ -111,7 +111,8 @@ def mean_ci(x, axis: int = 0, level: float = 0.95, method: str = "bootstrap",
   if method == "normal":
     est, low, high = _bootstrap.mean_normal(cols, level)
   else:
-    est, low, high = _bootstrap.mean_bootstrap(_bootstrap.key_or_default(key), cols, level, num_resamples)
+    key = _bootstrap.key_or_default(key)
+    est, low, high = _bootstrap.mean_bootstrap(key, cols, level, num_resamples)
   return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, method)
 
 
@@ -136,7 +137,8 @@ def bootstrap_ci(x, statistic: Callable[[jax.Array], jax.Array], axis: int = 0,
   if not callable(statistic):
     raise ValueError(f"statistic must be a callable [n] -> [], got {statistic!r}")
   cols, rest = _checks.to_columns(x, axis)
-  est, low, high = _bootstrap.columns_bootstrap(_bootstrap.key_or_default(key), cols, level, statistic, num_resamples)
+  key = _bootstrap.key_or_default(key)
+  est, low, high = _bootstrap.columns_bootstrap(key, cols, level, statistic, num_resamples)
   return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
 
 
@@ -170,7 +172,8 @@ def iqm_ci(x, axis: int = 0, level: float = 0.95, num_resamples: int = DEFAULT_N
   level = _checks.check_level(level)
   num_resamples = _checks.check_num_resamples(num_resamples)
   cols, rest = _checks.to_columns(x, axis)
-  est, low, high = _bootstrap.trimmed_mean_bootstrap(_bootstrap.key_or_default(key), cols, level, 0.25, num_resamples)
+  key = _bootstrap.key_or_default(key)
+  est, low, high = _bootstrap.trimmed_mean_bootstrap(key, cols, level, 0.25, num_resamples)
   return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
 
 
@@ -208,7 +211,8 @@ def probability_of_improvement(x, y, axis: int = 0, level: float = 0.95,
   level = _checks.check_level(level)
   num_resamples = _checks.check_num_resamples(num_resamples)
   dtype = jnp.result_type(cx.dtype, cy.dtype)
-  est, low, high = _bootstrap.poi_bootstrap(_bootstrap.key_or_default(key), cx.astype(dtype), cy.astype(dtype), level,
+  key = _bootstrap.key_or_default(key)
+  est, low, high = _bootstrap.poi_bootstrap(key, cx.astype(dtype), cy.astype(dtype), level,
                                   num_resamples)
   return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, "bootstrap")
 
@@ -243,7 +247,8 @@ def difference_ci(x, y, axis: int = 0, level: float = 0.95, method: str = "boots
   if method == "normal":
     est, low, high = _bootstrap.difference_normal(cx, cy, level)
   else:
-    est, low, high = _bootstrap.difference_bootstrap(_bootstrap.key_or_default(key), cx, cy, level, num_resamples)
+    key = _bootstrap.key_or_default(key)
+    est, low, high = _bootstrap.difference_bootstrap(key, cx, cy, level, num_resamples)
   return Interval(est.reshape(rest), low.reshape(rest), high.reshape(rest), level, method)
 
 

@@ -13,7 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ruff") is None,
-                    reason="ruff is not installed (it is in lakejax[test]: pip install -e '.[test]')")
+                    reason="ruff is not installed (the test extra has it: pip install -e .[test])")
 def test_ruff_finds_nothing():
   proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "--output-format",
                          "concise", "."], cwd=ROOT, capture_output=True, text=True, timeout=120)

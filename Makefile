@@ -11,8 +11,8 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
 # Reinstall only when the package metadata changes. --no-compile: pip would byte-compile every
-# file of every installed package (about 25 of the install's 44 CPU s here); Python compiles the
-# modules a process actually imports on their first import instead.
+# file of every installed package (most of the install's CPU time); Python compiles the modules a
+# process actually imports on their first import instead.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --no-compile -e ".[test]"
@@ -22,9 +22,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS) --durations=25
 
-# The edit loop: every test not marked slow. Reruns read compiled programs back from the
-# persistent compilation cache in .pytest_cache/ (see tests/conftest.py).
+# The edit loop: ruff (pyproject.toml's rules and import order), then every test not marked slow.
+# Reruns read compiled programs back from the persistent compilation cache in .pytest_cache/ (see
+# tests/conftest.py).
 check: $(STAMP)
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS) -m "not slow"
 
 paper: $(STAMP)

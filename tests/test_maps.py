@@ -15,9 +15,11 @@ import pytest
 
 import lakejax
 from lakejax import maps
+from helpers.stats import assert_agree
+from helpers.stats import assert_close_in_se
+from helpers.stats import mean_se
 
 NUM_MAPS = 2000
-NUM_SE = 4.0  # tolerance in standard errors
 HYPOTHESIS = hypothesis.settings(max_examples=50, deadline=None)
 
 
@@ -66,13 +68,6 @@ def _sample_gymnasium(size, p, seed):
   return np.array([[[maps.LETTERS.index(ch) for ch in row] for row in d] for d in desc])
 
 
-def _assert_means_agree(x, y):
-  """Means of two independent samples agree within NUM_SE standard errors of the difference."""
-  x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-  se = np.sqrt(x.var(ddof=1) / len(x) + y.var(ddof=1) / len(y))
-  assert abs(x.mean() - y.mean()) <= NUM_SE * se, (x.mean(), y.mean(), se)
-
-
 @pytest.mark.parametrize("size,p", [(8, 0.8), (4, 0.5), (5, 0.65)])
 def test_random_map_matches_gymnasium_distribution(size, p):
   tiles, valid = _sample_lakejax(size, p, seed=size)
@@ -88,9 +83,9 @@ def test_random_map_matches_gymnasium_distribution(size, p):
   # Hole fraction, and the hole rates of the start's two neighbours (which conditioning on a
   # valid path lowers the most), agree with gymnasium's generator.
   hole_fraction = lambda t: (t[:, inner] == maps.HOLE).mean(axis=1)
-  _assert_means_agree(hole_fraction(tiles), hole_fraction(ref))
+  assert_agree(hole_fraction(tiles), hole_fraction(ref))
   for r, c in ((0, 1), (1, 0)):
-    _assert_means_agree(tiles[:, r, c] == maps.HOLE, ref[:, r, c] == maps.HOLE)
+    assert_agree(tiles[:, r, c] == maps.HOLE, ref[:, r, c] == maps.HOLE)
   # Not a trivial agreement: conditioning moves the hole fraction away from 1 - p.
   if p <= 0.5:
     assert hole_fraction(tiles).mean() < (1 - p) - 0.05
@@ -110,12 +105,13 @@ def test_single_draw_validity_flag_and_rate(size, p):
     board = rng.choice(["F", "H"], (size, size), p=[p, 1 - p])
     board[0][0], board[-1][-1] = "S", "G"
     ref_valid.append(gym_frozen_lake.is_valid(board, size))
-  _assert_means_agree(valid, ref_valid)
-  # Single draws are unconditioned: hole fraction is 1 - p within 4 s.e.
+  assert_agree(valid, ref_valid)
+  # Single draws are unconditioned: hole fraction is 1 - p.
   inner = np.ones((size, size), bool)
   inner[0, 0] = inner[-1, -1] = False
   holes = (tiles[:, inner] == maps.HOLE).mean(axis=1)
-  assert abs(holes.mean() - (1 - p)) <= NUM_SE * holes.std(ddof=1) / np.sqrt(NUM_MAPS)
+  mean, se = mean_se(holes)
+  assert_close_in_se(mean, 1 - p, se, "hole fraction")
 
 
 def test_impossible_map_is_flagged_and_eager_wrapper_raises():

@@ -23,7 +23,16 @@ mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
 
 from lakejax import plain_loops as reference
 
+from helpers.stats import assert_above_in_se
+from helpers.stats import assert_agree
+from helpers.stats import assert_below_in_se
+from helpers.stats import assert_close_in_se
+from helpers.stats import binomial_se
+
 OPTIMUM_4X4 = 0.744190  # optimal_success of 4x4 slippery, 100 steps (checked below)
+# A working planner's success in its first episode (tables from zero), 200 simulations a move:
+# 0.31 on the 64 seeds of the test below, 0.34 on 256 others.
+FIRST_EPISODE_SUCCESS = 0.32
 
 
 def _root(pos, time=0):
@@ -232,11 +241,11 @@ def test_select_action_untried_first_then_uct_with_random_ties():
   # Untried actions (1 and 3) first, uniformly, whatever the values of the tried ones.
   actions = np.asarray(select(jnp.array([9.0, 0.0, 9.0, 0.0]), jnp.array([5, 0, 1, 0]), c, bits))
   assert set(np.unique(actions)) == {1, 3}
-  assert abs((actions == 1).mean() - 0.5) < 4 * math.sqrt(0.25 / actions.size)
+  assert_close_in_se((actions == 1).mean(), 0.5, binomial_se(0.5, actions.size), "action 1")
   # All tried: the UCT argmax; 0 and 2 tie exactly and split evenly.
   actions = np.asarray(select(jnp.array([1.0, 0.0, 1.0, 0.5]), jnp.array([3, 3, 3, 3]), c, bits))
   assert set(np.unique(actions)) == {0, 2}
-  assert abs((actions == 0).mean() - 0.5) < 4 * math.sqrt(0.25 / actions.size)
+  assert_close_in_se((actions == 0).mean(), 0.5, binomial_se(0.5, actions.size), "action 0")
   # The exploration term can win: a rarely tried action with a lower mean.
   actions = np.asarray(select(jnp.array([0.6, 0.5, 0.0, 0.0]), jnp.array([100, 1, 100, 100]),
                               c, bits))
@@ -549,19 +558,20 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
   num_sims = 200  # enough for the cheat to win ~97% of its episodes
 
   def se_at_optimum(num_episodes):
-    return math.sqrt(optimum * (1 - optimum) / num_episodes)
+    return binomial_se(optimum, num_episodes)
 
   # The public agent, both variants, with runner-style keys: never above the optimum.
   for persistent in (True, False):
     succ, *_ = _run_public(num_sims, _keys(7, 64), env, persistent, 1)
     rate = float(succ.mean())
-    assert rate <= optimum + 3.5 * se_at_optimum(64), (persistent, rate)
+    assert_below_in_se(rate, optimum, se_at_optimum(64), f"persistent={persistent}")
     if persistent:
       # And not below what a working planner reaches: in its first episode (tables from zero)
-      # it succeeds about 0.32 of the time (0.31 on these 64 seeds, 0.34 on 256 others); 0.15 is
-      # 3 s.e. (0.058 at n = 64) below 0.32. A uniform random policy succeeds 0.014 of the time;
-      # the same planner without its UCT bonus (c = 0) 0.08 on these seeds.
-      assert rate >= 0.15, rate
+      # it succeeds about 0.32 of the time (0.31 on these 64 seeds, 0.34 on 256 others). A
+      # uniform random policy succeeds 0.014 of the time; the same planner without its UCT bonus
+      # (c = 0) 0.08 on these seeds.
+      assert_below_in_se(FIRST_EPISODE_SUCCESS, rate, binomial_se(FIRST_EPISODE_SUCCESS, 64),
+                         "a working planner's first-episode success")
   # The same planner with the slip bits of its model given explicitly (classic variant): the
   # control, independent of the real env, stays below; the cheat, the real env's future slips,
   # beats the optimum by far. The harness's planning loop is the agent's: without replaced slip
@@ -576,17 +586,12 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
   keys = _keys(8, 256)
   control, _ = _split_runner(num_sims)(keys, env, False, False, 1)
   cheat, _ = _split_runner(num_sims)(keys, env, False, True, 1)
-  assert float(control.mean()) <= optimum + 3.5 * se_at_optimum(256), float(control.mean())
-  assert float(cheat.mean()) > optimum + 4 * se_at_optimum(256), float(cheat.mean())
+  assert_below_in_se(float(control.mean()), optimum, se_at_optimum(256), "control")
+  assert_above_in_se(float(cheat.mean()), optimum, se_at_optimum(256), "cheat")
 
 
 # ----------------------------------------------------------------------------------------------
 # Agreement with the plain gymnasium loop.
-
-
-def _per_seed_mean_and_se(values):
-  values = np.asarray(values, np.float64)
-  return values.mean(), values.std(ddof=1) / math.sqrt(values.size)
 
 
 @pytest.mark.parametrize("persistent, num_episodes, numpy_seeds", [
@@ -605,6 +610,4 @@ def test_agrees_with_gymnasium_reference(persistent, num_episodes, numpy_seeds):
   ref_length = [r["length"].mean() for r in ref]
   for name, ours, theirs in [("success", jax_success, ref_success),
                              ("length", jax_length, ref_length)]:
-    m1, s1 = _per_seed_mean_and_se(ours)
-    m2, s2 = _per_seed_mean_and_se(theirs)
-    assert abs(m1 - m2) <= 3 * math.hypot(s1, s2), (name, m1, s1, m2, s2)
+    assert_agree(ours, theirs, name)

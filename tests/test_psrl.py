@@ -1,5 +1,6 @@
 """lakejax.agents.psrl: exact posterior counts, update == begin + step, the runner's episode
-starts, learning (regret falls), arguments, one-compile sweeps, seed invariance."""
+starts, learning (regret falls), arguments, seed invariance (the one-compile sweep:
+tests/test_agents_shared.py)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ import importlib
 psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
 from lakejax.experiment import fingerprint
 
-import agent_checks
+from helpers import agent_checks
+from helpers import stats
 
 # One xdist worker for the file: the exact-regret run below is shared by two tests.
 pytestmark = pytest.mark.xdist_group("test_psrl")
@@ -104,7 +106,8 @@ def test_posterior_sample_is_dirichlet():
   mean = alpha / alpha.sum()
   var = mean * (1 - mean) / (alpha.sum() + 1)
   se = np.sqrt(var / 4000)
-  assert (np.abs(p.mean(0) - mean) <= 4 * se + 1e-7).all(), (p.mean(0), mean)
+  # (A floor on the standard error: the zero-probability outcome has none, up to float32 rounding.)
+  stats.assert_close_in_se(p.mean(0), mean, np.maximum(se, 1e-7), "posterior mean")
   np.testing.assert_allclose(p.sum(-1), 1.0, atol=1e-6)
 
 
@@ -113,7 +116,7 @@ def test_exact_regret_falls():
   _, r = exact_regret_run()
   regret = np.asarray(r.regret)
   drop, se = agent_checks.paired_drop(regret)
-  assert drop > 4 * se, (regret.mean(0), se)
+  stats.assert_above_in_se(drop, 0.0, se, f"regret drop {regret.mean(0)}")
   # A learning PSRL is near the optimum by episode 150 (a sampler that ignores its data stays
   # at its first episodes' level, about 0.6).
   assert regret[:, -1].mean() < 0.1, regret.mean(0)
@@ -124,11 +127,6 @@ def test_exact_regret_falls():
 def test_bad_prior_raises(prior):
   with pytest.raises(ValueError, match="prior must be a finite real number > 0"):
     agents.psrl(prior=prior)
-
-
-@pytest.mark.slow  # two PSRL programs (one value, the grid)
-def test_prior_sweep_is_one_compile():
-  agent_checks.assert_sweep_is_one_compile(agents.psrl(), "prior", [0.1, 1.0, 3.0], 10)
 
 
 @pytest.mark.slow  # two PSRL programs (32 seeds, shared with test_exact_regret_falls; 1 seed)

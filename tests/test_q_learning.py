@@ -1,5 +1,5 @@
 """lakejax.agents.q_learning: epsilon schedule and exploration, the TD update (bootstrap cut on
-termination only), vmap over alpha, agreement with an independent gymnasium loop, exact DP."""
+termination only), agreement with an independent gymnasium loop, exact DP."""
 
 from __future__ import annotations
 
@@ -12,12 +12,14 @@ import pytest
 
 import lakejax
 from lakejax.agents import default_epsilon_schedule
-from lakejax.agents import q_learning
-from agreement import assert_agree
 from lakejax import plain_loops as reference_loops
+from lakejax.agents import q_learning
+
+from helpers.stats import Z
+from helpers.stats import assert_agree
+from helpers.stats import binomial_se
 
 BEST_STATIONARY_4X4 = 0.740165  # best stationary policy, 4x4 slippery, 100 steps (exact DP)
-Z = 4.0  # binomial frequency checks at 4 standard errors
 
 
 # ----------------------------------------------------------------------------------------------
@@ -67,7 +69,7 @@ def taken_actions(agent, episodes=0, q_row0=(0.2, 0.2, 1.0, 0.2)):
 def assert_frequencies(actions, probs):
   freq = np.bincount(actions, minlength=4) / len(actions)
   probs = np.asarray(probs)
-  se = np.sqrt(probs * (1 - probs) / len(actions))
+  se = binomial_se(probs, len(actions))
   assert (np.abs(freq - probs) <= Z * se).all(), (freq, probs)
 
 
@@ -142,32 +144,6 @@ def test_termination_cuts_bootstrap(pos, time, reward):
 def test_bad_hyperparameters_raise(kwargs, field):
   with pytest.raises(ValueError, match=field):
     q_learning(**kwargs)
-
-
-@pytest.mark.slow  # two programs (batched, single), five runs
-def test_vmap_over_alpha_is_one_compile_and_matches_single_runs():
-  env = lakejax.make()
-  keys = jax.random.split(jax.random.PRNGKey(7), 4)
-  num_episodes = 200
-  traces = {"batched": 0, "single": 0}
-
-  def run(alpha, counter):
-    traces[counter] += 1
-    agent = q_learning(alpha=alpha, num_episodes=num_episodes)
-    result = lakejax.train(agent, env, keys, num_episodes, log_every=50)
-    return result.success, result.episode_length, result.agent_state.q
-
-  batched = jax.jit(jax.vmap(lambda a: run(a, "batched")))
-  single = jax.jit(lambda a: run(a, "single"))
-  alphas = jnp.array([0.05, 0.1, 0.5, 1.0], jnp.float32)
-  out = batched(alphas)
-  batched(alphas * 0.5)
-  assert traces["batched"] == 1
-  for i, alpha in enumerate(alphas):
-    for got, want in zip(single(alpha), out):
-      np.testing.assert_array_equal(got, want[i])
-  assert traces["single"] == 1
-  assert not np.array_equal(out[2][0], out[2][3])  # alpha reaches the agent
 
 
 # ----------------------------------------------------------------------------------------------

@@ -17,6 +17,10 @@ from lakejax import stats
 from lakejax.agents import base
 from lakejax.experiment import fingerprint
 
+from helpers import agent_checks
+from helpers.stats import assert_close_in_se
+from helpers.stats import mean_se
+
 ENV = lakejax.make("FrozenLake-v1")
 
 
@@ -107,12 +111,6 @@ UNIFORM = fixed_policy_agent(jnp.full((ENV.max_episode_steps, ENV.num_states, 4)
                              "uniform")
 
 
-def se_of_window_mean(x):
-  """Standard error of the mean over all (seed, window) entries, each a mean of episodes."""
-  x = np.asarray(x, np.float64).ravel()
-  return x.std(ddof=1) / np.sqrt(x.size)
-
-
 def test_optimal_policy_has_zero_exact_regret():
   keys = jax.random.split(jax.random.PRNGKey(0), 64)
   r = lakejax.train(OPTIMAL, ENV, keys, 200, log_every=50, regret=True)
@@ -120,7 +118,10 @@ def test_optimal_policy_has_zero_exact_regret():
   np.testing.assert_allclose(np.asarray(r.regret), 0.0, atol=1e-5)
   # Realised regret: V* - success, mean 0 within 4 standard errors.
   realized = np.asarray(r.realized_regret)
-  assert abs(realized.mean()) <= 4 * se_of_window_mean(realized) + 1e-6
+  # (The mean over all (seed, window) entries, each a mean of episodes.)
+  mean, se = mean_se(realized)
+  # (A floor on the standard error: the optimal policy's windows may all be 0, up to rounding.)
+  assert_close_in_se(mean, 0.0, np.maximum(se, 1e-6), "realised regret")
   np.testing.assert_allclose(realized, lakejax.optimal_success(ENV).success - np.asarray(r.success),
                              atol=1e-6)
 
@@ -133,7 +134,8 @@ def test_uniform_policy_has_the_regret_dp_says():
   np.testing.assert_allclose(np.asarray(r.regret), v_star - v_uniform, atol=1e-5)
   # Realised regret averages to the exact regret (a frozen policy) within 4 standard errors.
   realized = np.asarray(r.realized_regret)
-  assert abs(realized.mean() - (v_star - v_uniform)) <= 4 * se_of_window_mean(realized)
+  mean, se = mean_se(realized)
+  assert_close_in_se(mean, v_star - v_uniform, se, "realised regret")
 
 
 # One run layout for the bitwise and seed-invariance tests below: 5 seeds, 40 episodes in windows
@@ -181,8 +183,8 @@ def test_regret_seed_invariance_and_run_experiment_agree(tmp_path):
   # The whole 5-seed run (layout `RUN`, evaluations every 20 episodes), shared with the bitwise
   # test above: seed 2 alone, and the chunked `run_experiment`, are compared with it.
   together = whole = _run(MCTS, True)
-  alone = lakejax.train(agent, ENV, keys[2:3], **RUN, regret=True)
-  np.testing.assert_array_equal(np.asarray(together.regret)[2:3], np.asarray(alone.regret))
+  agent_checks.assert_seed_invariant(agent, regret=True, keys=keys, together=together, seed=2,
+                                     **RUN)
   path = str(tmp_path / "run.npz")
   chunked, _ = lakejax.run_experiment(agent, ENV, keys, 40, log_every=10, eval_every=20,
                                       chunk_episodes=20, checkpoint_path=path, progress=False,

@@ -2,7 +2,6 @@
 simulation."""
 
 import json
-import math
 
 import chex
 import jax
@@ -12,10 +11,13 @@ from absl.testing import absltest
 from absl.testing import parameterized
 
 from lakejax import stats
-from stats_checks import LEVEL
-from stats_checks import NUM_REPS
-from stats_checks import NUM_SEEDS
-from stats_checks import check_coverage
+
+from helpers.coverage import LEVEL
+from helpers.coverage import NUM_REPS
+from helpers.coverage import NUM_SEEDS
+from helpers.coverage import check_coverage
+from helpers.stats import Z
+from helpers.stats import binomial_se
 
 
 class NormalizedScoresTest(absltest.TestCase):
@@ -41,7 +43,7 @@ class NormalizedScoresTest(absltest.TestCase):
 
 # Monte Carlo coverage of the profile bands: each rep is one simulated study, one call.
 NUM_PROFILE_REPS = 400
-PROFILE_TOL = 3.0 * math.sqrt(LEVEL * (1.0 - LEVEL) / NUM_PROFILE_REPS)
+PROFILE_TOL = Z * float(binomial_se(LEVEL, NUM_PROFILE_REPS))
 PROFILE_TAUS = np.array([0.3, 0.5, 0.8])
 NOISE = 0.2  # score = map mean + N(0, NOISE^2)
 

@@ -14,10 +14,13 @@ from absl.testing import parameterized
 
 import lakejax
 from lakejax import stats
-from stats_checks import LEVEL
-from stats_checks import NUM_REPS
-from stats_checks import NUM_SEEDS
-from stats_checks import check_coverage
+
+from helpers.coverage import LEVEL
+from helpers.coverage import NUM_REPS
+from helpers.coverage import NUM_SEEDS
+from helpers.coverage import check_coverage
+from helpers.stats import assert_close_in_se
+from helpers.stats import mean_se
 
 
 def _exact_success_probabilities():
@@ -114,13 +117,13 @@ class MeanCiTest(parameterized.TestCase):
 
   def test_bootstrap_agrees_with_normal_for_large_n(self):
     # Normal data, n = 4000: both intervals estimate mean +- 1.96 se; the bootstrap ends carry
-    # Monte Carlo error of about 0.06 se with 2000 resamples, so 0.3 se is a 5-sigma bound.
+    # Monte Carlo error of about 0.06 se with 2000 resamples.
     x = np.random.default_rng(1).normal(size=4000)
-    se = x.std(ddof=1) / math.sqrt(x.size)
+    _, se = mean_se(x)
     boot = stats.mean_ci(x)
     norm = stats.mean_ci(x, method="normal")
-    self.assertLess(abs(float(boot.low - norm.low)), 0.3 * se)
-    self.assertLess(abs(float(boot.high - norm.high)), 0.3 * se)
+    assert_close_in_se(float(boot.low), float(norm.low), 0.06 * se, "bootstrap low end")
+    assert_close_in_se(float(boot.high), float(norm.high), 0.06 * se, "bootstrap high end")
 
   def test_fixed_default_key_and_explicit_key(self):
     a = stats.mean_ci(self.x)

@@ -9,7 +9,7 @@ import pytest
 import lakejax
 from lakejax import agents
 
-from agent_checks import count_update_traces
+from helpers.agent_checks import count_update_traces
 
 ENV = lakejax.make("FrozenLake-v1")
 KEYS = jax.random.split(jax.random.PRNGKey(3), 4)

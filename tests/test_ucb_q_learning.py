@@ -1,5 +1,5 @@
 """lakejax.agents.ucb_q_learning: one update by hand, the episode policy, learning, arguments,
-one-compile sweeps, seed invariance."""
+seed invariance (the one-compile sweep: tests/test_agents_shared.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import pytest
 import lakejax
 from lakejax import agents
 
-import agent_checks
+from helpers import agent_checks
+from helpers import stats
 
 ucbq_lib = importlib.import_module("lakejax.agents.ucb_q_learning")
 
@@ -71,7 +72,8 @@ def test_regret_falls():
   drop, se = agent_checks.paired_drop(regret)
   # Without the bonus the tables stay at their optimistic start until visited and the agent
   # falls in holes for good (a drop of a few hundredths); with it the regret falls markedly.
-  assert drop > 4 * se and drop > 0.1, regret.mean(0)
+  stats.assert_above_in_se(drop, 0.0, se, f"regret drop {regret.mean(0)}")
+  assert drop > 0.1, regret.mean(0)
 
 
 @pytest.mark.slow  # a program with exact regret per episode
@@ -87,10 +89,10 @@ def test_bad_c_raises(c):
     agents.ucb_q_learning(c=c)
 
 
-# Four programs: one value, the grid, 32 seeds (shared with the exact-regret test), 1 seed.
+# Two programs: 32 seeds (shared with the exact-regret test), 1 seed. (The one-compile sweep:
+# tests/test_agents_shared.py.)
 @pytest.mark.slow
-def test_c_sweep_is_one_compile_and_seed_invariant():
-  agent_checks.assert_sweep_is_one_compile(agents.ucb_q_learning(), "c", [0.0, 1e-4, 1e-3], 10)
+def test_seed_invariant():
   keys, together = exact_regret_run()
   agent_checks.assert_seed_invariant(AGENT, 100, regret=True, keys=keys, log_every=50,
                                      together=together)

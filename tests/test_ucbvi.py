@@ -1,5 +1,5 @@
 """lakejax.agents.ucbvi: the bonus and DP against a NumPy reference on a tiny lake, learning,
-arguments, one-compile sweeps, seed invariance."""
+arguments, seed invariance (the one-compile sweep: tests/test_agents_shared.py)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ import lakejax
 from lakejax import agents
 from lakejax.agents import model_based
 
-import agent_checks
+from helpers import agent_checks
+from helpers import stats
 
 ucbvi_lib = importlib.import_module("lakejax.agents.ucbvi")
 ENV = lakejax.make()
@@ -73,7 +74,7 @@ def test_regret_falls_to_near_zero():
   regret = np.asarray(r.realized_regret if r.realized_regret is not None else
                       lakejax.optimal_success(ENV).success - r.success)
   drop, se = agent_checks.paired_drop(regret)
-  assert drop > 4 * se
+  stats.assert_above_in_se(drop, 0.0, se, f"regret drop {regret.mean(0)}")
   # Realised regret over the last 300 episodes (exact regret's unbiased estimate) is near 0;
   # without the bonus UCBVI settles on suboptimal plans in some seeds (about 0.04 here).
   last = regret[:, -3:].mean(axis=1)
@@ -84,11 +85,6 @@ def test_regret_falls_to_near_zero():
 def test_bad_c_raises(c):
   with pytest.raises(ValueError, match="c must be a finite real number >= 0"):
     agents.ucbvi(c=c)
-
-
-@pytest.mark.slow  # two UCBVI programs (one value, the grid)
-def test_c_sweep_is_one_compile():
-  agent_checks.assert_sweep_is_one_compile(agents.ucbvi(), "c", [0.0, 0.003, 0.03], 10)
 
 
 @pytest.mark.slow  # two UCBVI programs (4 seeds, 1 seed)

@@ -6,6 +6,7 @@ import jax
 import numpy as np
 
 import lakejax
+from helpers import stats
 
 
 def count_update_traces(agent):
@@ -42,23 +43,27 @@ def assert_sweep_is_one_compile(agent, name, grid, num_episodes=20):
 
 
 def assert_seed_invariant(agent, num_episodes=30, regret=False, *, keys=None, log_every=None,
-                          together=None):
-  """Seed 1 trained alone equals seed 1 of a batch, leaf for leaf (two programs: the batch and
-  the one seed). `keys` (default 4 keys) and `log_every` (default `num_episodes`) give the run;
-  `together`: the batch's `train` result with exactly these arguments, if a test already has it
-  (so the batch program is not compiled and run a second time)."""
+                          together=None, seed=1, **run):
+  """Seed `seed` trained alone equals that seed of a batch, leaf for leaf (two programs: the
+  batch and the one seed). `keys` (default 4 keys), `log_every` (default `num_episodes`) and
+  `run` (more `train` arguments, e.g. `eval_every`) give the run; `together`: the batch's `train`
+  result with exactly these arguments, if a test already has it (so the batch program is not
+  compiled and run a second time)."""
   env = lakejax.make()
   if keys is None:
     keys = jax.random.split(jax.random.PRNGKey(9), 4)
   log_every = num_episodes if log_every is None else log_every
+  args = dict(log_every=log_every, regret=regret, **run)
   if together is None:
-    together = lakejax.train(agent, env, keys, num_episodes, log_every=log_every, regret=regret)
-  alone = lakejax.train(agent, env, keys[1:2], num_episodes, log_every=log_every, regret=regret)
-  for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone)):
-    np.testing.assert_array_equal(np.asarray(a)[1:2], np.asarray(b))
+    together = lakejax.train(agent, env, keys, num_episodes, **args)
+  alone = lakejax.train(agent, env, keys[seed:seed + 1], num_episodes, **args)
+  leaves = jax.tree.leaves(together)
+  assert leaves and len(leaves) == len(jax.tree.leaves(alone))
+  for a, b in zip(leaves, jax.tree.leaves(alone)):
+    np.testing.assert_array_equal(np.asarray(a)[seed:seed + 1], np.asarray(b))
 
 
 def paired_drop(regret):
   """`(mean, standard error)` over seeds of first-window minus last-window regret."""
-  d = np.asarray(regret, np.float64)[:, 0] - np.asarray(regret, np.float64)[:, -1]
-  return d.mean(), d.std(ddof=1) / np.sqrt(d.size)
+  regret = np.asarray(regret, np.float64)
+  return stats.mean_se(regret[:, 0] - regret[:, -1])

@@ -1,14 +1,14 @@
 """Shared pieces of the lakejax.stats tests: the coverage tolerance of simulated intervals."""
 
-import math
-
 import numpy as np
+
+from helpers import stats
 
 LEVEL = 0.95
 NUM_REPS = 1000  # Simulated experiments per coverage test.
 NUM_SEEDS = 200  # Seeds per simulated experiment.
-# Coverage must lie within 3 standard errors of a binomial proportion around the nominal level.
-COVERAGE_TOL = 3.0 * math.sqrt(LEVEL * (1.0 - LEVEL) / NUM_REPS)
+# Coverage must lie within `stats.Z` binomial standard errors of the nominal level.
+COVERAGE_TOL = stats.Z * float(stats.binomial_se(LEVEL, NUM_REPS))
 
 
 def check_coverage(test, low, high, truth):

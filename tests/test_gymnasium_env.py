@@ -237,7 +237,7 @@ def test_vector_env_frequencies(gym_ref):
 
 
 @pytest.mark.slow  # 2000 episodes stepped one call at a time from Python
-def test_q_learning_written_for_gymnasium_learns():
+def test_q_learning_written_for_gymnasium_learns(gym_ref):
   """Plain tabular Q-learning against the gymnasium API, unchanged from any tutorial."""
   env = gym.make("lakejax/FrozenLake-v1")
   rng = np.random.default_rng(0)
@@ -260,12 +260,15 @@ def test_q_learning_written_for_gymnasium_learns():
       target = reward + gamma * (0.0 if terminated else q[next_obs].max())
       q[obs, action] += alpha * (target - q[obs, action])
       obs, done = next_obs, terminated or truncated
-  lake = env.unwrapped.lake
-  greedy = lakejax.evaluate_policy(lake, np.argmax(q, axis=1)).success
-  random = lakejax.evaluate_policy(lake, np.full((16, 4), 0.25)).success
-  optimum = lakejax.optimal_success(lake).success
-  assert random < 0.05  # about 0.015
-  assert 0.5 < greedy <= optimum + 1e-5, (greedy, random)
+  # The learnt policy is scored in gymnasium's own FrozenLake-v1 (its `P`, not lakejax's model):
+  # a policy learnt in a lake other than that one scores low there. A uniform random policy
+  # succeeds 0.015 of the time, the optimum 0.74; the learnt one does well above half as well.
+  policy = np.eye(4)[np.argmax(q, axis=1)]
+  greedy, _, _ = gym_ref.evaluate(gym_ref.model_of(gym.make("FrozenLake-v1")), policy, 100)
+  assert greedy > 0.5, greedy
+  # lakejax's exact evaluation of the adapter's lake agrees with gymnasium's model.
+  np.testing.assert_allclose(lakejax.evaluate_policy(env.unwrapped.lake, policy).success, greedy,
+                             atol=1e-5)
 
 
 def test_registration_idempotent_and_bad_input():

@@ -167,19 +167,24 @@ def make_train(config):
 
 
 @pytest.mark.slow  # 4 seeds x 1500 updates x 32 envs
-def test_purejaxrl_style_training_learns():
+def test_purejaxrl_style_training_learns(gym_ref):
   config = {"LAKE": lakejax.make("FrozenLake-v1"), "NUM_ENVS": 32, "NUM_UPDATES": 1500,
             "LR": 0.1, "GAMMA": 0.99, "EPSILON": 0.2}
   keys = jax.random.split(jax.random.PRNGKey(0), 4)
   out = jax.jit(jax.vmap(make_train(config)))(keys)
   weights = out["runner_state"][0]  # [seeds, S, A]
   lake = config["LAKE"]
-  success = jax.vmap(lambda w: lakejax.evaluate_policy(lake, jnp.argmax(w, -1)).success)(weights)
-  random = lakejax.evaluate_policy(lake, jnp.full((16, 4), 0.25)).success
-  optimum = lakejax.optimal_success(lake).success
-  assert float(random) < 0.05
-  assert np.all(np.asarray(success) > 0.5) and np.all(np.asarray(success) <= optimum + 1e-5), (
-      success)
+  # Each seed's greedy policy is scored in gymnasium's own FrozenLake-v1 (its `P`, not lakejax's
+  # model): a policy learnt in a lake other than that one scores low there. A uniform random
+  # policy succeeds 0.015 of the time, the optimum 0.74.
+  policies = np.eye(4)[np.argmax(np.asarray(weights), -1)]  # [seeds, S, A]
+  model = gym_ref.model_of(gym_ref.make("FrozenLake-v1"))
+  success = np.array([gym_ref.evaluate(model, p, 100)[0] for p in policies])
+  assert np.all(success > 0.5), success
+  # lakejax's exact evaluation of the same policies agrees with gymnasium's model.
+  np.testing.assert_allclose(
+      jax.vmap(lambda p: lakejax.evaluate_policy(lake, p).success)(jnp.asarray(policies)),
+      success, atol=1e-5)
   chex.assert_shape(out["metrics"], (4, config["NUM_UPDATES"]))
 
 

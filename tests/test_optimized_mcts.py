@@ -1,9 +1,7 @@
-"""lakejax.agents.optimized_mcts: UCT selection, the path backup, NaN safety, vmap over c,
-agreement with an independent gymnasium loop, and the exact-DP ceiling."""
+"""lakejax.agents.optimized_mcts: UCT selection, the path backup, NaN safety, agreement with an
+independent gymnasium loop, and the exact-DP ceiling. (vmap over c: tests/test_agents_shared.py.)"""
 
 from __future__ import annotations
-
-import math
 
 import chex
 import jax
@@ -13,16 +11,17 @@ import pytest
 
 import lakejax
 from lakejax.agents import uct
-from lakejax.agents.optimized_mcts import optimized_mcts
-from agreement import assert_agree
 from lakejax import plain_loops as reference_loops
+from lakejax.agents.optimized_mcts import optimized_mcts
+
+from helpers.stats import assert_agree
+from helpers.stats import assert_close_in_se
+from helpers.stats import binomial_se
 
 # Under pytest-xdist the file's tests share one worker, so the module fixture `runs` (200 seeds x
 # 2000 episodes of each variant, and their reference loops) is computed once.
 pytestmark = pytest.mark.xdist_group("test_optimized_mcts")
 NUM_DRAWS = 4000  # selections per frequency check
-# A uniform choice among k actions is checked per action at 4 binomial standard errors.
-Z = 4.0
 
 
 
@@ -45,14 +44,14 @@ def draw_actions(q_s, n_s, c, seed=0):
 
 
 def assert_uniform_over(actions, allowed, num_actions=4):
-  """Only `allowed` actions occur, each with frequency 1/len(allowed) within Z s.e."""
+  """Only `allowed` actions occur, each with frequency 1/len(allowed) within `stats.Z`
+  binomial standard errors."""
   counts = np.bincount(actions, minlength=num_actions)
   others = [a for a in range(num_actions) if a not in allowed]
   assert counts[others].sum() == 0, counts
   p = 1.0 / len(allowed)
-  se = math.sqrt(p * (1 - p) / len(actions))
-  deviation = np.abs(counts[list(allowed)] / len(actions) - p)
-  assert (deviation <= Z * se).all(), (counts, Z * se)
+  assert_close_in_se(counts[list(allowed)] / len(actions), p, binomial_se(p, len(actions)),
+                     f"frequencies {counts}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -102,7 +101,17 @@ def test_no_nan_or_inf():
     for c in (0.0, 1.4, 100.0):
       scores = uct_scores(jnp.asarray(q_s), jnp.asarray(n_s, jnp.int32), jnp.float32(c))
       assert np.isfinite(np.asarray(scores)).all(), (q_s, n_s, c)
-      assert set(np.unique(draw_actions(q_s, n_s, c))) <= {0, 1, 2, 3}
+      assert_uniform_over(draw_actions(q_s, n_s, c), reference_choices(q_s, n_s, c))
+
+
+def reference_choices(q_s, n_s, c):
+  """The actions UCT may pick, in float64 NumPy: the untried ones if any, else the maxima of
+  `Q/N + c sqrt(ln N(s) / N)`."""
+  q_s, n_s = np.asarray(q_s, np.float64), np.asarray(n_s, np.float64)
+  if (n_s == 0).any():
+    return set(np.flatnonzero(n_s == 0).tolist())
+  scores = q_s / n_s + c * np.sqrt(np.log(n_s.sum()) / n_s)
+  return set(np.flatnonzero(scores == scores.max()).tolist())
 
 
 def test_greedy_policy_over_tried_actions():
@@ -252,33 +261,6 @@ def test_bad_first_visit_raises():
     optimized_mcts(first_visit=1)
 
 
-@pytest.mark.slow  # two MCTS programs (batched, single), five runs
-def test_vmap_over_c_is_one_compile_and_matches_single_runs():
-  env = lakejax.make()
-  keys = jax.random.split(jax.random.PRNGKey(7), 4)
-  num_episodes = 200
-  traces = {"batched": 0, "single": 0}
-
-  def run(c, counter):
-    traces[counter] += 1
-    result = lakejax.train(optimized_mcts(c=c), env, keys, num_episodes, log_every=50)
-    return result.success, result.episode_length, result.agent_state.q, result.agent_state.n
-
-  batched = jax.jit(jax.vmap(lambda c: run(c, "batched")))
-  single = jax.jit(lambda c: run(c, "single"))
-  cs = jnp.array([0.0, 0.5, 1.4, 3.0], jnp.float32)
-  out = batched(cs)
-  batched(cs * 1.5)
-  assert traces["batched"] == 1
-  for i, c in enumerate(cs):
-    for got, want in zip(single(c), out):
-      np.testing.assert_array_equal(got, want[i])
-    assert np.isfinite(np.asarray(out[2][i])).all()
-  assert traces["single"] == 1
-  # The runs differ: c reaches the agent.
-  assert not np.array_equal(out[3][0], out[3][2])
-
-
 # ----------------------------------------------------------------------------------------------
 # Against an independent gymnasium loop, and against exact DP.
 
@@ -361,12 +343,23 @@ def test_greedy_agrees_with_gymnasium_loop(runs, first_visit):
 
 @pytest.mark.slow
 def test_runs_on_8x8():
-  # A smoke test of the larger map (8x8, 200 steps): finite results, and some seed's greedy
-  # policy already reaches the goal after 500 episodes. After so few episodes the greedy success
-  # is near 0 for a correct agent, too small for a bound that a broken one would fail.
+  # The larger map (64 states, 200 steps), checked exactly: every real step is backed up once
+  # (N sums to the seed's steps, also the mean episode length times the episodes), the tables
+  # reach beyond the 4x4 board's 16 states, and the greedy success logged at the end is that of
+  # the final tables' greedy policy read again in NumPy. (After 500 episodes the greedy success
+  # itself, 0.0075 on these seeds, is 2.5 standard errors above a random policy's 0.0019: a bound
+  # at `stats.Z` would need several times the episodes.)
   env = lakejax.make("FrozenLake8x8-v1")
+  num_episodes = 500
   keys = jax.random.split(jax.random.PRNGKey(12), 16)
-  result = lakejax.train(optimized_mcts(), env, keys, 500, log_every=100)
+  result = lakejax.train(optimized_mcts(), env, keys, num_episodes, log_every=100)
   greedy = np.asarray(result.greedy_success)
   assert np.isfinite(greedy).all()
-  assert greedy.max() > 0.0
+  q, n = np.asarray(result.agent_state.q), np.asarray(result.agent_state.n)
+  chex.assert_shape(n, (16, 64, 4))
+  steps = np.asarray(result.env_steps)
+  np.testing.assert_array_equal(n.sum(axis=(1, 2)), steps)
+  np.testing.assert_allclose(np.asarray(result.episode_length).mean(axis=1) * num_episodes, steps,
+                             rtol=1e-5)
+  assert (n[:, 16:].sum(axis=(1, 2)) > 0).all()
+  np.testing.assert_allclose(greedy[:, -1], _exact_greedy_success(env, zip(q, n)), atol=1e-6)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import chex
 import gymnasium as gym
 from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
@@ -305,98 +303,13 @@ def test_step_auto_reset_resets_on_done():
 
 
 # ----------------------------------------------------------------------------------------------
-# Bad input.
-
-_LETTERS = st.sampled_from("SFHG")
+# Bad input. (`lakejax.make`'s argument checks: tests/test_robustness.py.)
 
 
 def _error_message(fn, *args, **kwargs) -> str:
   with pytest.raises(ValueError) as info:
     fn(*args, **kwargs)
   return str(info.value)
-
-
-@st.composite
-def valid_descs(draw, min_rows=1, max_rows=5, min_cols=2, max_cols=5):
-  nrow = draw(st.integers(min_rows, max_rows))
-  ncol = draw(st.integers(min_cols, max_cols))
-  rows = [list(draw(st.text(_LETTERS, min_size=ncol, max_size=ncol))) for _ in range(nrow)]
-  rows[0][0], rows[-1][-1] = "S", "G"
-  return ["".join(r) for r in rows]
-
-
-@HYPOTHESIS
-@hypothesis.given(desc=valid_descs(min_rows=2), row=st.integers(0, 10), extra=st.integers(1, 3))
-def test_non_rectangular_desc(desc, row, extra):
-  row %= len(desc)
-  bad = list(desc)
-  bad[row] = bad[row] + "F" * extra if row % 2 == 0 else bad[row][:-1]
-  assert "desc" in _error_message(lakejax.make, desc=bad)
-
-
-@pytest.mark.parametrize("desc", [[], [""], ["", ""], ()])
-def test_empty_desc(desc):
-  assert "desc" in _error_message(lakejax.make, desc=desc)
-
-
-@HYPOTHESIS
-@hypothesis.given(desc=valid_descs(), pos=st.integers(0, 100),
-                  letter=st.characters(exclude_characters="SFHG", codec="utf-8"))
-def test_unknown_letters(desc, pos, letter):
-  flat = list("".join(desc))
-  pos %= len(flat)
-  flat[pos] = letter
-  width = len(desc[0])
-  bad = ["".join(flat[i:i + width]) for i in range(0, len(flat), width)]
-  message = _error_message(lakejax.make, desc=bad)
-  assert "desc" in message and repr(letter) in message
-
-
-@HYPOTHESIS
-@hypothesis.given(desc=valid_descs())
-def test_no_start(desc):
-  bad = [row.replace("S", "F") for row in desc]
-  message = _error_message(lakejax.make, desc=bad)
-  assert "desc" in message and "'S'" in message
-
-
-@HYPOTHESIS
-@hypothesis.given(desc=valid_descs())
-def test_no_goal(desc):
-  bad = [row.replace("G", "H") for row in desc]
-  message = _error_message(lakejax.make, desc=bad)
-  assert "desc" in message and "'G'" in message
-
-
-@HYPOTHESIS
-@hypothesis.given(name=st.text(max_size=8).filter(lambda s: s not in maps.MAPS))
-def test_unknown_map_name(name):
-  message = _error_message(lakejax.make, map_name=name)
-  assert "map_name" in message and "4x4" in message and "8x8" in message
-
-
-@HYPOTHESIS
-@hypothesis.given(rate=st.one_of(
-    st.floats(allow_nan=False).filter(lambda x: not 0.0 <= x <= 1.0), st.just(math.nan),
-    st.sampled_from(["high", None, [0.5, 0.5]])))
-def test_bad_success_rate(rate):
-  assert "success_rate" in _error_message(lakejax.make, success_rate=rate)
-
-
-@HYPOTHESIS
-@hypothesis.given(schedule=st.one_of(
-    st.lists(st.floats(-10, 10), max_size=6).filter(lambda x: len(x) != 3),
-    st.lists(st.floats(), min_size=3, max_size=3).filter(
-        lambda x: not all(math.isfinite(v) for v in x)),
-    st.sampled_from(["abc", None, [[1.0, 0.0, 0.0]], [1.0, "x", 0.0]])))
-def test_bad_reward_schedule(schedule):
-  assert "reward_schedule" in _error_message(lakejax.make, reward_schedule=schedule)
-
-
-@HYPOTHESIS
-@hypothesis.given(steps=st.one_of(st.integers(max_value=0), st.sampled_from([1.5, "10", True])))
-def test_bad_max_episode_steps(steps):
-  assert "max_episode_steps" in _error_message(lakejax.make, max_episode_steps=steps)
 
 
 @HYPOTHESIS

@@ -12,6 +12,7 @@
 """
 
 import contextlib
+import math
 import re
 
 import hypothesis
@@ -25,6 +26,7 @@ from absl.testing import absltest
 
 import lakejax
 from lakejax import layout as layout_lib
+from lakejax import maps
 from lakejax import memory
 from lakejax.agents import q_learning
 
@@ -36,6 +38,9 @@ KEYS = np.asarray(jax.random.split(jax.random.PRNGKey(0), 1000))  # host: slicin
 AGENT = q_learning(num_episodes=1000)
 FUZZ = hypothesis.settings(max_examples=60, deadline=None, derandomize=True,
                            suppress_health_check=[hypothesis.HealthCheck.too_slow])
+# The fuzzers below that merge two (each strategy of both in one `one_of`): both example budgets.
+FUZZ_MERGED = hypothesis.settings(FUZZ, max_examples=110)
+DESC_FUZZ = hypothesis.settings(max_examples=50, deadline=None)
 TWO_GB = 2e9
 
 # ------------------------------------------------------------------------------------------------
@@ -64,13 +69,21 @@ def _compiles():
     made.extend(_COMPILES[start:])
 
 
-def _assert_rejected(test, field, fn, *args, **kwargs):
-  """`fn(*args, **kwargs)` raises a ValueError naming `field`, and compiles nothing."""
+def _rejection_message(field, fn, *args, **kwargs) -> str:
+  """`fn(*args, **kwargs)` raises a ValueError naming `field`, and compiles nothing; returns the
+  message."""
   with _compiles() as made:
-    with test.assertRaises(ValueError) as cm:
+    with pytest.raises(ValueError) as info:
       fn(*args, **kwargs)
-  test.assertIn(field, str(cm.exception), f"args={args!r:.200} kwargs={kwargs!r:.200}")
-  test.assertEqual(made, [], f"compiled {made} before rejecting {field}")
+  message = str(info.value)
+  assert field in message, f"{message!r}: args={args!r:.200} kwargs={kwargs!r:.200}"
+  assert made == [], f"compiled {made} before rejecting {field}"
+  return message
+
+
+def _assert_rejected(test, field, fn, *args, **kwargs):
+  del test  # (unittest-style call sites)
+  return _rejection_message(field, fn, *args, **kwargs)
 
 
 class CompileDetectorTest(absltest.TestCase):
@@ -139,36 +152,49 @@ class MakeFuzzTest(absltest.TestCase):
   def test_desc_of_other_types(self, desc):
     _assert_rejected(self, "desc", lakejax.make, desc=desc)
 
-  @FUZZ
-  @hypothesis.given(st.one_of(NUMBER, NOT_A_NUMBER))
+  @FUZZ_MERGED
+  @hypothesis.given(st.one_of(
+      NUMBER, NOT_A_NUMBER,
+      st.floats(allow_nan=False).filter(lambda x: not 0.0 <= x <= 1.0), st.just(math.nan),
+      st.sampled_from(["high", None, [0.5, 0.5]])))
   def test_success_rate(self, rate):
-    if _is_number(rate):
-      if 0.0 <= rate <= 1.0:
-        self.assertAlmostEqual(float(lakejax.make(success_rate=rate).success_rate), rate, places=6)
-      else:
-        _assert_rejected(self, "success_rate", lakejax.make, success_rate=rate)
-      return
-    # Anything else is refused, or coerced by float() into a valid rate ("0.5", True).
+    # Anything that is not a number is refused, or is the rate float() makes of it ("0.5", True).
     try:
-      with _compiles():
-        env = lakejax.make(success_rate=rate)
-    except ValueError as e:
-      self.assertIn("success_rate", str(e))
+      coerced = float(rate)
+    except (TypeError, ValueError):
+      coerced = None
+    if coerced is None or not 0.0 <= coerced <= 1.0:
+      _assert_rejected(self, "success_rate", lakejax.make, success_rate=rate)
+    elif _is_number(rate):
+      self.assertAlmostEqual(float(lakejax.make(success_rate=rate).success_rate), rate, places=6)
     else:
-      self.assertBetween(float(env.success_rate), 0.0, 1.0)
+      try:
+        with _compiles() as made:
+          env = lakejax.make(success_rate=rate)
+      except ValueError as e:
+        self.assertIn("success_rate", str(e))
+        self.assertEqual(made, [], f"compiled {made} before rejecting success_rate={rate!r}")
+      else:
+        self.assertAlmostEqual(float(env.success_rate), coerced, places=6)
 
-  @FUZZ
-  @hypothesis.given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32),
-                             max_size=5))
+  @FUZZ_MERGED
+  @hypothesis.given(st.one_of(
+      st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=5),
+      st.lists(st.floats(-10, 10), max_size=6).filter(lambda x: len(x) != 3),
+      st.lists(st.floats(), min_size=3, max_size=3).filter(
+          lambda x: not all(math.isfinite(v) for v in x)),
+      st.sampled_from(["abc", None, [[1.0, 0.0, 0.0]], [1.0, "x", 0.0]])))
   def test_reward_schedule(self, schedule):
-    if len(schedule) == 3 and np.all(np.isfinite(schedule)):
+    if (isinstance(schedule, list) and len(schedule) == 3
+        and all(_is_number(v) and math.isfinite(v) for v in schedule)):
       np.testing.assert_allclose(lakejax.make(reward_schedule=schedule).reward_schedule, schedule)
     else:
       _assert_rejected(self, "reward_schedule", lakejax.make, reward_schedule=schedule)
 
-  @FUZZ
+  @FUZZ_MERGED
   @hypothesis.given(st.one_of(st.integers(-5, 2**33), st.floats(), st.booleans(),
-                              st.text(max_size=3)))
+                              st.text(max_size=3), st.integers(max_value=0),
+                              st.sampled_from([1.5, "10", True])))
   def test_max_episode_steps(self, steps):
     if isinstance(steps, int) and not isinstance(steps, bool) and 1 <= steps < 2**31:
       self.assertEqual(lakejax.make(max_episode_steps=steps).max_episode_steps, steps)
@@ -180,13 +206,73 @@ class MakeFuzzTest(absltest.TestCase):
   def test_is_slippery(self, value):
     _assert_rejected(self, "is_slippery", lakejax.make, is_slippery=value)
 
-  @FUZZ
-  @hypothesis.given(st.one_of(st.text(max_size=4), st.integers(), st.lists(st.just("4x4"))))
+  @FUZZ_MERGED
+  @hypothesis.given(st.one_of(st.text(max_size=4), st.integers(), st.lists(st.just("4x4")),
+                              st.text(max_size=8).filter(lambda s: s not in maps.MAPS)))
   def test_map_and_env_id(self, name):
     if name not in ("4x4", "8x8"):
-      _assert_rejected(self, "map_name", lakejax.make, map_name=name)
+      message = _assert_rejected(self, "map_name", lakejax.make, map_name=name)
+      if isinstance(name, str):  # the message names the maps there are
+        self.assertTrue("4x4" in message and "8x8" in message, message)
     if name not in ("FrozenLake-v1", "FrozenLake8x8-v1"):
       _assert_rejected(self, "env_id", lakejax.make, name)
+
+
+# desc, built from valid ones by one change each.
+
+_LETTERS = st.sampled_from("SFHG")
+
+
+@st.composite
+def valid_descs(draw, min_rows=1, max_rows=5, min_cols=2, max_cols=5):
+  nrow = draw(st.integers(min_rows, max_rows))
+  ncol = draw(st.integers(min_cols, max_cols))
+  rows = [list(draw(st.text(_LETTERS, min_size=ncol, max_size=ncol))) for _ in range(nrow)]
+  rows[0][0], rows[-1][-1] = "S", "G"
+  return ["".join(r) for r in rows]
+
+
+@DESC_FUZZ
+@hypothesis.given(desc=valid_descs(min_rows=2), row=st.integers(0, 10), extra=st.integers(1, 3))
+def test_non_rectangular_desc(desc, row, extra):
+  row %= len(desc)
+  bad = list(desc)
+  bad[row] = bad[row] + "F" * extra if row % 2 == 0 else bad[row][:-1]
+  _rejection_message("desc", lakejax.make, desc=bad)
+
+
+@pytest.mark.parametrize("desc", [[], [""], ["", ""], ()])
+def test_empty_desc(desc):
+  _rejection_message("desc", lakejax.make, desc=desc)
+
+
+@DESC_FUZZ
+@hypothesis.given(desc=valid_descs(), pos=st.integers(0, 100),
+                  letter=st.characters(exclude_characters="SFHG", codec="utf-8"))
+def test_unknown_letters(desc, pos, letter):
+  flat = list("".join(desc))
+  pos %= len(flat)
+  flat[pos] = letter
+  width = len(desc[0])
+  bad = ["".join(flat[i:i + width]) for i in range(0, len(flat), width)]
+  message = _rejection_message("desc", lakejax.make, desc=bad)
+  assert repr(letter) in message
+
+
+@DESC_FUZZ
+@hypothesis.given(desc=valid_descs())
+def test_no_start(desc):
+  bad = [row.replace("S", "F") for row in desc]
+  message = _rejection_message("desc", lakejax.make, desc=bad)
+  assert "'S'" in message
+
+
+@DESC_FUZZ
+@hypothesis.given(desc=valid_descs())
+def test_no_goal(desc):
+  bad = [row.replace("G", "H") for row in desc]
+  message = _rejection_message("desc", lakejax.make, desc=bad)
+  assert "'G'" in message
 
 
 # ------------------------------------------------------------------------------------------------

@@ -472,6 +472,74 @@ def index_rows(results: str, pages: str) -> list[str]:
   return rows
 
 
+PAPER_MARKERS = ("<!-- lakejax-paper:start -->", "<!-- lakejax-paper:end -->")
+SPEED_MARKERS = ("<!-- lakejax-speed:start -->", "<!-- lakejax-speed:end -->")
+PAPER_ORDER = ("q_learning", "optimized_mcts", "mcts_with_policy")
+PAPER_FIGURE = ("fig3_success_rate.png", os.path.join("docs", "figures", "paper_success_rate.png"))
+
+
+def _claim(summary: dict, algorithm: str, metric: str) -> str:
+  for c in summary.get("paper_claims") or []:
+    if c.get("algorithm") == algorithm and c.get("metric") == metric:
+      return f"{c['claimed']:.0%}" if metric == "final_success" else f"{c['claimed']:g}"
+  return "-"
+
+
+def paper_readme(results: str, root: str = ROOT) -> tuple[list[str], list[str]] | None:
+  """`(the README's paper table and figure, its speed row)` from `results/paper/summary.json`,
+  or None where there is no paper run; copies the run's success-rate figure into docs/figures/.
+  """
+  folder = os.path.join(results, "paper")
+  summary = read_summary(folder)
+  arms = summary.get("arms") or {}
+  names = [n for n in PAPER_ORDER if n in arms]
+  if not names:
+    return None
+  prov = provenance(summary, None, None, "paper")
+  paper_s = summary.get("paper_seconds") or {}
+
+  def wall(name: str, arm: dict) -> str:
+    own = NOT_RECORDED if arm.get("wall_time_s") is None else f"{arm['wall_time_s']:.1f} s"
+    return f"{own} (paper {paper_s[name]:,.1f} s)" if name in paper_s else own
+
+  rows = {
+      "seeds x episodes": lambda n, a: f"{a['num_seeds']} x {a['num_episodes']:,}",
+      "paper: success rate": lambda n, a: _claim(summary, n, "final_success"),
+      "paper: average reward": lambda n, a: _claim(summary, n, "average_reward"),
+      "final success = final average reward": lambda n, a: _fmt(a.get("final_success"), 3),
+      "exact success of the final greedy policy": lambda n, a: _fmt(a.get("greedy_success"), 3),
+      "steps per episode (final)": lambda n, a: f"{a['steps_per_episode']['estimate']:.1f}",
+      "wall time, all seeds (paper: one run of 100,000 episodes)": wall,
+  }
+  lines = [
+      f"Made by `{prov['command']}` at commit `{prov['commit'][:12]}`, "
+      f"{format_seconds(prov['wall_s'])} (machine: {prov['machine']}; preset: {prov['preset']}).",
+      "",
+      "| (final = last 10% of episodes; 95% CI over seeds) | "
+      + " | ".join(_label(arms[n], n) for n in names) + " |",
+      "|---|" + "---|" * len(names),
+      *(f"| {row} | " + " | ".join(cell(n, arms[n]) for n in names) + " |"
+        for row, cell in rows.items()),
+  ]
+  if summary.get("optimal_success") is not None:
+    lines += ["", f"The exact optimum is {summary['optimal_success']:.6f}."]
+  source = os.path.join(folder, PAPER_FIGURE[0])
+  if os.path.exists(source):
+    os.makedirs(os.path.dirname(os.path.join(root, PAPER_FIGURE[1])), exist_ok=True)
+    shutil.copyfile(source, os.path.join(root, PAPER_FIGURE[1]))
+    lines += ["", f"![success rate on a log axis of episodes, make paper]({PAPER_FIGURE[1]})"]
+  speed = []
+  q, plain = arms.get("q_learning"), (summary.get("plain_loops") or {}).get("q_learning") or {}
+  if q and q.get("env_steps_per_s") and plain.get("seconds_per_step"):
+    loop = 1.0 / plain["seconds_per_step"]
+    speed = ["| what | lakejax | baseline | ratio | command |", "|---|---|---|---|---|",
+             f"| Q-learning, {q['num_seeds']} seeds x {q['num_episodes']:,} episodes, all cores "
+             f"| {q['wall_time_s']:.1f} s, {q['env_steps_per_s']:.3g} env-steps/s "
+             f"| plain NumPy + gymnasium loop: {loop:.3g} env-steps/s "
+             f"| {q['env_steps_per_s'] / loop:.0f}x | `make paper` |"]
+  return lines, speed
+
+
 def main(argv=None) -> list[str]:
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   parser.add_argument("studies", nargs="*",
@@ -511,6 +579,16 @@ def main(argv=None) -> list[str]:
       text = f.read()
     with open(index, "w", encoding="utf-8") as f:
       f.write(replace_between(text, INDEX_MARKERS, index_rows(args.results, out)))
+  if readme_path and os.path.exists(readme_path):
+    made = paper_readme(args.results, root=os.path.dirname(os.path.abspath(readme_path)))
+    if made is not None:
+      with open(readme_path, encoding="utf-8") as f:
+        text = f.read()
+      text = replace_between(text, PAPER_MARKERS, made[0])
+      if made[1]:
+        text = replace_between(text, SPEED_MARKERS, made[1])
+      with open(readme_path, "w", encoding="utf-8") as f:
+        f.write(text)
   if findings_path or readme_path:
     every = sorted(name for name in os.listdir(args.results)
                    if os.path.exists(os.path.join(args.results, name, "summary.json")))

@@ -228,11 +228,14 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
            f"{stationary:.6f}. Training-time success includes exploration.", "",
            "| algorithm | paper claims | our measurement (95% CI) | verdict | reason |",
            "|---|---|---|---|---|"]
+  claims = []
   for algo, metric, claimed, phrase in CLAIMS:
     block = done.summary["arms"].get(algo)
     measured = None if block is None else block[metric]
     v, reason = verdict(metric, claimed, measured, optimum)
     lines.append(f"| {LABELS[algo]} | {phrase} | {shown(metric, measured)} | {v} | {reason} |")
+    claims.append({"algorithm": algo, "metric": metric, "claimed": claimed, "phrase": phrase,
+                   "verdict": v})
   lines += ["", "## Execution time", "",
             "| algorithm | paper, 100,000 episodes (s) | lakejax, all seeds (s) | seeds x episodes | "
             "plain NumPy + gymnasium loop, extrapolated to one lakejax seed's env steps (s) |",
@@ -257,7 +260,8 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
         subtitle="paper: one run of 100,000 episodes")
 
   return study.Extra(summary={"optimal_success": optimum, "best_stationary_success": stationary,
-                              "plain_loops": plain, "paper_seconds": PAPER_SECONDS},
+                              "plain_loops": plain, "paper_seconds": PAPER_SECONDS,
+                              "paper_claims": claims},
                      report="\n".join(lines) + "\n", figures=figures)
 
 

@@ -14,6 +14,8 @@ from lakejax.agents.psrl import psrl
 from lakejax.agents.q_learning import QLearningState
 from lakejax.agents.q_learning import default_epsilon_schedule
 from lakejax.agents.q_learning import q_learning
+from lakejax.agents import thts
+from lakejax.agents.thts import THTSState
 from lakejax.agents.ucb_q_learning import UCBQLearningState
 from lakejax.agents.ucb_q_learning import ucb_q_learning
 from lakejax.agents.ucbvi import UCBVIState
@@ -27,6 +29,7 @@ __all__ = (
     "OptimizedMCTSState",
     "PSRLState",
     "QLearningState",
+    "THTSState",
     "UCBQLearningState",
     "UCBVIState",
     "default_epsilon_schedule",
@@ -36,6 +39,7 @@ __all__ = (
     "optimized_mcts",
     "psrl",
     "q_learning",
+    "thts",
     "ucb_q_learning",
     "ucbvi",
 )

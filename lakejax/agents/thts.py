@@ -436,7 +436,8 @@ def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_va
                     v_lo=tb.v_lo[leaf_t_c, leaf_s], solved=tb.solved[leaf_t_c, leaf_s],
                     h_v=tb.h_v[leaf_t_c, leaf_s], g=leaf_v)
       out0 = dict(
-          q=jnp.zeros((path_len, num_actions), dtype), q_lo=jnp.zeros((path_len, num_actions), dtype),
+          q=jnp.zeros((path_len, num_actions), dtype),
+          q_lo=jnp.zeros((path_len, num_actions), dtype),
           solved_sa=jnp.zeros((path_len, num_actions), bool),
           h_q=jnp.zeros((path_len, num_actions), dtype), v=jnp.zeros((path_len,), dtype),
           v_lo=jnp.zeros((path_len,), dtype), solved=jnp.zeros((path_len,), bool),

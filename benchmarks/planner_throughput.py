@@ -1,4 +1,4 @@
-"""Planner throughput: mctx's searches (`agents.mctx_planner`) vs MCTS with Policy, one device.
+"""Planner throughput: mctx's searches and the THTS presets vs MCTS with Policy, one device.
 
     python benchmarks/planner_throughput.py                    # 1000 seeds, 32 simulations per move
     python benchmarks/planner_throughput.py --simulations 8 --episodes 2
@@ -8,7 +8,9 @@ Part 1, side by side at the same simulations per move: each agent runs `--seeds`
 `--episodes` episodes of 4x4 through `lakejax.run_experiment` (compile time excluded and printed
 apart), and the table gives simulated (model) steps per second, real moves per second and model
 steps per real move. MCTS with Policy counts every simulated step (tree and rollout);
-mctx_planner counts each expansion's sampled step and every rollout step (see its docstring).
+mctx_planner counts each expansion's sampled step and every rollout step (see its docstring);
+each THTS preset (`agents.thts`) counts model calls, one read of the model at (s, a), which is
+one per sampled step in MCTS with Policy's count.
 
 Part 2, where the time goes: one `update` (one search, then one real step) from `--seeds`
 states (`jit(vmap(update))`, the states mid-episode), timed per call for each search at several simulation counts, with exact leaves
@@ -58,6 +60,10 @@ def throughput_rows(args, env):
   arms += [(f"mctx {search}", agents.mctx_planner(search, args.leaf_value,
                                                    num_simulations=args.simulations))
            for search in ("stochastic_muzero", "muzero", "gumbel_muzero")]
+  # The THTS family on the same workload; its `model_steps` are model calls (one read of the
+  # model at (s, a)), one per sampled step as MCTS with Policy counts them.
+  arms += [(f"thts {name}", preset(num_simulations=args.simulations))
+           for name, preset in agents.thts.PRESETS.items()]
   rows = []
   for name, agent in arms:
     result, timing = lakejax.run_experiment(agent, env, keys, args.episodes,

@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import thts_reference as reference
 from lakejax import maps
 from lakejax import solve
 from lakejax import sweep as sweep_lib
 from lakejax.agents import base
 from lakejax.agents import thts
-
-from helpers import thts_reference as reference
 
 mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
 

@@ -70,7 +70,6 @@ outcome, word 1 the action. The simulations never see the real environment's bit
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import chex
@@ -78,13 +77,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import rng
 from lakejax import solve
 from lakejax.agents import base
 
 # The module (the package re-exports its factory under the same name).
-mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
 
 BACKUPS = ("mc", "max_mc", "partial_bellman", "full_bellman", "power_mean")
 ACTION_SELECTIONS = ("ucb1", "greedy", "boltzmann")
@@ -269,11 +268,8 @@ def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_va
   for flag, flag_name in ((labels, "labels"), (entropy_bonus, "entropy_bonus")):
     if not isinstance(flag, (bool, np.bool_)):
       raise ValueError(f"{flag_name} must be a bool, got {flag!r}")
-  if (not isinstance(num_simulations, (int, np.integer)) or isinstance(num_simulations, bool)
-      or num_simulations < 1):
-    raise ValueError(f"num_simulations must be an int >= 1, got {num_simulations!r}")
-  num_simulations = int(num_simulations)
-  mwp._check_persistent(persistent)
+  num_simulations = _checks.check_int("num_simulations", num_simulations, 1)
+  _checks.check_bool("persistent", persistent)
   ucb = action_selection == "ucb1"
   boltz = action_selection == "boltzmann"
   if ucb:

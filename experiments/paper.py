@@ -19,7 +19,7 @@ import numpy as np
 
 import lakejax
 from lakejax import agents
-from lakejax import experiment
+from lakejax import driver
 from lakejax import plain_loops
 from lakejax import study
 
@@ -211,7 +211,7 @@ def plain_loop_seconds(done: study.StudyResult, config: PaperConfig) -> dict:
       timed = plain_loops.time_per_step(loops[name], config.baseline_seconds, a.arm.budget.num_episodes)
       kept[name] = {"key": key, **timed}
     out[name] = {**kept[name], "extrapolated_seconds": kept[name]["seconds_per_step"] * target_steps}
-  if experiment.writes_files():
+  if driver.writes_files():
     study.write_json(path, kept)
   return out
 

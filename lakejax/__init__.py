@@ -10,6 +10,7 @@ from lakejax import solve
 from lakejax import stats
 from lakejax import study
 from lakejax.cpu_devices import use_cpu_devices
+from lakejax.driver import run_experiment
 from lakejax.env import EnvState
 from lakejax.env import FrozenLake
 from lakejax.env import Transitions
@@ -19,7 +20,6 @@ from lakejax.env import step
 from lakejax.env import step_auto_reset
 from lakejax.env import to_desc
 from lakejax.env import transitions
-from lakejax.experiment import run_experiment
 from lakejax.layout import RunLayout
 from lakejax.layout import make_layout
 from lakejax.maps import MAPS

@@ -136,3 +136,17 @@ def as_raw_keys(keys, batch_ndim: int = 1) -> jax.Array:
   if min(keys.shape[:batch_ndim]) < 1:
     raise ValueError(f"keys must hold at least one seed, got shape {keys.shape}")
   return keys
+
+
+def as_map_keys(keys, num_maps: int) -> jax.Array:
+  """`[maps, seeds, 2] uint32` raw keys of a run over `num_maps` maps, one key per (map, seed)
+  pair, from raw or typed keys; `ValueError` for anything else."""
+  given = getattr(keys, "shape", type(keys).__name__)
+  try:
+    keys = as_raw_keys(keys, batch_ndim=2)
+  except ValueError:
+    keys = None
+  if keys is None or keys.shape[0] != num_maps:
+    raise ValueError(f"env is batched over {num_maps} maps, so keys must be [maps={num_maps}, "
+                     f"seeds >= 1, 2] uint32 raw keys (or typed [maps, seeds]), got {given}")
+  return keys

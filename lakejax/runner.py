@@ -489,13 +489,6 @@ def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: in
   if not isinstance(envs, env_lib.FrozenLake) or envs.tiles.ndim != 3:
     raise ValueError("envs must be a batched FrozenLake with tiles of shape [maps, nrow, ncol], "
                      f"got {getattr(getattr(envs, 'tiles', None), 'shape', type(envs).__name__)}")
-  given = getattr(keys, "shape", type(keys).__name__)
-  try:
-    keys = layout_lib.as_raw_keys(keys, batch_ndim=2)
-  except ValueError:
-    keys = None
-  if keys is None or keys.shape[0] != envs.tiles.shape[0]:
-    raise ValueError(f"keys must be [maps={envs.tiles.shape[0]}, seeds >= 1, 2] uint32 raw keys "
-                     f"(or typed [maps, seeds]), got {given}")
+  keys = layout_lib.as_map_keys(keys, envs.tiles.shape[0])
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   return _train_on_maps(for_run(agent, layout.num_episodes), envs, keys, layout, bool(regret))

@@ -27,7 +27,7 @@ from absl.testing import parameterized
 import _run_worker
 import lakejax
 from lakejax import checkpoint
-from lakejax import experiment
+from lakejax._src import programs
 from lakejax.agents import q_learning
 from lakejax.agents.optimized_mcts import optimized_mcts
 
@@ -169,7 +169,7 @@ class ConfigMismatchTest(parameterized.TestCase):
     super().tearDownClass()
 
   def test_same_config_resumes_without_running(self):
-    with mock.patch.object(experiment, "_compiled_advance", side_effect=AssertionError("ran")):
+    with mock.patch.object(programs, "compiled_advance", side_effect=AssertionError("ran")):
       result, timing = _small_run(self.path, resume=True)
     # Every chunk was done: nothing compiled or ran, and the compile time reported is the one
     # the run that did the work recorded.

@@ -4,6 +4,7 @@ starts, learning (regret falls), arguments, one-compile sweeps, seed invariance.
 from __future__ import annotations
 
 import functools
+import importlib
 
 import jax
 import jax.numpy as jnp
@@ -14,12 +15,10 @@ import lakejax
 from lakejax import agents
 from lakejax import rng
 from lakejax.agents import model_based
-import importlib
 
 psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
-from lakejax.experiment import fingerprint
-
 import agent_checks
+from lakejax._src.identity import fingerprint
 
 # One xdist worker for the file: the exact-regret run below is shared by two tests.
 pytestmark = pytest.mark.xdist_group("test_psrl")

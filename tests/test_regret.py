@@ -14,8 +14,8 @@ import pytest
 import lakejax
 from lakejax import agents
 from lakejax import stats
+from lakejax._src.identity import fingerprint
 from lakejax.agents import base
-from lakejax.experiment import fingerprint
 
 ENV = lakejax.make("FrozenLake-v1")
 

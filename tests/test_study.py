@@ -20,14 +20,14 @@ import time
 import numpy as np
 import pytest
 
+import _study_worker
 import lakejax
+from _run_worker import worker_env
 from lakejax import agents
 from lakejax import checkpoint
-from lakejax import experiment
+from lakejax import driver
 from lakejax import study
-
-import _study_worker
-from _run_worker import worker_env
+from lakejax._src import carry
 
 WORKER = os.path.abspath(_study_worker.__file__)
 # test_multihost shares the `finished` reference run (session-scoped): one worker runs both files.
@@ -124,7 +124,7 @@ def test_unknown_figures_are_refused():
 
 
 def test_a_bad_budget_is_refused_naming_the_arm_before_any_compute(tmp_path, monkeypatch):
-  monkeypatch.setattr(experiment, "run_prepared", lambda *a, **k: pytest.fail("computed"))
+  monkeypatch.setattr(driver, "run_prepared", lambda *a, **k: pytest.fail("computed"))
   s = study.Study("s", (_arm("ok"), _arm(budget=study.Budget(2, 100, log_every=30))))
   with pytest.raises(ValueError, match="arm 'a': num_episodes"):
     study.run_study(s, str(tmp_path), progress=False)
@@ -139,7 +139,7 @@ def test_a_sweep_over_a_parameter_the_agent_ignores_is_refused(tmp_path):
 # The child after `fork` runs only syscalls and `check_out`, then `os._exit`: no JAX, no threads.
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 def test_output_paths_that_cannot_be_written_are_refused_before_any_compute(tmp_path, monkeypatch):
-  monkeypatch.setattr(experiment, "run_prepared", lambda *a, **k: pytest.fail("computed"))
+  monkeypatch.setattr(driver, "run_prepared", lambda *a, **k: pytest.fail("computed"))
   a_file = tmp_path / "file"
   a_file.write_text("")
   s = study.Study("s", (_arm(),))
@@ -229,7 +229,7 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
   _, _, reference = finished
   out = str(tmp_path)
   saves = []
-  real_save = experiment.save_checkpoint
+  real_save = carry.save_checkpoint
 
   def save_then_interrupt(*args):
     real_save(*args)
@@ -237,14 +237,14 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
     if len(saves) == 3:  # the q arm's third of six chunks is on disk
       raise KeyboardInterrupt
 
-  monkeypatch.setattr(experiment, "save_checkpoint", save_then_interrupt)
+  monkeypatch.setattr(carry, "save_checkpoint", save_then_interrupt)
   make = lambda: _study_worker.make_study(_study_worker.WorkerConfig(out=out))
   with pytest.raises(KeyboardInterrupt):
     study.run_study(make(), out, progress=False)
   _, meta = checkpoint.load_arrays(saves[-1])
   partial = meta["run_s"]
   assert meta["chunks_done"] == 3 and partial > 0
-  monkeypatch.setattr(experiment, "save_checkpoint", real_save)
+  monkeypatch.setattr(carry, "save_checkpoint", real_save)
   done = study.run_study(make(), out, progress=False)
   _assert_same_curves(out, reference)
   _, meta = checkpoint.load_arrays(saves[-1])

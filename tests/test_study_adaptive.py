@@ -12,8 +12,9 @@ import pytest
 import lakejax
 from lakejax import agents
 from lakejax import checkpoint
-from lakejax import experiment
+from lakejax import driver
 from lakejax import study
+from lakejax._src import carry
 
 # The module's tests share the `fixed` run (and their compiled programs): one worker runs them all.
 pytestmark = pytest.mark.xdist_group("test_study_adaptive")
@@ -47,7 +48,7 @@ def fixed():
   use: `study.arm_keys` of a 24-seed arm is `split(key, 24)`, as an `Until(max_seeds=24)` arm's."""
   arm = study.Arm("q", AGENT, ENV, study.Budget(24, EPISODES, LOG_EVERY), key_path=(0,))
   keys = study.arm_keys(_study(arm), 0, arm)
-  result, _ = experiment.run_experiment(AGENT, ENV, keys, EPISODES, log_every=LOG_EVERY,
+  result, _ = driver.run_experiment(AGENT, ENV, keys, EPISODES, log_every=LOG_EVERY,
                                         progress=False)
   return _fields(result)
 
@@ -87,7 +88,7 @@ def test_a_target_met_early_stops_at_a_prefix_of_the_seeds(fixed, tmp_path):
 def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, monkeypatch, capsys):
   arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.001), key_path=(0,))
   saves = []
-  real = experiment.save_checkpoint
+  real = carry.save_checkpoint
 
   def save_then_interrupt(path, *args):
     real(path, *args)
@@ -95,10 +96,10 @@ def test_an_interrupted_extension_reruns_to_the_same_result(fixed, tmp_path, mon
     if "seeds_8-16" in path:  # the second batch's first chunk is on disk
       raise KeyboardInterrupt
 
-  monkeypatch.setattr(experiment, "save_checkpoint", save_then_interrupt)
+  monkeypatch.setattr(carry, "save_checkpoint", save_then_interrupt)
   with pytest.raises(KeyboardInterrupt):
     study.run_study(_study(arm), str(tmp_path), progress=False)
-  monkeypatch.setattr(experiment, "save_checkpoint", real)
+  monkeypatch.setattr(carry, "save_checkpoint", real)
   capsys.readouterr()
   done = study.run_study(_study(arm), str(tmp_path), progress=False)
   for k, v in _curves(done, "q").items():

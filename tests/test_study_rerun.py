@@ -19,8 +19,9 @@ import pytest
 import lakejax
 from lakejax import agents
 from lakejax import checkpoint
-from lakejax import experiment
 from lakejax import study
+from lakejax._src import carry
+from lakejax._src import programs
 from lakejax.study import report as report_lib
 from lakejax.study import summary as summary_lib
 
@@ -61,7 +62,7 @@ def _copy(first, tmp_path):
 def _no_compute(monkeypatch):
   def refuse(*_, **__):
     raise AssertionError("a seed ran")
-  monkeypatch.setattr(experiment, "_compiled_advance", refuse)
+  monkeypatch.setattr(programs, "compiled_advance", refuse)
 
 
 def test_a_finished_study_rerun_writes_nothing_and_says_so(first, tmp_path, monkeypatch, capsys):
@@ -128,7 +129,7 @@ def test_a_changed_checkpoint_or_config_is_not_up_to_date(first, tmp_path):
 def test_a_resumed_run_says_what_it_found_once_per_arm(tmp_path, monkeypatch, capsys):
   out = str(tmp_path)
   saves = []
-  real_save = experiment.save_checkpoint
+  real_save = carry.save_checkpoint
 
   def save_then_interrupt(*args):
     real_save(*args)
@@ -136,10 +137,10 @@ def test_a_resumed_run_says_what_it_found_once_per_arm(tmp_path, monkeypatch, ca
     if len(saves) == 2:  # the q arm's second of six chunks is on disk
       raise KeyboardInterrupt
 
-  monkeypatch.setattr(experiment, "save_checkpoint", save_then_interrupt)
+  monkeypatch.setattr(carry, "save_checkpoint", save_then_interrupt)
   with pytest.raises(KeyboardInterrupt):
     _run(out, arms=("q",))
-  monkeypatch.setattr(experiment, "save_checkpoint", real_save)
+  monkeypatch.setattr(carry, "save_checkpoint", real_save)
   capsys.readouterr()
   _run(out, arms=("q",))
   lines = capsys.readouterr().out.splitlines()

@@ -15,10 +15,10 @@ import os
 import jax
 import numpy as np
 
-from lakejax import experiment
-from lakejax.stats import sequential
+from lakejax import driver
 from lakejax.runner import Timing
 from lakejax.runner import TrainResult
+from lakejax.stats import sequential
 from lakejax.study import summary as summary_lib
 from lakejax.study.spec import Study
 from lakejax.study.spec import Until
@@ -53,7 +53,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
     study: the `Study` (its `decide` pairs).
     arms: the `Until` arms, in the study's order.
     keys: arm name -> `[max_seeds, 2]` seed keys.
-    prepare: `(arm, keys, checkpoint_path) -> experiment.PreparedRun` (the study's options,
+    prepare: `(arm, keys, checkpoint_path) -> driver.PreparedRun` (the study's options,
       `resume` among them: a batch on disk is loaded, a partial one resumed).
 
   Returns:
@@ -70,7 +70,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
       u, arm = s["arm"].budget.num_seeds, s["arm"]
       lo, hi = s["n"], min(s["n"] + u.batch, u.max_seeds)
       path = os.path.join(arm.name, f"seeds_{lo}-{hi}.npz")
-      result, timing = experiment.run_prepared(prepare(arm, keys[arm.name][lo:hi], path))
+      result, timing = driver.run_prepared(prepare(arm, keys[arm.name][lo:hi], path))
       s["parts"].append(result)
       s["timings"].append(timing)
       s["sizes"].append(hi - lo)

@@ -1,7 +1,7 @@
 """Running a study: the output folder and its lock, seed keys, exact optima, every arm's run.
 
 `run_study(study, out)` checks every arm (the study's own checks, then each arm's run through
-`experiment.prepare_run`) before anything compiles, runs one `run_experiment` per arm with its
+`driver.prepare_run`) before anything compiles, runs one `run_experiment` per arm with its
 checkpoint file under `OUT/checkpoints/`, and writes `summary.json`, `curves.npz`, the figures
 and `REPORT.md`, each atomically. Interrupting is safe at any point: a rerun finishes what was
 left, bit for bit, and says once per arm what it found on disk. A finished study reruns in
@@ -31,9 +31,11 @@ import jax
 import numpy as np
 
 from lakejax import checkpoint
+from lakejax import driver
 from lakejax import env as env_lib
-from lakejax import experiment
 from lakejax import solve
+from lakejax._src import carry
+from lakejax._src import identity
 from lakejax.study import adaptive
 from lakejax.study import figures as figures_lib
 from lakejax.study import report as report_lib
@@ -152,7 +154,7 @@ def _optima(arms) -> dict[str, object]:
   """Arm name -> exact optimum, one DP per distinct env (arms of one map share it)."""
   by_env, out = {}, {}
   for arm in arms:
-    fingerprint = (experiment.fingerprint(arm.env), arm.env.max_episode_steps)
+    fingerprint = (identity.fingerprint(arm.env), arm.env.max_episode_steps)
     if fingerprint not in by_env:
       by_env[fingerprint] = exact_optimum(arm.env)
     out[arm.name] = by_env[fingerprint]
@@ -172,9 +174,9 @@ def _inputs_fingerprint(study: Study, config: dict, out: str) -> str:
                 repr(study.comparisons), repr(study.decide),
                 repr(study.figure_stems())],
       # An arm's keys come from (study.seed, its key path or index) or are its own `keys`.
-      "arms": [[arm.name, arm.display, arm.agent.name, experiment.fingerprint(arm.env),
+      "arms": [[arm.name, arm.display, arm.agent.name, identity.fingerprint(arm.env),
                 arm.env.max_episode_steps, i, repr(arm.key_path),
-                None if arm.keys is None else experiment.fingerprint(arm.keys),
+                None if arm.keys is None else identity.fingerprint(arm.keys),
                 repr(arm.budget), repr(arm.sweep), repr(dict(arm.tags)), arm.regret,
                 arm.num_maps, repr(arm.reference)] for i, arm in enumerate(study.arms)],
   }
@@ -213,7 +215,7 @@ def _say_resumed(study: Study, out: str, resume: bool) -> None:
   for arm in study.arms:
     u = arm.budget.num_seeds
     if not isinstance(u, Until):
-      found = experiment.checkpoint_progress(os.path.join(out, "checkpoints", f"{arm.name}.npz"))
+      found = carry.checkpoint_progress(os.path.join(out, "checkpoints", f"{arm.name}.npz"))
       if found is None:
         continue
       done, total = found
@@ -228,7 +230,7 @@ def _say_resumed(study: Study, out: str, resume: bool) -> None:
     complete, partial, lo = 0, None, 0
     while lo < u.max_seeds:
       hi = min(lo + u.batch, u.max_seeds)
-      found = experiment.checkpoint_progress(
+      found = carry.checkpoint_progress(
           os.path.join(out, "checkpoints", arm.name, f"seeds_{lo}-{hi}.npz"))
       if found is None:
         break
@@ -287,26 +289,26 @@ def arm_keys(study: Study, index: int, arm: Arm) -> jax.Array:
 
 
 def _prepare(study: Study, out: str, resume: bool, progress: bool, optima: dict | None = None):
-  """`(arm, keys, checkpoint file under OUT/checkpoints/) -> experiment.PreparedRun`: every
+  """`(arm, keys, checkpoint file under OUT/checkpoints/) -> driver.PreparedRun`: every
   check of the arm's run, before anything compiles; `ValueError` naming the arm. With `optima`
   (arm name -> `exact_optimum`), an arm with regret measures it from that `V*`, the one its
   summary reports (rounded once to float32), not from the runner's own float32 DP."""
 
   def prepare(arm: Arm, keys, path: str):
     b, path = arm.budget, os.path.join(out, "checkpoints", path)
-    if experiment.writes_files():
+    if driver.writes_files():
       os.makedirs(os.path.dirname(path), exist_ok=True)
     description = arm.display
     if isinstance(b.num_seeds, Until):
       description = f"{arm.display}, {len(keys)} seeds"
     try:
-      return experiment.prepare_run(
-          arm.agent, arm.env, keys, b.num_episodes, log_every=b.log_every,
-          eval_every=b.eval_every, chunk_episodes=b.chunk_episodes, checkpoint_path=path,
-          resume=resume, config={"study": study.name, "arm": arm.name}, progress=progress,
+      return driver.prepare_run(arm.agent, arm.env, keys, driver.RunConfig(
+          b.num_episodes, log_every=b.log_every, eval_every=b.eval_every,
+          chunk_episodes=b.chunk_episodes, checkpoint_path=path, resume=resume,
+          config={"study": study.name, "arm": arm.name}, progress=progress,
           description=description, sweep=dict(arm.sweep) if arm.sweep else None,
           regret=arm.regret,
-          optimal_value=optima[arm.name] if arm.regret and optima is not None else None)
+          optimal_value=optima[arm.name] if arm.regret and optima is not None else None))
     except ValueError as e:
       raise ValueError(f"arm {arm.name!r}: {e}") from None
 
@@ -334,7 +336,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     own part).
   """
   check_study(study)
-  writer = experiment.writes_files()
+  writer = driver.writes_files()
   out = check_out(out) if writer else os.fspath(out)
   config = json.loads(json.dumps(config or {}))
   # A finished study is found before any JAX work (seed keys, checks, optima). With several
@@ -361,7 +363,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     if writer:
       _say_resumed(study, out, resume)
     optima = _optima(study.arms)  # one DP per distinct env, for the summary and the regret
-    runs = {arm.name: experiment.run_prepared(experiment.with_optimal_value(
+    runs = {arm.name: driver.run_prepared(driver.with_optimal_value(
         prepared[arm.name], optima[arm.name] if arm.regret else None)) + (None,) for arm in fixed}
     prepare = _prepare(study, out, resume, progress, optima)  # Until arms' batches
     decisions = []

@@ -226,7 +226,7 @@ def value_label(sweep: Mapping[str, Sequence[float]], p: int) -> str:
 def check_study(study: Study) -> None:
   """`ValueError` naming the arm and field for what a study itself gets wrong (names, tags,
   sweeps, references, key paths, comparisons, figures). What a run checks (agent, env, budget)
-  is checked by `lakejax.experiment.prepare_run`, once per arm, before anything compiles."""
+  is checked by `lakejax.driver.prepare_run`, once per arm, before anything compiles."""
   if not isinstance(study, Study):
     raise ValueError(f"study must be a lakejax.study.Study, got {type(study).__name__}")
   if not study.arms:

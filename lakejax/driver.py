@@ -267,7 +267,8 @@ def run_prepared(run: PreparedRun):
   """Runs (or resumes) a `prepare_run`: `(TrainResult, Timing)` as `run_experiment` returns."""
   agent, env, maps, layout, keys = run.agent, run.env, run.maps, run.layout, run.keys
   options = run.options
-  regret, checkpoint_path, chunk_evals = options.regret, options.checkpoint_path, options.chunk_evals
+  regret, checkpoint_path = options.regret, options.checkpoint_path
+  chunk_evals = options.chunk_evals
   num_runs = keys.shape[0]
   num_chunks = layout.num_evals // chunk_evals
   mesh = sharding_lib.seed_mesh(options.devices)

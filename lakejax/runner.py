@@ -3,8 +3,9 @@
 Layout of a run (see `lakejax.layout` for the words):
 
   evaluations   (lax.scan)        -> exact greedy success of every seed after each
-    swaps       (lax.while_loop)  -> a pool of slots; a slot whose seed has `eval_every` more
-                                     episodes hands it back and takes the next waiting seed
+    swaps       (lax.while_loop)  -> a pool of slots (`lakejax._src.slots`); a slot whose seed
+                                     has `eval_every` more episodes hands it back and takes the
+                                     next waiting seed
       steps     (lax.while_loop)  -> a `vmap` of `agent.update` over the slots; each ended
                                      episode is added to its window's sums (`log_every`
                                      episodes per window, by the seed's own episode count)
@@ -43,6 +44,7 @@ from lakejax import env as env_lib
 from lakejax import layout as layout_lib
 from lakejax import rng
 from lakejax import solve
+from lakejax._src import slots
 from lakejax.agents.base import Agent
 from lakejax.agents.base import for_run
 from lakejax.layout import RunLayout
@@ -51,11 +53,9 @@ from lakejax.layout import RunLayout
 # is lowest around 128-256 seeds per batch and 2-3x higher at 1024 (the working set of every
 # step's kernels falls out of cache), so more seeds than this queue for the slots.
 NUM_SLOTS = 128
+# Slots handled together at episode starts (see `lakejax._src.slots`).
+NUM_BEGIN_SLOTS = slots.NUM_BEGIN_SLOTS
 
-# Slots handled together at episode starts (an agent's `begin_episode`, the exact evaluation of
-# the episode's policy for `regret=True`). With 128 slots and episodes of tens of steps a few
-# episodes start per step; the work is a `T`-step scan whose cost hardly depends on the batch.
-NUM_BEGIN_SLOTS = 8
 
 
 @chex.dataclass(frozen=True)
@@ -108,7 +108,8 @@ class TrainResult:
 
 def result_of(agent: Agent, metrics: Metrics, states) -> TrainResult:
   model_steps = None if agent.model_steps is None else agent.model_steps(states)
-  return TrainResult(model_steps=model_steps, success=metrics.success, episode_return=metrics.episode_return,
+  return TrainResult(model_steps=model_steps, success=metrics.success,
+                     episode_return=metrics.episode_return,
                      episode_length=metrics.episode_length,
                      greedy_success=metrics.greedy_success, env_steps=states.stats.steps,
                      agent_state=states, regret=metrics.regret,
@@ -158,192 +159,6 @@ def _shared_env_agent(agent: Agent, env: env_lib.FrozenLake) -> Agent:
       step_in_episode=with_env(agent.step_in_episode))
 
 
-def _select(mask: jax.Array, new, old):
-  """Leaf-wise `where(mask, new, old)` with `mask: [B]` over the leading batch axis."""
-  def pick(n, o):
-    return jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o)
-  return jax.tree.map(pick, new, old)
-
-
-# ------------------------------------------------------------------------------------------------
-# The slot pool: one evaluation period of every seed.
-
-
-class SlotInfo(NamedTuple):
-  """What a slot needs from its seed, gathered once per swap, not on every step."""
-
-  valid: jax.Array  # [slots] bool, holds a seed
-  key: jax.Array  # [slots, 2] the seed's step key
-  first: jax.Array  # [slots] the seed's episodes at the start of the period
-
-
-class SlotPool(NamedTuple):
-  """The carry of the swap loop. `seed[j] == num_seeds` marks slot `j` idle."""
-
-  all_states: chex.ArrayTree  # [seeds, ...] every seed's agent state
-  all_sums: jax.Array  # [seeds, windows_per_eval, M] every seed's window sums
-  seed: jax.Array  # [slots] int32, the seed each slot runs
-  states: chex.ArrayTree  # [slots, ...] the slots' agent states
-  sums: jax.Array  # [slots, windows_per_eval, M] the slots' window sums
-  next_seed: jax.Array  # [] int32, the first seed not yet handed to a slot
-  # Only with episode-start work (`begin_episode` or `regret=True`), else None:
-  pending: jax.Array | None = None  # [slots] bool, the slot's episode starts, not yet begun
-  start_value: jax.Array | None = None  # [slots], V^pi of the slot's episode (regret=True)
-
-
-def _episode_start_fn(agent: Agent, env: env_lib.FrozenLake | None, regret: bool):
-  """`(state, key) -> (state, value)` of one slot at an episode start: the agent's
-  `begin_episode` (if any), then the exact success of its `episode_policy` (if `regret`)."""
-  def start(state, key):
-    if agent.begin_episode is not None:
-      state = agent.begin_episode(state, key)
-    value = jnp.zeros((), jnp.float32)
-    if regret:
-      own = state.env if env is None else env
-      value = solve.evaluate_policy(own, agent.episode_policy(state)).success.astype(jnp.float32)
-    return state, value
-  return start
-
-
-def _run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayout,
-                     num_slots: int, env: env_lib.FrozenLake | None = None,
-                     regret: bool = False):
-  """Steps every seed until it has `layout.eval_every` more episodes, `num_slots` at a time.
-
-  Seeds differ a lot in how many steps their episodes take (a seed whose policy survives runs
-  episodes several times longer than one that falls into a hole early), so stepping all seeds
-  in lockstep until the slowest is done wastes most of the batch. Instead a fixed pool of
-  `num_slots` slots is stepped together (a `vmap` of `agent.update`) until some slot's seed has
-  its episodes; that seed's state is handed back and its slot takes the next waiting seed. Only
-  the last seeds of the pass leave slots idle. The step loop carries only the slots, unmasked:
-  a finished slot leaves the loop before its next step, and idle slots are never written back.
-  (A `cond` for the swap inside the step loop would make XLA copy every seed's state on every
-  step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend
-  on which slot runs it, or when.
-
-  Episode-start work (an agent's `begin_episode`, the exact evaluation for `regret`) is done
-  before a slot's first step of each episode, for the pending slots only, `NUM_BEGIN_SLOTS` at a
-  time, with that first step's key. A seed handed to a slot is always at an episode start (its
-  last period ended with an episode), so handing out marks it pending.
-
-  Returns `(states, sums [N, windows_per_eval, M])`: per window the sums of success, return and
-  length over its `log_every` episodes (M = 3), and with `regret` of `V^{pi_k}` (M = 4).
-  """
-  num_windows = layout.windows_per_eval
-  num_seeds = step_keys.shape[0]
-  num_metrics = 4 if regret else 3
-  starts = regret or agent.begin_episode is not None
-  first_episode = states.stats.episodes  # [N]
-  # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
-  # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
-  if agent.step_in_episode is not None:
-    update = jax.vmap(agent.step_in_episode)
-  else:
-    update = jax.vmap(agent.update if agent.partial_update is None else agent.partial_update)
-  slot_index = jnp.arange(num_slots)
-  num_begin = min(NUM_BEGIN_SLOTS, num_slots)
-  start_fn = jax.vmap(_episode_start_fn(agent, env, regret))
-
-  def gather(tree, index):
-    return jax.tree.map(lambda x: x[jnp.minimum(index, num_seeds - 1)], tree)
-
-  def info_for(seed):
-    return SlotInfo(valid=seed < num_seeds, key=gather(step_keys, seed),
-                    first=gather(first_episode, seed))
-
-  def finished_slots(info, slot_states):
-    return info.valid & (slot_states.stats.episodes >= info.first + layout.eval_every)
-
-  def begin_pending(info, slot_states, pending, start_value):
-    """Episode-start work for the pending slots, `num_begin` at a time."""
-    def body(carry):
-      slot_states, pending, start_value = carry
-      index = jnp.nonzero(pending, size=num_begin, fill_value=num_slots)[0]
-      safe = jnp.minimum(index, num_slots - 1)
-      sub = jax.tree.map(lambda x: x[safe], slot_states)
-      keys = jax.vmap(rng.fold_in)(info.key[safe], sub.stats.steps)
-      sub, value = start_fn(sub, keys)
-      if agent.begin_episode is not None:
-        slot_states = jax.tree.map(lambda a, x: a.at[index].set(x, mode="drop"), slot_states, sub)
-      start_value = start_value.at[index].set(value, mode="drop")
-      return slot_states, pending.at[index].set(False, mode="drop"), start_value
-
-    return jax.lax.while_loop(lambda c: c[1].any(), body, (slot_states, pending, start_value))
-
-  # The hot loop carries only the slots: steps until some slot's seed is done. With one window
-  # per evaluation its sums are a plain add that fuses with the step; otherwise a scatter
-  # (measured: a one-hot add over 10 windows costs more than the scatter).
-  def step(carry):
-    info, slot_states, slot_sums = carry[:3]
-    if starts:
-      slot_states, pending, start_value = begin_pending(info, slot_states, *carry[3:])
-    steps_before = slot_states.stats.steps
-    keys = jax.vmap(rng.fold_in)(info.key, steps_before)
-    slot_states = update(slot_states, keys)
-    stats = slot_states.stats
-    columns = [stats.last_success.astype(jnp.float32), stats.last_return,
-               stats.last_length.astype(jnp.float32)]
-    if regret:
-      columns.append(start_value)
-    values = jnp.stack(columns, axis=-1)
-    ended = stats.done & (stats.steps != steps_before) & info.valid
-    values = jnp.where(ended[:, None], values, 0.0)
-    if num_windows == 1:
-      slot_sums = slot_sums + values[:, None, :]
-    else:
-      window = jnp.clip((stats.episodes - 1 - info.first) // layout.log_every, 0,
-                        num_windows - 1)
-      slot_sums = slot_sums.at[slot_index, window].add(values)
-    if starts:
-      return info, slot_states, slot_sums, pending | ended, start_value
-    return info, slot_states, slot_sums
-
-  def stepping(carry):
-    info, slot_states = carry[:2]
-    # "Some slot busy" matters under an outer vmap (e.g. over hyperparameters), where this loop
-    # also runs for batch members whose slots are all idle already.
-    return ~finished_slots(info, slot_states).any() & info.valid.any()
-
-  # The outer loop hands finished seeds back and gives their slots the next waiting seeds.
-  def swap(pool: SlotPool) -> SlotPool:
-    carry = (info_for(pool.seed), pool.states, pool.sums)
-    if starts:
-      carry += (pool.pending, pool.start_value)
-    carry = jax.lax.while_loop(stepping, step, carry)
-    info, slot_states, slot_sums = carry[:3]
-    finished = finished_slots(info, slot_states)
-    back = jnp.where(finished, pool.seed, num_seeds)  # out of range: dropped
-    all_states = jax.tree.map(lambda a, x: a.at[back].set(x, mode="drop"), pool.all_states,
-                              slot_states)
-    all_sums = pool.all_sums.at[back].set(slot_sums, mode="drop")
-    seed = jnp.where(finished, pool.next_seed + jnp.cumsum(finished) - 1, pool.seed)
-    seed = jnp.where(finished & (seed >= num_seeds), num_seeds, seed)
-    extra = {}
-    if starts:
-      # A seed handed to a slot is at an episode start; an idle slot has nothing pending.
-      extra = dict(pending=(carry[3] | finished) & (seed < num_seeds), start_value=carry[4])
-    return SlotPool(all_states=all_states, all_sums=all_sums, seed=seed,
-                    states=_select(finished, gather(all_states, seed), slot_states),
-                    sums=jnp.where(finished[:, None, None], 0.0, slot_sums),
-                    next_seed=pool.next_seed + finished.sum(), **extra)
-
-  def busy(pool: SlotPool):
-    return jnp.any(pool.seed < num_seeds)
-
-  seed = slot_index  # num_slots <= num_seeds: every slot starts with a seed
-  extra = {}
-  if starts:
-    extra = dict(pending=jnp.ones((num_slots,), bool),
-                 start_value=jnp.zeros((num_slots,), jnp.float32))
-  pool = SlotPool(all_states=states,
-                  all_sums=jnp.zeros((num_seeds, num_windows, num_metrics), jnp.float32),
-                  seed=seed, states=gather(states, seed),
-                  sums=jnp.zeros((num_slots, num_windows, num_metrics), jnp.float32),
-                  next_seed=jnp.int32(num_slots), **extra)
-  pool = jax.lax.while_loop(busy, swap, pool)
-  return pool.all_states, pool.all_sums
-
-
 def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals: int,
             env: env_lib.FrozenLake | None = None, num_slots: int = NUM_SLOTS,
             regret: bool = False, optimal_value: jax.Array | None = None):
@@ -357,7 +172,7 @@ def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals:
     num_evals: evaluation periods to run now (static).
     env: the env shared by every seed; the loops then carry the states without their env, so
       XLA hoists everything derived from the map out of the step loop. None: each state's own.
-    num_slots: seeds stepped at once (static; see `_run_eval_period`). Results do not depend on
+    num_slots: seeds stepped at once (static; see `lakejax._src.slots`). Results do not depend on
       it.
     regret: static; also record each episode's exact regret (`Metrics.regret`,
       `realized_regret`; the agent must give `episode_policy`).
@@ -378,7 +193,8 @@ def advance(agent: Agent, keys: jax.Array, states, layout: RunLayout, num_evals:
   step_keys = jax.vmap(rng.fold_in, in_axes=(0, None))(keys, 1)
 
   def period(states, _):
-    states, sums = _run_eval_period(agent, step_keys, states, layout, num_slots, env, regret)
+    states, sums = slots.run_eval_period(agent, step_keys, states, layout, num_slots, env,
+                                         regret)
     greedy = jax.vmap(greedy_success, in_axes=(None, 0, None))(agent, states, env)
     return states, (sums / layout.log_every, greedy)
 

@@ -226,12 +226,15 @@ def reset_from_bits(bits: jax.Array, env: FrozenLake):
   return pos, state
 
 
-def _tile_reward(env: FrozenLake, tile: jax.Array) -> jax.Array:
+def tile_reward(env: FrozenLake, tile: jax.Array) -> jax.Array:
+  """The reward of landing on `tile` (any shape of tile codes): `env.reward_schedule`'s goal,
+  hole or frozen entry. Shared by the env's step, the exact solver and the model-based agents."""
   index = jnp.where(tile == maps.GOAL, 0, jnp.where(tile == maps.HOLE, 1, 2))
   return env.reward_schedule[index]
 
 
-def _move(env: FrozenLake, pos: jax.Array, direction: jax.Array) -> jax.Array:
+def move(env: FrozenLake, pos: jax.Array, direction: jax.Array) -> jax.Array:
+  """The flat position one step from `pos` in `direction` (broadcast), clipped at the edges."""
   row, col = pos // env.ncol, pos % env.ncol
   row = jnp.clip(row + jnp.asarray(_DROW)[direction], 0, env.nrow - 1)
   col = jnp.clip(col + jnp.asarray(_DCOL)[direction], 0, env.ncol - 1)
@@ -255,9 +258,9 @@ def step_from_bits(bits: jax.Array, state: EnvState, action: jax.Array, env: Fro
   action = jnp.asarray(action, jnp.int32)
   valid_action = (action >= 0) & (action < NUM_ACTIONS)
   direction = slip_direction(env, jnp.clip(action, 0, NUM_ACTIONS - 1), uniform_from_bits(bits))
-  new_pos = _move(env, state.pos, direction)
+  new_pos = move(env, state.pos, direction)
   tile = env.tiles.reshape(-1)[new_pos]
-  reward = _tile_reward(env, tile)
+  reward = tile_reward(env, tile)
   terminated = (tile == maps.HOLE) | (tile == maps.GOAL)
   # Holes and goals are absorbing: stepping from one stays put with reward 0 (gymnasium's P).
   already_done = terminal_mask(env)[state.pos]
@@ -360,14 +363,14 @@ def transitions(env: FrozenLake) -> Transitions:
                            jnp.array([0.0, 1.0, 0.0]))
   actions = jnp.arange(NUM_ACTIONS)
   directions = (actions[:, None] + offsets[None, :]) % NUM_ACTIONS  # [A, 3]
-  landing = _move(env, states[:, None, None], directions[None, :, :])  # [S, A, 3]
+  landing = move(env, states[:, None, None], directions[None, :, :])  # [S, A, 3]
   dtype = jnp.result_type(env.success_rate, jnp.float32)
   one_hot = jax.nn.one_hot(landing, num_states, dtype=dtype)  # [S, A, 3, S']
   probs = jnp.einsum("sakt,k->sat", one_hot, offset_probs.astype(dtype))
   terminal = terminal_mask(env)
   stay = jnp.broadcast_to(jnp.eye(num_states, dtype=dtype)[:, None, :], probs.shape)
   probs = jnp.where(terminal[:, None, None], stay, probs)
-  landing_reward = _tile_reward(env, env.tiles.reshape(-1))  # [S']
+  landing_reward = tile_reward(env, env.tiles.reshape(-1))  # [S']
   rewards = jnp.where(terminal[:, None, None], 0.0,
                       jnp.broadcast_to(landing_reward[None, None, :], probs.shape))
   start = start_mask(env).astype(dtype)

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
-_PARITY = np.uint32(0x1BD11BDA)
+ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+PARITY = np.uint32(0x1BD11BDA)
 
 
 def _rotl(x: jax.Array, r: int) -> jax.Array:
@@ -24,11 +24,11 @@ def _rotl(x: jax.Array, r: int) -> jax.Array:
 
 def threefry2x32(key0, key1, x0, x1) -> tuple[jax.Array, jax.Array]:
   """The Threefry-2x32 block function (20 rounds) on uint32 arrays; broadcasts."""
-  ks = (key0, key1, key0 ^ key1 ^ _PARITY)
+  ks = (key0, key1, key0 ^ key1 ^ PARITY)
   x0 = x0 + ks[0]
   x1 = x1 + ks[1]
   for group in range(5):
-    for r in _ROTATIONS[group % 2]:
+    for r in ROTATIONS[group % 2]:
       x0 = x0 + x1
       x1 = _rotl(x1, r) ^ x0
     x0 = x0 + ks[(group + 1) % 3]

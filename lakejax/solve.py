@@ -111,14 +111,14 @@ def chance_model(env: FrozenLake) -> ChanceModel:
   states = jnp.arange(num_states)
   actions = jnp.arange(env_lib.NUM_ACTIONS)
   directions = (actions[:, None] + jnp.arange(-1, 2)[None, :]) % env_lib.NUM_ACTIONS  # [A, C]
-  landing = env_lib._move(env, states[:, None, None], directions[None, :, :])  # [S, A, C]
+  landing = env_lib.move(env, states[:, None, None], directions[None, :, :])  # [S, A, C]
   flat = env.tiles.reshape(-1)
   from_terminal = env_lib.terminal_mask(env)[:, None, None]
   shape = landing.shape
   next_state = jnp.where(from_terminal, states[:, None, None], landing).astype(jnp.int32)
   tile = flat[landing]
   lands_terminal = (tile == maps.HOLE) | (tile == maps.GOAL)
-  reward = jnp.where(from_terminal, 0.0, env_lib._tile_reward(env, tile)).astype(dtype)
+  reward = jnp.where(from_terminal, 0.0, env_lib.tile_reward(env, tile)).astype(dtype)
   prob = jnp.where(from_terminal, exact, jnp.broadcast_to(offset_probs, shape))
   return ChanceModel(next_state=next_state, prob=prob.astype(dtype), reward=reward,
                      terminal=jnp.broadcast_to(from_terminal | lands_terminal, shape))

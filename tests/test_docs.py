@@ -60,7 +60,7 @@ def _blocks():
 BLOCKS = _blocks()
 
 
-def _expected_per_line(code: str) -> dict[int, str]:
+def expected_per_line(code: str) -> dict[int, str]:
   """`{line: expected}` of the `# prints ...` comments."""
   expected = {}
   for token in tokenize.generate_tokens(io.StringIO(code).readline):
@@ -131,7 +131,7 @@ def run_block(code: str, filename: str) -> dict[int, str]:
 
 def check_printed(code: str, printed: dict[int, str]) -> list[str]:
   """The failures: a `# prints` line whose output differs, or an unchecked printed number."""
-  expected = _expected_per_line(code)
+  expected = expected_per_line(code)
   spans = _print_spans(code)
   failures = []
   for start, end in spans:
@@ -178,7 +178,7 @@ def test_every_doc_has_its_checks():
   gymnasium = [b for b in BLOCKS if b[2] == "run" and 'gym.make("lakejax/FrozenLake-v1"' in b[4]]
   assert len(gymnasium) == 1, "the gymnasium example is missing or repeated"
   for _, _, _, _, code in readme[:1] + gymnasium:
-    assert len(_expected_per_line(code)) >= 2, "the example's printed values are unchecked"
+    assert len(expected_per_line(code)) >= 2, "the example's printed values are unchecked"
 
 
 def test_print_checks_themselves():

@@ -186,4 +186,4 @@ def test_docs_gymnax_example_is_checked():
   """The docs' gymnax example runs in tests/test_docs.py, which checks that it prints (3, 16)."""
   import test_docs
   [code] = [b[4] for b in test_docs.BLOCKS if b[2] == "run" and "lakejax.gymnax_env(" in b[4]]
-  assert "(3, 16)" in test_docs._expected_per_line(code).values()
+  assert "(3, 16)" in test_docs.expected_per_line(code).values()

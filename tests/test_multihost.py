@@ -16,10 +16,10 @@ import time
 import pytest
 
 import _study_worker
-from test_study import _assert_same_curves
-from test_study import _worker_env
+from test_study import assert_same_curves
 from test_study import compile_cache  # noqa: F401  (fixtures: a shared compilation cache,
 from test_study import finished  # noqa: F401  (and the one-process reference run)
+from test_study import study_worker_env
 
 WORKER = os.path.abspath(_study_worker.__file__)
 pytestmark = pytest.mark.xdist_group("study")  # with test_study: one `finished` reference run
@@ -39,7 +39,7 @@ def _launch(out, cache, port):
   return [subprocess.Popen(
       [sys.executable, WORKER, "--out", str(out), "--no-progress", "--coordinator-address",
        f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i), "--arms", *ARMS],
-      env=_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+      env=study_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
       for i in range(2)]
 
 
@@ -78,6 +78,6 @@ def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, com
     p.communicate()
   outputs = _wait(_launch(out, compile_cache, _free_port()))
   assert all("done" in stdout for stdout, _ in outputs)
-  _assert_same_curves(str(out), reference, ARMS)
+  assert_same_curves(str(out), reference, ARMS)
   summary = json.loads((out / "summary.json").read_text())
   assert summary["versions"]["processes"] == 2

@@ -130,17 +130,17 @@ def _mutants():
   out = []
   for group in range(2):
     for i in range(4):
-      rotations = [list(r) for r in rng._ROTATIONS]
+      rotations = [list(r) for r in rng.ROTATIONS]
       rotations[group][i] += 1
-      out.append((f"rotation[{group}][{i}]", tuple(map(tuple, rotations)), rng._PARITY))
-  out.append(("parity", rng._ROTATIONS, np.uint32(rng._PARITY ^ 1)))
+      out.append((f"rotation[{group}][{i}]", tuple(map(tuple, rotations)), rng.PARITY))
+  out.append(("parity", rng.ROTATIONS, np.uint32(rng.PARITY ^ 1)))
   return out
 
 
 @pytest.mark.parametrize("name,rotations,parity", _mutants(), ids=[m[0] for m in _mutants()])
 def test_a_wrong_constant_is_caught(monkeypatch, name, rotations, parity):
-  monkeypatch.setattr(rng, "_ROTATIONS", rotations)
-  monkeypatch.setattr(rng, "_PARITY", parity)
+  monkeypatch.setattr(rng, "ROTATIONS", rotations)
+  monkeypatch.setattr(rng, "PARITY", parity)
   # Fixed cases from the hypothesis strategies' edges: each mutant fails every check.
   with pytest.raises(AssertionError):
     _assert_threefry_matches(rng.threefry2x32, 0, 0, [0, UINT32_MAX], [0, 1])

@@ -215,7 +215,7 @@ def finished(tmp_path_factory):
   return out, done.summary, _curves(out)
 
 
-def _assert_same_curves(out, reference, arms=None):
+def assert_same_curves(out, reference, arms=None):
   """`out`'s curves equal the reference run's: all of them, or those of `arms` (names)."""
   curves = _curves(out)
   if arms is not None:
@@ -246,7 +246,7 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
   assert meta["chunks_done"] == 3 and partial > 0
   monkeypatch.setattr(carry, "save_checkpoint", real_save)
   done = study.run_study(make(), out, progress=False)
-  _assert_same_curves(out, reference)
+  assert_same_curves(out, reference)
   _, meta = checkpoint.load_arrays(saves[-1])
   assert done.summary["arms"]["q"]["wall_time_s"] == meta["run_s"] > partial
 
@@ -265,7 +265,7 @@ def test_interrupted_report_writing_then_rerun(finished, tmp_path, monkeypatch):
   assert not os.path.exists(os.path.join(out, "summary.json"))
   monkeypatch.undo()
   study.run_study(make(), out, progress=False)
-  _assert_same_curves(out, reference)
+  assert_same_curves(out, reference)
   assert json.load(open(os.path.join(out, "summary.json")))["arms"].keys() == {"q", "omcts", "mwp"}
   assert not [n for n in os.listdir(out) if n.startswith(".tmp")]
 
@@ -281,7 +281,7 @@ def test_a_finished_study_reruns_without_recomputing(finished, tmp_path):
     # Nothing ran or compiled: the compile time is the one its checkpoint recorded.
     assert block["compile_time_s"] == summary["arms"][name]["compile_time_s"] > 0, name
     assert block["wall_time_s"] == summary["arms"][name]["wall_time_s"], name
-  _assert_same_curves(copy, reference)
+  assert_same_curves(copy, reference)
   assert os.path.isfile(os.path.join(copy, "REPORT.md"))
 
 
@@ -319,7 +319,7 @@ def compile_cache(tmp_path_factory):
   return os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path_factory.mktemp("compile_cache")
 
 
-def _worker_env(cache):
+def study_worker_env(cache):
   env = worker_env()
   env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
   env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
@@ -328,7 +328,7 @@ def _worker_env(cache):
 
 def _start(out, cache, *flags):
   return subprocess.Popen([sys.executable, WORKER, "--out", str(out), "--no-progress", *flags],
-                          env=_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          env=study_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                           text=True)
 
 
@@ -356,7 +356,7 @@ def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp
     proc.send_signal(signal.SIGKILL)
     proc.communicate()
     _finish(_start(out, cache))
-    _assert_same_curves(str(out), reference)
+    assert_same_curves(str(out), reference)
     summary = json.load(open(out / "summary.json"))
     assert all(b["wall_time_s"] > 0 for b in summary["arms"].values())
 
@@ -375,7 +375,7 @@ def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path, compile_c
   assert second.returncode != 0 and "Traceback" not in stderr
   assert stderr.strip().splitlines()[-1].startswith(f"error: output folder '{out}' is in use by process")
   _finish(first)
-  _assert_same_curves(str(out), reference)
+  assert_same_curves(str(out), reference)
 
 
 @pytest.mark.slow

@@ -118,7 +118,7 @@ def test_the_files_of_older_code_are_rebuilt_without_running_a_seed(first, tmp_p
 def test_a_changed_checkpoint_or_config_is_not_up_to_date(first, tmp_path):
   copy = _copy(first, tmp_path)
   make = lambda **c: _study_worker.make_study(_study_worker.WorkerConfig(out=copy, **c))
-  fingerprint = lambda s, c=None: study.running._inputs_fingerprint(s, c or {}, copy)
+  fingerprint = lambda s, c=None: study.running.inputs_fingerprint(s, c or {}, copy)
   assert study.running.up_to_date(copy, fingerprint(make())) is not None
   assert study.running.up_to_date(copy, fingerprint(make(), {"seeds": 7})) is None
   assert study.running.up_to_date(copy, fingerprint(make(episodes=700))) is None
@@ -217,14 +217,14 @@ def test_small_values_get_significant_digits():
 
 
 def test_a_much_wider_valid_interval_is_explained_in_one_line():
-  line = report_lib._wide_line([
+  line = report_lib.wide_line([
       ("arm", {"low": 0.0, "high": 0.08}, {"low": 0.0, "high": 0.005}, 96, 0.95),
       ("x vs y", {"low": -0.1, "high": 0.1}, {"low": 0.0, "high": 0.0}, 96, 0.95),
       ("fine", {"low": 0.7, "high": 0.8}, {"low": 0.72, "high": 0.78}, 96, 0.95)])
   assert line.startswith("Valid intervals much wider than the bootstrap's (arm: 16x; x vs y: 0.2 "
                          "wide against 0): ")
   assert "log(2/alpha)/n = 0.038 at n = 96" in line and "\n" not in line and "fine" not in line
-  assert report_lib._wide_line([("fine", {"low": 0.7, "high": 0.8},
+  assert report_lib.wide_line([("fine", {"low": 0.7, "high": 0.8},
                                  {"low": 0.72, "high": 0.78}, 96, 0.95)]) is None
 
 

@@ -50,12 +50,12 @@ def neighbours(env: env_lib.FrozenLake) -> Neighbours:
   states = jnp.arange(env.num_states)
   actions = jnp.arange(env.num_actions)
   directions = (actions[:, None] + jnp.arange(-1, 2)[None, :]) % env.num_actions  # [A, 3]
-  nxt = env_lib._move(env, states[:, None, None], directions[None])  # pylint: disable=protected-access
+  nxt = env_lib.move(env, states[:, None, None], directions[None])
   nxt = nxt.astype(jnp.int32)
   earlier = jnp.tril(jnp.ones((NUM_OUTCOMES, NUM_OUTCOMES), bool), k=-1)  # [k, k'] k' < k
   repeats = ((nxt[..., :, None] == nxt[..., None, :]) & earlier).any(axis=-1)
   tiles = env.tiles.reshape(-1)
-  reward = env_lib._tile_reward(env, tiles).astype(jnp.float32)  # pylint: disable=protected-access
+  reward = env_lib.tile_reward(env, tiles).astype(jnp.float32)
   return Neighbours(next=nxt, distinct=~repeats, landing_reward=reward,
                     live=~env_lib.terminal_mask(env), max_reward=reward.max())
 

@@ -59,7 +59,7 @@ def _width(x: dict) -> float | None:
   return float(high) - float(low)
 
 
-def _wide_line(wide: list[tuple[str, dict, dict, int, float]]) -> str | None:
+def wide_line(wide: list[tuple[str, dict, dict, int, float]]) -> str | None:
   """One line for the intervals (`(label, valid, bootstrap, n, level)`) whose valid interval is
   over `WIDE_RATIO` times the bootstrap's width, saying why; None when there are none."""
   named, smallest = [], None
@@ -148,7 +148,7 @@ def _stopping_sections(done) -> list[str]:
         [[f"{labels[d['x']]} vs {labels[d['y']]}", d["metric"], d["reason"], d["num_seeds"],
           format_difference(d["difference_sequence"]), format_difference(d["bootstrap_difference"])]
          for d in decisions])
-  note = _wide_line(wide)
+  note = wide_line(wide)
   if note:
     lines += ["", note]
   return lines

@@ -161,7 +161,7 @@ def _optima(arms) -> dict[str, object]:
   return out
 
 
-def _inputs_fingerprint(study: Study, config: dict, out: str) -> str:
+def inputs_fingerprint(study: Study, config: dict, out: str) -> str:
   """A hash of what a study's outputs are made from: this code's `SUMMARY_FORMAT` and lakejax
   version, the study's definition (arms: names, agents' names, envs, where their seed keys come
   from, budgets, sweeps, tags; comparisons, decisions, text), the script's `config`, and the
@@ -194,7 +194,7 @@ def _inputs_fingerprint(study: Study, config: dict, out: str) -> str:
 
 def up_to_date(out: str, fingerprint: str) -> dict | None:
   """The summary in `out` when it, `REPORT.md` and `curves.npz` were written by this code
-  (`SUMMARY_FORMAT`) from the inputs of `fingerprint` (`_inputs_fingerprint`); else None."""
+  (`SUMMARY_FORMAT`) from the inputs of `fingerprint` (`inputs_fingerprint`); else None."""
   try:
     with open(os.path.join(out, "summary.json")) as f:
       summary = json.load(f)
@@ -344,7 +344,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
   # may find it finished and skip it.
   if writer and resume and jax.process_count() == 1:
     with folder_lock(out):
-      found = up_to_date(out, _inputs_fingerprint(study, config, out))
+      found = up_to_date(out, inputs_fingerprint(study, config, out))
     if found is not None:
       for arm in study.arms:
         print(f"{arm.name}: finished: nothing to run", flush=True)
@@ -399,7 +399,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
       # this code's format means every output beside it is complete.
       write_json(os.path.join(out, "summary.json"),
                  {**summary, **extra.summary,
-                  "inputs_fingerprint": _inputs_fingerprint(study, config, out)})
+                  "inputs_fingerprint": inputs_fingerprint(study, config, out)})
       print(f"wrote {out}/summary.json, curves.npz, REPORT.md and figures", flush=True)
   return dataclasses.replace(done, summary={**summary, **extra.summary})
 

@@ -7,6 +7,7 @@ modules, `lakejax.runner._train` serves `lakejax.runner` alone. The tests may im
 `lakejax._src`, by the public names of its modules. Uses counted: `from M import _x`,
 `import M._x`, attribute chains `M._x` from a name bound to a module by an import, and
 `setattr` / `monkeypatch.setattr` / `mock.patch.object` of a module with the string `"_x"`.
+The few white-box tests that read a module's internals on purpose are listed, with the reason.
 
 Also here: `run_experiment` takes exactly the options of `RunConfig`, with its defaults, so the
 two cannot drift apart.
@@ -25,6 +26,12 @@ from lakejax import driver
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOLDERS = ("lakejax", "experiments", "benchmarks", "tests")
+# White-box tests that read a module's internals on purpose, with the reason: module -> owners.
+WHITE_BOX = {
+    # The betting sequence's capital factors must stay positive: checked on its bet helpers,
+    # which `lakejax.stats` does not export.
+    "tests.test_sequential": {"lakejax.stats.sequential"},
+}
 # `tests/` is not a package: its helpers are imported by their bare names.
 TEST_HELPERS = {name[:-3] for name in os.listdir(os.path.join(ROOT, "tests"))
                 if name.endswith(".py")}
@@ -63,7 +70,7 @@ def _full_name(name: str, importer: str) -> str:
 
 def _allowed(owner: str, user: str) -> bool:
   """Whether module `user` may use the private names of module `owner`."""
-  if user == owner:
+  if user == owner or owner in WHITE_BOX.get(user, ()):
     return True
   return MODULES.get(owner, ("", False))[1] and user.startswith(owner + ".")
 

@@ -240,10 +240,10 @@ def test_bounded_bets_keep_every_capital_factor_positive(name, sample):
   # for the - side (x = 1): each must stay >= 1 - c > 0 at every grid point and seed, or the
   # capital could go negative and the martingale argument fails.
   x = sample(np.random.default_rng(3), (300, 4))
-  lam, _, var_prev = sq.plugin_bets(x, 1.0 - LEVEL)
-  lam = sq.seed_caps(lam, var_prev, True)
+  lam, _, var_prev = sq._plugin_bets(x, 1.0 - LEVEL)
+  lam = sq._seed_caps(lam, var_prev, True)
   m = np.arange(2001) / 2000
-  cap_plus, cap_minus = sq.side_caps(m, True)
+  cap_plus, cap_minus = sq._side_caps(m, True)
   bet_plus = np.minimum(lam[..., None], cap_plus)
   bet_minus = np.minimum(lam[..., None], cap_minus)
   assert sq.BET_BOUND_FRACTION < 1

@@ -138,7 +138,7 @@ def _bets_rule(bets) -> str:
 # Confidence sequences
 
 
-def plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
+def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
   """Predictable plug-in bets for `x: [n, k]`: `(lambda, mu_hat_{t-1}, sigma2_{t-1})`, each
   `[n, k]`, lambda untruncated.
 
@@ -161,7 +161,7 @@ def plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
 
 def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
   """PrPl-EB CS ends (no running intersection) for `x: [n, k]`."""
-  lam, mu_prev, _ = plugin_bets(x, alpha, optimize_at)
+  lam, mu_prev, _ = _plugin_bets(x, alpha, optimize_at)
   lam = np.minimum(lam, BET_TRUNCATION)
   psi = -np.log1p(-lam) - lam
   sum_lam = np.cumsum(lam, axis=0)
@@ -170,7 +170,7 @@ def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
   return np.maximum(center - margin, 0.0), np.minimum(center + margin, 1.0)
 
 
-def side_caps(m, bounded: bool):
+def _side_caps(m, bounded: bool):
   """Caps `(b^+(m), b^-(m))` of the two sides' bets at the grid values `m: [G + 1]` (NumPy).
 
   `bounded`: `BET_BOUND_FRACTION` times the bound that keeps each side's capital nonnegative at
@@ -185,7 +185,7 @@ def side_caps(m, bounded: bool):
     return BET_BOUND_FRACTION / m, BET_BOUND_FRACTION / (1.0 - m)
 
 
-def seed_caps(lam: np.ndarray, var_prev: np.ndarray, bounded: bool) -> np.ndarray:
+def _seed_caps(lam: np.ndarray, var_prev: np.ndarray, bounded: bool) -> np.ndarray:
   """The plug-in bets `[n, k]` truncated at the per-seed cap `B_t` (flat 1/2 if not bounded).
 
   `var_prev` is `sigma2_{t-1} = (1/4 + S_{t-1}) / t` (row t - 1); `B_t` uses `v_{t-1} = (1 +
@@ -207,11 +207,11 @@ def _betting_counts(x, lam, alpha, grid_size, bounded):
   `K^-`. `K^+` rejects an initial run of grid points (it decreases in m) and `K^-` a final run, so
   counting the rejected points gives the ends. One scan over seeds carries the `[k, grid]` log
   capitals, so memory does not grow with n. `lam` is already truncated per seed; the bets at m
-  are `min(lam, b^+-(m))` (`side_caps`).
+  are `min(lam, b^+-(m))` (`_side_caps`).
   """
   threshold = math.log(2.0 / alpha)
   m_np = np.arange(grid_size + 1, dtype=np.float64) / grid_size
-  cap_plus, cap_minus = (jnp.asarray(c, x.dtype) for c in side_caps(m_np, bounded))
+  cap_plus, cap_minus = (jnp.asarray(c, x.dtype) for c in _side_caps(m_np, bounded))
   m = jnp.asarray(m_np, x.dtype)
 
   def step(carry, xl):
@@ -231,9 +231,9 @@ def _betting_counts(x, lam, alpha, grid_size, bounded):
 
 def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int | None,
                   bets: str = "bounded"):
-  lam, _, var_prev = plugin_bets(x, alpha, optimize_at)
+  lam, _, var_prev = _plugin_bets(x, alpha, optimize_at)
   bounded = bets == "bounded"
-  lam = seed_caps(lam, var_prev, bounded)
+  lam = _seed_caps(lam, var_prev, bounded)
   n, k = x.shape
   # Pad seeds to a power of two with zero bets (factors of exactly 1), so that a harness
   # calling after every batch compiles the scan about log2(n) times rather than once per look;

@@ -10,7 +10,7 @@ modules, `lakejax.runner._train` serves `lakejax.runner` alone. The tests may im
 The few white-box tests that read a module's internals on purpose are listed, with the reason.
 
 Also here: `run_experiment` takes exactly the options of `RunConfig`, with its defaults, so the
-two cannot drift apart.
+two cannot drift apart, and `RunConfig` checks them when it is made.
 """
 
 from __future__ import annotations
@@ -20,8 +20,10 @@ import dataclasses
 import inspect
 import os
 
+import numpy as np
 import pytest
 
+import lakejax
 from lakejax import driver
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -204,3 +206,26 @@ def test_run_experiment_takes_the_options_of_run_config():
   assert list(params)[:4] == ["agent", "env", "keys", "num_episodes"]
   assert fields.pop("num_episodes") is dataclasses.MISSING
   assert options == fields
+
+
+@pytest.mark.parametrize("options, names", [
+    (dict(num_episodes=10, log_every=3), "log_every"),
+    (dict(num_episodes=100, log_every=10, chunk_episodes=15), "chunk_episodes"),
+    (dict(num_episodes=10, log_every=10, regret="yes"), "regret"),
+    (dict(num_episodes=10, log_every=10, resume=True), "checkpoint_path"),
+    (dict(num_episodes=10, log_every=10, config={"a": {1, 2}}), "config"),
+    (dict(num_episodes=10, log_every=10, devices=[]), "devices"),
+    (dict(num_episodes=10, log_every=10, optimal_value=0.5), "regret=True"),
+])
+def test_run_config_checks_its_options_on_construction(options, names):
+  # Before any agent, env or keys exist: the options are checked where they are held.
+  with pytest.raises(ValueError, match=names):
+    driver.RunConfig(**options)
+
+
+def test_run_config_is_frozen_and_lays_out_the_run():
+  options = driver.RunConfig(100, log_every=10, chunk_episodes=50, regret=np.bool_(True))
+  assert options.regret is True
+  assert options.layout == lakejax.make_layout(100, 10) and options.chunk_evals == 50 // 10
+  with pytest.raises(dataclasses.FrozenInstanceError):
+    options.log_every = 20

@@ -2,9 +2,12 @@
 
 Linear decays from 1.0 to 0.01 over 10%, 25%, 50% and 90% of the run, and an exponential decay
 to 0.01 at half the run; every schedule with the same seed keys, against the exact optimum.
+The schedules share their seeds (common random numbers), so the paired differences between them
+are much narrower than each schedule's own interval; 400 seeds resolve differences of a few
+points of success at a fifth of a 2000-seed run's cost.
 
 Examples:
-  python -m experiments.epsilon_schedules           # 1000 seeds x 20,000 episodes per schedule
+  python -m experiments.epsilon_schedules           # 400 seeds x 20,000 episodes per schedule
   python -m experiments.epsilon_schedules --quick   # a smoke run
 """
 
@@ -24,7 +27,7 @@ class EpsilonConfig(study.Launch):
   """Q-learning's epsilon schedule on FrozenLake8x8-v1."""
 
   out: str = "results/epsilon_schedules"
-  seeds: int = 1000
+  seeds: int = 400
   """seeds per schedule"""
   episodes: int = 20_000
   """episodes per seed"""

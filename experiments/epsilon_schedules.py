@@ -3,8 +3,8 @@
 Linear decays from 1.0 to 0.01 over 10%, 25%, 50% and 90% of the run, and an exponential decay
 to 0.01 at half the run; every schedule with the same seed keys, against the exact optimum.
 The schedules share their seeds (common random numbers), so the paired differences between them
-are much narrower than each schedule's own interval; 400 seeds resolve differences of a few
-points of success at a fifth of a 2000-seed run's cost.
+are much narrower than each schedule's own interval: 400 seeds resolve differences of a few
+points of success (raise `--seeds` for finer ones).
 
 Examples:
   python -m experiments.epsilon_schedules           # 400 seeds x 20,000 episodes per schedule

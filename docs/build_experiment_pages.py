@@ -464,7 +464,7 @@ def index_rows(results: str, pages: str) -> list[str]:
     study = fields["study"]
     with open(os.path.join(pages, name), encoding="utf-8") as f:
       text = f.read()
-    title = next((l[2:] for l in text.splitlines() if l.startswith("# ")), study)
+    title = next((line[2:] for line in text.splitlines() if line.startswith("# ")), study)
     machine = re.search(r"^\| machine \| (.*) \|$", text, re.M)
     rows.append(f"| [{study}]({name}) | {title} | {fields['preset']} | "
                 f"{format_seconds(fields['wall_s'])} | "

@@ -258,7 +258,8 @@ def group_lines(g: dict) -> list[str]:
     diff = "" if p["best_minus_c"] is None else (
         f"; best minus it {study.format_difference(p['best_minus_c'], 3)}")
     lines.append(f"- c = {_fmt_c(p['c'])}: rank {p['rank']} of {len(g['values'])}, {where}{diff}")
-  lines += ["", "| c | final success (sequence) | seeds | best minus c (paired sequence) | decided worse |",
+  lines += ["", "| c | final success (sequence) | seeds | best minus c (paired sequence) "
+            "| decided worse |",
             "|---|---|---|---|---|"]
   for r in g["values"]:
     diff = "-" if r["best_minus_c"] is None else study.format_difference(r["best_minus_c"], 3)
@@ -305,7 +306,7 @@ def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
     lines += group_lines(g)
 
   def figures(out):
-    from lakejax import plots  # pylint: disable=g-import-not-at-top
+    from lakejax import plots  # matplotlib on demand
 
     panels = {}
     for name, arms in done.group("group").items():

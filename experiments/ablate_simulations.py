@@ -163,7 +163,8 @@ def analyse(done: study.StudyResult, config: AblateSimulationsConfig) -> study.E
 
 def main(argv=None):
   lakejax.use_cpu_devices()
-  return study.main(AblateSimulationsConfig, make_study, analyse=analyse, presets=PRESETS, argv=argv)
+  return study.main(AblateSimulationsConfig, make_study, analyse=analyse, presets=PRESETS,
+                    argv=argv)
 
 
 if __name__ == "__main__":

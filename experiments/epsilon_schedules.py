@@ -41,7 +41,8 @@ def make_study(config: EpsilonConfig) -> study.Study:
   env = lakejax.make("FrozenLake8x8-v1")
   budget = study.Budget(config.seeds, config.episodes, log_every=100)
   horizon = lambda f: max(1, round(f * config.episodes))  # in episodes: epsilon's clock
-  schedules = {f"linear_{f:g}": (f"linear over {f:.0%}", optax.linear_schedule(1.0, 0.01, horizon(f)))
+  schedules = {f"linear_{f:g}": (f"linear over {f:.0%}",
+                                 optax.linear_schedule(1.0, 0.01, horizon(f)))
                for f in config.fractions}
   schedules["exponential"] = ("exponential, 0.01 at 50%",  # 1.0 * 0.01 ** (episode / horizon)
                               optax.exponential_decay(1.0, horizon(0.5), 0.01, end_value=0.01))

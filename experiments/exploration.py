@@ -203,8 +203,9 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
     lines += study.table(
         ["arm", "seeds", "cumulative regret", "final regret (last 10%)", "exact greedy success",
          f"episodes to {fraction:.0%} of the optimum (greedy; median)"],
-        [[r["label"], r["cumulative_regret"]["n"], ci(r["cumulative_regret"], 1), ci(r["final_regret"]),
-          ci(r["greedy_success"]), study.format_reached(r["episodes_to_threshold"])] for r in rows])
+        [[r["label"], r["cumulative_regret"]["n"], ci(r["cumulative_regret"], 1),
+          ci(r["final_regret"]), ci(r["greedy_success"]),
+          study.format_reached(r["episodes_to_threshold"])] for r in rows])
     lines += ["", "Episodes to threshold: the first exact evaluation of the greedy policy at or "
               "above the threshold, median over seeds (a seed that never reaches it counts as "
               "infinite). Wall times are in the arms' table above.", "",
@@ -229,7 +230,8 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
               "regret is how often a random MCTS run has more regret; for success, how often it "
               "succeeds more; ties between exactly equal scores count half.)"]
     last = leaders[-1]
-    lowest_text = (" It also has the lowest final regret (last 10% of episodes)." if final_cmp is None
+    lowest_text = (" It also has the lowest final regret (last 10% of episodes)."
+                   if final_cmp is None
                    else f" But {lowest.label} has the lowest final regret (last 10% of episodes; "
                    f"the winner's minus it: {diff(final_cmp['difference'])}, P(winner's > its) "
                    f"{ci(final_cmp['poi'])}).")
@@ -239,7 +241,8 @@ def analyse(done: study.StudyResult, config: ExplorationConfig) -> study.Extra:
         f"{ci(last['runner_up_regret'], 1)} for {last['runner_up']}; P(runner-up has more "
         f"regret) {ci(last['poi'])}) and leads on the mean curve from episode "
         f"{summary[map_name]['winner_leads_from_episode']:,} on.{lowest_text} The paper's "
-        f"Optimized MCTS (best: {mcts.label}) is {'competitive' if competitive else 'not competitive'} "
+        f"Optimized MCTS (best: {mcts.label}) is "
+        f"{'competitive' if competitive else 'not competitive'} "
         f"with {principled.label}: cumulative regret difference {diff(d, 1)}.")
 
   def figures(out):

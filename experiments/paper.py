@@ -208,9 +208,11 @@ def plain_loop_seconds(done: study.StudyResult, config: PaperConfig) -> dict:
     key = json.dumps([dataclasses.asdict(config)[k] for k in ("map_name", "c", "alpha", "gamma",
                                                                "simulations", "baseline_seconds")])
     if kept.get(name, {}).get("key") != key:
-      timed = plain_loops.time_per_step(loops[name], config.baseline_seconds, a.arm.budget.num_episodes)
+      timed = plain_loops.time_per_step(loops[name], config.baseline_seconds,
+                                        a.arm.budget.num_episodes)
       kept[name] = {"key": key, **timed}
-    out[name] = {**kept[name], "extrapolated_seconds": kept[name]["seconds_per_step"] * target_steps}
+    out[name] = {**kept[name],
+                 "extrapolated_seconds": kept[name]["seconds_per_step"] * target_steps}
   if experiment.writes_files():
     study.write_json(path, kept)
   return out
@@ -234,8 +236,9 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
     v, reason = verdict(metric, claimed, measured, optimum)
     lines.append(f"| {LABELS[algo]} | {phrase} | {shown(metric, measured)} | {v} | {reason} |")
   lines += ["", "## Execution time", "",
-            "| algorithm | paper, 100,000 episodes (s) | lakejax, all seeds (s) | seeds x episodes | "
-            "plain NumPy + gymnasium loop, extrapolated to one lakejax seed's env steps (s) |",
+            "| algorithm | paper, 100,000 episodes (s) | lakejax, all seeds (s) "
+            "| seeds x episodes "
+            "| plain NumPy + gymnasium loop, extrapolated to one lakejax seed's env steps (s) |",
             "|---|---|---|---|---|"]
   for name, a in done.arms.items():
     compiled = a.block["compile_time_s"]
@@ -251,7 +254,8 @@ def analyse(done: study.StudyResult, config: PaperConfig) -> study.Extra:
     plots.execution_times(
         {"lakejax, all seeds": {LABELS[n]: b["wall_time_s"] for n, b in blocks.items()},
          "lakejax, per seed": {LABELS[n]: b["time_per_seed_s"] for n, b in blocks.items()},
-         "plain loop (extrapolated)": {LABELS[n]: plain[n]["extrapolated_seconds"] for n in blocks}},
+         "plain loop (extrapolated)": {LABELS[n]: plain[n]["extrapolated_seconds"]
+                                       for n in blocks}},
         os.path.join(out, "fig5_execution_time"),
         paper={LABELS[n]: PAPER_SECONDS[n] for n in ALGORITHMS},
         subtitle="paper: one run of 100,000 episodes")

@@ -72,7 +72,8 @@ class PlannersConfig(study.Launch):
 
   def __post_init__(self):
     self.check_positive_ints("seeds", "episodes", "log_every", "oracle_seeds", "oracle_episodes")
-    if self.batch is not None and (not isinstance(self.batch, int) or not 1 <= self.batch <= self.seeds):
+    if self.batch is not None and (not isinstance(self.batch, int)
+                                   or not 1 <= self.batch <= self.seeds):
       raise ValueError(f"batch must be an int in [1, seeds = {self.seeds}], got {self.batch!r}")
     self.check_choices("maps", study.ENV_IDS)
     self.check_counts("simulations_4x4", "simulations_8x8")
@@ -108,7 +109,8 @@ def make_study(config: PlannersConfig) -> study.Study:
       made = [study.Arm(f"{map_name}_{planner_id}_{sims}", agent, env, budget, key_path=key_path,
                         label=f"{map_name} {planner}, {sims} sims", tags={
                             "map": map_name, "simulations": sims, "family": "comparison",
-                            "planner": planner}) for planner, (planner_id, agent) in planners.items()]
+                            "planner": planner})
+              for planner, (planner_id, agent) in planners.items()]
       arms += made  # MCTS with Policy first, against every mctx arm at its count
       decide += [study.Decide(made[0].name, a.name, paired=True) for a in made[1:]]
     oracle = study.Budget(config.oracle_seeds, config.oracle_episodes, config.oracle_episodes)
@@ -126,8 +128,8 @@ def make_study(config: PlannersConfig) -> study.Study:
       "planners", tuple(arms), comparisons=tuple((d.x, d.y) for d in decide), decide=tuple(decide),
       seed=config.seed,
       title="Planners at equal simulations per move: MCTS with Policy vs mctx",
-      intro=(f"Simulations per move: {counts}. Seeds are added {config.seeds_per_look} at a time (up to "
-             f"{config.seeds}, {config.episodes} episodes each) until MCTS with Policy's "
+      intro=(f"Simulations per move: {counts}. Seeds are added {config.seeds_per_look} at a time "
+             f"(up to {config.seeds}, {config.episodes} episodes each) until MCTS with Policy's "
              "difference from each mctx arm at its count is decided; every arm of a map with "
              "the same seed keys, so the differences are paired. mctx builds a fresh tree per "
              "move; MCTS with Policy keeps its tables across moves and episodes. Oracle arms: the "

@@ -95,7 +95,8 @@ def make_maps(config: RandomMapsConfig):
       jax.random.split(key, config.num_maps))
   if not np.asarray(valid).all():
     raise ValueError(f"{int((~np.asarray(valid)).sum())} of {config.num_maps} random maps found "
-                     f"no path from start to goal within the attempts allowed; raise p ({config.p})")
+                     "no path from start to goal within the attempts allowed; "
+                     f"raise p ({config.p})")
   steps = config.max_episode_steps or (200 if config.size >= 8 else 100)
   base = lakejax.make("FrozenLake-v1", desc=maps_lib.tiles_to_desc(np.asarray(tiles[0])),
                       max_episode_steps=steps)
@@ -155,7 +156,8 @@ def analyse(done: study.StudyResult, config: RandomMapsConfig) -> study.Extra:
     colors = plots.algorithm_colors(list(done.arms))
     label = lambda n: f"{done.arms[n].arm.display} ({done.arms[n].arm.num_maps} maps)"
     panels = {f"runs with {title} > tau": {
-        label(n): (taus, b[m]["profile"]["estimate"], b[m]["profile"]["low"], b[m]["profile"]["high"])
+        label(n): (taus, b[m]["profile"]["estimate"], b[m]["profile"]["low"],
+                   b[m]["profile"]["high"])
         for n, b in blocks.items()} for m, title in METRICS.items()}
     stem = os.path.join(out, "performance_profile")
     plots.score_vs_param(

@@ -1,7 +1,8 @@
 """FrozenLake dynamics in pure `jax.numpy`, exactly as gymnasium's `FrozenLake-v1`.
 
-Conventions (checked against gymnasium in `tests/test_env.py`; `key` first and the env an argument as in
-gymnax, but `step` does not auto-reset: `step_auto_reset` does, see the README's gymnax section):
+Conventions (checked against gymnasium in `tests/test_env.py`; `key` first and the env an argument
+as in gymnax, but `step` does not auto-reset: `step_auto_reset` does, see the README's gymnax
+section):
 
 * Actions: 0 = left, 1 = down, 2 = right, 3 = up (gymnasium's order).
 * Observation: the flat position `row * ncol + col`, int32.
@@ -20,7 +21,8 @@ gymnax, but `step` does not auto-reset: `step_auto_reset` does, see the README's
 
 Randomness: `step`, `reset` and `step_auto_reset` draw the random words they need from the key
 they are given with `random_words` (Threefry in counter mode, one block per two words). The
-`*_from_bits` variants take those bits directly, which lets a training loop draw the bits of many steps with one counter-based call.
+`*_from_bits` variants take those bits directly, which lets a training loop draw the bits of many
+steps with one counter-based call.
 """
 
 from __future__ import annotations
@@ -61,7 +63,8 @@ class FrozenLake:
   Attributes:
     tiles: `[nrow, ncol] int32` tile codes (`lakejax.maps.START/FROZEN/HOLE/GOAL`).
     is_slippery: `[] bool`.
-    success_rate: `[] float` (JAX's default float), probability of moving as intended when slippery, in [0, 1].
+    success_rate: `[] float` (JAX's default float), probability of moving as intended when slippery,
+      in [0, 1].
     reward_schedule: `[3] float`, rewards for landing on (goal, hole, frozen).
     max_episode_steps: static Python int, the time limit. Static on purpose: it fixes the length
       of buffers (an episode's path) and of exact DP recursions. Changing it recompiles.
@@ -162,11 +165,12 @@ def make(env_id: str = "FrozenLake-v1", *, desc=None, map_name: str | None = Non
     schedule = np.asarray(reward_schedule, dtype=np.float64)
   except (TypeError, ValueError):
     raise ValueError(
-        f"reward_schedule must be three finite numbers (goal, hole, frozen), got {reward_schedule!r}"
-    ) from None
+        "reward_schedule must be three finite numbers (goal, hole, frozen), "
+        f"got {reward_schedule!r}") from None
   if schedule.shape != (3,) or not np.all(np.isfinite(schedule)):
     raise ValueError(
-        f"reward_schedule must be three finite numbers (goal, hole, frozen), got {reward_schedule!r}")
+        "reward_schedule must be three finite numbers (goal, hole, frozen), "
+        f"got {reward_schedule!r}")
   return FrozenLake(
       tiles=jnp.asarray(tiles, jnp.int32),
       is_slippery=jnp.asarray(bool(is_slippery)),

@@ -32,12 +32,12 @@ from contextlib import closing
 from io import StringIO
 
 import gymnasium as gym
-from gymnasium import spaces
-from gymnasium.utils import colorize
-from gymnasium.vector import AutoresetMode
 import jax
 import jax.numpy as jnp
 import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import colorize
+from gymnasium.vector import AutoresetMode
 
 from lakejax import env as env_lib
 from lakejax import maps

@@ -30,12 +30,12 @@ from functools import partial
 from typing import Any
 
 import gymnax  # first: a missing gymnax fails here, with gymnax's name
+import jax
+import jax.numpy as jnp
 from flax import struct
 from gymnax.environments import environment
 from gymnax.environments import spaces
 from gymnax.wrappers import purerl
-import jax
-import jax.numpy as jnp
 
 from lakejax import env as env_lib
 from lakejax.rng import random_words

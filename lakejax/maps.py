@@ -53,16 +53,18 @@ def parse_desc(desc) -> np.ndarray:
   if isinstance(desc, (np.ndarray, jax.Array)) and np.asarray(desc).dtype.kind in "iu":
     tiles = np.asarray(desc)
     if tiles.ndim != 2 or tiles.shape[0] < 1 or tiles.shape[1] < 1:
-      raise ValueError(f"desc as a tile-code array must be 2-D and non-empty, got shape {tiles.shape}")
+      raise ValueError("desc as a tile-code array must be 2-D and non-empty, "
+                       f"got shape {tiles.shape}")
     bad = ~np.isin(tiles, [START, FROZEN, HOLE, GOAL])
     if bad.any():
       raise ValueError(
-          f"desc tile codes must be in {{0: S, 1: F, 2: H, 3: G}}, got {sorted(set(tiles[bad].tolist()))}"
-      )
+          "desc tile codes must be in {0: S, 1: F, 2: H, 3: G}, "
+          f"got {sorted(set(tiles[bad].tolist()))}")
     tiles = tiles.astype(np.int32)
   else:
     if isinstance(desc, (str, bytes)) or not isinstance(desc, (Sequence, np.ndarray)):
-      raise ValueError(f"desc must be a list of strings such as ['SFFF', 'FHFH', ...], got {desc!r}")
+      raise ValueError("desc must be a list of strings such as ['SFFF', 'FHFH', ...], "
+                       f"got {desc!r}")
     rows = []
     for i, row in enumerate(desc):
       if isinstance(row, bytes):

@@ -18,6 +18,7 @@ def config_class(script):
 
 
 def run(script, argv) -> study.StudyResult:
-  return study.main(config_class(script), script.make_study, analyse=getattr(script, "analyse", None),
+  return study.main(config_class(script), script.make_study,
+                    analyse=getattr(script, "analyse", None),
                     presets=getattr(script, "PRESETS", None), description=script.__doc__,
                     argv=list(argv))

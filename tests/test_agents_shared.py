@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import agent_checks
 from lakejax import agents
 from lakejax.agents.optimized_mcts import optimized_mcts
 from lakejax.agents.q_learning import q_learning
-
-from helpers import agent_checks
 
 VMAP_NUM_EPISODES = 200
 

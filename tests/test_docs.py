@@ -156,12 +156,13 @@ def test_python_block(path, line, kind, argument, code, tmp_path, monkeypatch):
   if kind == "skip":
     pytest.skip(f"{path}:{line} is marked not to run: {argument}")
   if kind == "excerpt":
-    source = [l.rstrip() for l in open(os.path.join(ROOT, argument), encoding="utf-8")]
+    source = [ln.rstrip() for ln in open(os.path.join(ROOT, argument), encoding="utf-8")]
     position = 0
-    for quoted in (l.rstrip() for l in code.splitlines()):
+    for quoted in (ln.rstrip() for ln in code.splitlines()):
       if not quoted.strip() or quoted.strip() == "...":
         continue
-      assert quoted in source[position:], f"{path}:{line}: {quoted!r} is not in {argument} (in order)"
+      assert quoted in source[position:], (
+          f"{path}:{line}: {quoted!r} is not in {argument} (in order)")
       position = source.index(quoted, position) + 1
     return
   monkeypatch.chdir(tmp_path)
@@ -182,7 +183,8 @@ def test_every_doc_has_its_checks():
 
 
 def test_print_checks_themselves():
-  code = "print(0.744189)  # prints 0.74419\nprint('int', 1 / 3)  # prints int 0.33333 (one third)\n"
+  code = ("print(0.744189)  # prints 0.74419\n"
+          "print('int', 1 / 3)  # prints int 0.33333 (one third)\n")
   assert check_printed(code, run_block(code, "<t>")) == []
   assert check_printed("print(0.7443)  # prints 0.74419\n", run_block("print(0.7443)\n", "<t>"))
   code = "for x in (1, 2):\n  print(x)  # prints 1 2\nprint(0.5)  # prints [0, 0.7442]\n"

@@ -19,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAGES = os.path.join(ROOT, "docs", "experiments")
 sys.path.insert(0, os.path.join(ROOT, "docs"))
 try:
-  import build_experiment_pages as pages_lib  # pylint: disable=g-import-not-at-top
+  import build_experiment_pages as pages_lib
 finally:
   sys.path.pop(0)
 
@@ -194,7 +194,7 @@ def test_findings_say_when_nothing_was_learned_and_rank_nothing(tmp_path):
       "comparisons": [{"x": "a", "y": "b", "final_success": {"difference": diff}}]})
   build(tmp_path)
   text = (tmp_path / "findings.md").read_text()
-  line = next(l for l in text.splitlines() if "experiments/s.md" in l)
+  line = next(ln for ln in text.splitlines() if "experiments/s.md" in ln)
   assert "no arm learned" in line and "nothing is ranked" in line
   assert "A " not in line.split("**:")[1] and "above" not in line
 
@@ -234,7 +234,7 @@ def test_ablate_c_sentence_names_the_best_c_and_the_set():
 
 def test_provenance_records_the_machine_at_run_time():
   """summary.json's provenance: the cores, the CPU model and the load, read as the run starts."""
-  from lakejax.study import summary  # pylint: disable=g-import-not-at-top
+  from lakejax.study import summary
 
   machine = summary.provenance(["experiments/paper.py", "--quick"])["machine"]
   assert machine["cores"] == os.cpu_count()
@@ -246,7 +246,7 @@ def test_provenance_records_the_machine_at_run_time():
 def _results_runner():
   sys.path.insert(0, os.path.join(ROOT, "docs"))
   try:
-    import results  # pylint: disable=g-import-not-at-top
+    import results
   finally:
     sys.path.pop(0)
   return results

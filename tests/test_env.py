@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import chex
 import gymnasium as gym
-from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 import hypothesis
 import hypothesis.strategies as st
 import jax
@@ -12,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.stats
+from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 
 import lakejax
 from lakejax import env as env_lib

@@ -41,7 +41,8 @@ def _outputs(out, figures):
     assert open(os.path.join(out, f"{stem}.pdf"), "rb").read(5) == b"%PDF-", stem
   assert not [n for n in os.listdir(out) if ".tmp" in n]
   summary = json.load(open(os.path.join(out, "summary.json")))
-  return summary, open(os.path.join(out, "REPORT.md")).read(), np.load(os.path.join(out, "curves.npz"))
+  return (summary, open(os.path.join(out, "REPORT.md")).read(),
+          np.load(os.path.join(out, "curves.npz")))
 
 
 def _interval_ok(d):
@@ -60,7 +61,8 @@ def test_scripts_import_no_script_and_no_private_name(script):
       names = [a.name for a in node.names]
     elif isinstance(node, ast.ImportFrom):
       names = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
-    elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+    elif (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+          and not node.attr.startswith("__")):
       pytest.fail(f"{script.name} uses a private name .{node.attr}")
     else:
       continue
@@ -221,7 +223,8 @@ def test_ablate_simulations_end_to_end_and_best_settings(tmp_path):
   assert best["best"]["simulations"] == 200
   assert best["cheapest_within_ci"]["simulations"] == 200  # 0.62 < 0.70 - 0.05
   rows[2]["greedy_success"] = _ci(0.64, 0.58, 0.70)
-  assert ablate_simulations.best_settings(rows)["greedy_success"]["cheapest_within_ci"]["simulations"] == 10
+  best = ablate_simulations.best_settings(rows)["greedy_success"]
+  assert best["cheapest_within_ci"]["simulations"] == 10
 
 
 @pytest.mark.slow  # a whole study end to end: its compiles dominate (1-6 CPU min)
@@ -239,7 +242,8 @@ def test_random_maps_end_to_end(tmp_path):
   np.testing.assert_allclose(
       summary["normalised"]["q_learning"]["greedy_success"]["per_map_mean"],
       (curves["q_learning/greedy_success"][..., -1] / optimum[:, None]).mean(1))
-  assert {p["metric"] for p in summary["comparisons_normalised"]} == {"final_success", "greedy_success"}
+  assert {p["metric"] for p in summary["comparisons_normalised"]} == {"final_success",
+                                                                       "greedy_success"}
   assert "optimality gap" in report and len(summary["maps"]) == 2
 
 
@@ -280,11 +284,13 @@ def test_exploration_end_to_end(tmp_path, capsys):
   random_rate = result["random_policy_regret_per_episode"]
   assert 0.7 < random_rate < optimum  # the random policy almost never reaches the goal
   psrl = summary["arms"]["4x4_psrl"]["cumulative_regret"]
-  np.testing.assert_allclose(psrl["estimate"], curves["4x4_psrl/regret"].sum(1).mean() * 10, rtol=1e-5)
+  np.testing.assert_allclose(psrl["estimate"], curves["4x4_psrl/regret"].sum(1).mean() * 10,
+                             rtol=1e-5)
   # PSRL learns the 4x4 lake within tens of episodes: far below the random policy's regret.
   assert psrl["high"] < 0.7 * random_rate * 40
   rows = {r["label"]: r for r in result["series"]}
-  assert len(rows) == 6 and rows["PSRL 4x4"]["cumulative_regret"]["estimate"] == pytest.approx(psrl["estimate"])
+  assert len(rows) == 6
+  assert rows["PSRL 4x4"]["cumulative_regret"]["estimate"] == pytest.approx(psrl["estimate"])
   assert [row["episodes"] for row in result["leaders"]] == [10, 20, 40]
   assert result["mcts_vs_principled"]["principled"].split()[0] in ("UCB", "PSRL", "UCBVI")
   for r in rows.values():

@@ -48,7 +48,8 @@ def test_study_arms_budgets_and_comparisons():
   assert s.figures == () and s.figure_stems() == {}
   # What each arm is, as tags (never parsed from its name).
   assert arms["8x8_stochastic_muzero_learned_8"].tags == {
-      "map": "8x8", "simulations": 8, "family": "comparison", "planner": "stochastic_muzero (learned)"}
+      "map": "8x8", "simulations": 8, "family": "comparison",
+      "planner": "stochastic_muzero (learned)"}
   assert arms["4x4_oracle_puct_only_16"].tags == {
       "map": "4x4", "simulations": 16, "family": "oracle", "rule": "PUCT only"}
 

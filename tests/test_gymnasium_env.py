@@ -8,11 +8,11 @@ import sys
 import warnings
 
 import gymnasium as gym
-from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
-from gymnasium.utils.env_checker import check_env
 import numpy as np
 import pytest
 import scipy.stats
+from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
+from gymnasium.utils.env_checker import check_env
 
 import lakejax
 from lakejax import gymnasium_adapter

@@ -5,19 +5,19 @@ from __future__ import annotations
 import collections
 
 import gymnasium as gym
-from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 import hypothesis
 import hypothesis.strategies as st
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 
 import lakejax
-from lakejax import maps
 from helpers.stats import assert_agree
 from helpers.stats import assert_close_in_se
 from helpers.stats import mean_se
+from lakejax import maps
 
 NUM_MAPS = 2000
 HYPOTHESIS = hypothesis.settings(max_examples=50, deadline=None)

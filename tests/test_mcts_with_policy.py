@@ -13,21 +13,19 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers.stats import assert_above_in_se
+from helpers.stats import assert_agree
+from helpers.stats import assert_below_in_se
+from helpers.stats import assert_close_in_se
+from helpers.stats import binomial_se
 from lakejax import env as env_lib
+from lakejax import plain_loops as reference
 from lakejax import rng
 from lakejax.agents import base
 from lakejax.agents import uct
 
 # The module itself: `lakejax.agents.mcts_with_policy` is the re-exported factory.
 mwp = importlib.import_module("lakejax.agents.mcts_with_policy")
-
-from lakejax import plain_loops as reference
-
-from helpers.stats import assert_above_in_se
-from helpers.stats import assert_agree
-from helpers.stats import assert_below_in_se
-from helpers.stats import assert_close_in_se
-from helpers.stats import binomial_se
 
 OPTIMUM_4X4 = 0.744190  # optimal_success of 4x4 slippery, 100 steps (checked below)
 # A working planner's success in its first episode (tables from zero), 200 simulations a move:

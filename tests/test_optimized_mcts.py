@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 
 import lakejax
-from lakejax.agents import uct
-from lakejax import plain_loops as reference_loops
-from lakejax.agents.optimized_mcts import optimized_mcts
-
 from helpers.stats import assert_agree
 from helpers.stats import assert_close_in_se
 from helpers.stats import binomial_se
+from lakejax import plain_loops as reference_loops
+from lakejax.agents import uct
+from lakejax.agents.optimized_mcts import optimized_mcts
 
 # Under pytest-xdist the file's tests share one worker, so the module fixture `runs` (200 seeds x
 # 2000 episodes of each variant, and their reference loops) is computed once.

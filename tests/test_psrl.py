@@ -5,6 +5,7 @@ tests/test_agents_shared.py)."""
 from __future__ import annotations
 
 import functools
+import importlib
 
 import jax
 import jax.numpy as jnp
@@ -12,16 +13,14 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import agent_checks
+from helpers import stats
 from lakejax import agents
 from lakejax import rng
 from lakejax.agents import model_based
-import importlib
-
-psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
 from lakejax.experiment import fingerprint
 
-from helpers import agent_checks
-from helpers import stats
+psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
 
 # One xdist worker for the file: the exact-regret run below is shared by two tests.
 pytestmark = pytest.mark.xdist_group("test_psrl")

@@ -3,7 +3,6 @@ termination only), agreement with an independent gymnasium loop, exact DP."""
 
 from __future__ import annotations
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,13 +10,12 @@ import optax
 import pytest
 
 import lakejax
-from lakejax.agents import default_epsilon_schedule
-from lakejax import plain_loops as reference_loops
-from lakejax.agents import q_learning
-
 from helpers.stats import Z
 from helpers.stats import assert_agree
 from helpers.stats import binomial_se
+from lakejax import plain_loops as reference_loops
+from lakejax.agents import default_epsilon_schedule
+from lakejax.agents import q_learning
 
 BEST_STATIONARY_4X4 = 0.740165  # best stationary policy, 4x4 slippery, 100 steps (exact DP)
 

@@ -12,14 +12,13 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import agent_checks
+from helpers.stats import assert_close_in_se
+from helpers.stats import mean_se
 from lakejax import agents
 from lakejax import stats
 from lakejax.agents import base
 from lakejax.experiment import fingerprint
-
-from helpers import agent_checks
-from helpers.stats import assert_close_in_se
-from helpers.stats import mean_se
 
 ENV = lakejax.make("FrozenLake-v1")
 

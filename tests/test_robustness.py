@@ -29,7 +29,6 @@ from lakejax import layout as layout_lib
 from lakejax import maps
 from lakejax import memory
 from lakejax.agents import q_learning
-
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.optimized_mcts import optimized_mcts
 
@@ -516,7 +515,8 @@ class MemoryTest(absltest.TestCase):
     large = _compiled_bytes(agent, ENV, 1000, 100_000)
     self.assertLess(large, TWO_GB)
     # 100x the episodes (and env steps) adds only the longer learning curves.
-    metrics = lambda n: memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(n, 100))["metrics"]
+    metrics = lambda n: memory.estimate_memory(
+        agent, ENV, 1000, layout_lib.make_layout(n, 100))["metrics"]
     self.assertLess(large - small, 2 * (metrics(100_000) - metrics(1_000)))
     # The estimate covers what XLA allocates (within 10%).
     need = memory.estimate_memory(agent, ENV, 1000, layout_lib.make_layout(100_000, 100))["total"]

@@ -1,4 +1,4 @@
-"""Tests of lakejax.stats.sequential: confidence sequences valid at the stopping time, by simulation.
+"""lakejax.stats.sequential: confidence sequences valid at the stopping time, by simulation.
 
 Each column of a `[seeds, repetitions]` array is one simulated study whose true mean is known
 exactly (Bernoulli successes at the DP optimum of 4x4 and 8x8, or bounded scores of known mean).
@@ -20,8 +20,8 @@ import pytest
 import scipy.stats
 
 import lakejax
-from lakejax.stats import sequential as sq
 from lakejax import stats
+from lakejax.stats import sequential as sq
 
 LEVEL = 0.95
 
@@ -240,10 +240,10 @@ def test_bounded_bets_keep_every_capital_factor_positive(name, sample):
   # for the - side (x = 1): each must stay >= 1 - c > 0 at every grid point and seed, or the
   # capital could go negative and the martingale argument fails.
   x = sample(np.random.default_rng(3), (300, 4))
-  lam, _, var_prev = sq._plugin_bets(x, 1.0 - LEVEL)  # pylint: disable=protected-access
-  lam = sq._seed_caps(lam, var_prev, True)  # pylint: disable=protected-access
+  lam, _, var_prev = sq._plugin_bets(x, 1.0 - LEVEL)
+  lam = sq._seed_caps(lam, var_prev, True)
   m = np.arange(2001) / 2000
-  cap_plus, cap_minus = sq._side_caps(m, True)  # pylint: disable=protected-access
+  cap_plus, cap_minus = sq._side_caps(m, True)
   bet_plus = np.minimum(lam[..., None], cap_plus)
   bet_minus = np.minimum(lam[..., None], cap_minus)
   assert sq.BET_BOUND_FRACTION < 1
@@ -425,7 +425,8 @@ def test_stop_reasons():
     (lambda: stats.seeds_for_halfwidth([0.5, 0.7], 0.1, bound="x"), "bound must be one of"),
     (lambda: stats.seeds_for_halfwidth([0.5, 1.7], 0.1, bound="bounded"), r"pilot must lie in"),
     (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.0), "delta must be"),
-    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, power=1.0), r"power must be .* \(0, 1\)"),
+    (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, power=1.0),
+     r"power must be .* \(0, 1\)"),
     (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, alpha=0), r"alpha must be"),
     (lambda: stats.seeds_for_difference([0, 1], [0, 1], 0.1, test="z"), "test must be one of"),
     (lambda: stats.seeds_for_difference([0, 1], [0], 0.1), "pilot_y must hold >= 2"),
@@ -459,7 +460,8 @@ def test_seeds_for_halfwidth_gives_the_promised_width_and_coverage():
   n_bounded = stats.seeds_for_halfwidth(pilot, h, bound="bounded")
   assert n_bounded == 2401 and n_bounded > n
   p_hat = np.random.default_rng(14).binomial(n_bounded, 0.5, reps) / n_bounded
-  assert np.all(z * np.sqrt(p_hat * (1 - p_hat) / (n_bounded - 1)) <= h * math.sqrt(n_bounded / (n_bounded - 1)))
+  assert np.all(z * np.sqrt(p_hat * (1 - p_hat) / (n_bounded - 1))
+                <= h * math.sqrt(n_bounded / (n_bounded - 1)))
 
 
 def _standard_normal_pilot(size=1000):

@@ -7,11 +7,11 @@ import contextlib
 
 import chex
 import gymnasium as gym
-from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gymnasium.envs.toy_text import frozen_lake as gym_frozen_lake
 
 import lakejax
 from lakejax import maps

@@ -10,14 +10,13 @@ import scipy.stats
 from absl.testing import absltest
 from absl.testing import parameterized
 
-from lakejax import stats
-
 from helpers.coverage import LEVEL
 from helpers.coverage import NUM_REPS
 from helpers.coverage import NUM_SEEDS
 from helpers.coverage import check_coverage
 from helpers.stats import Z
 from helpers.stats import binomial_se
+from lakejax import stats
 
 
 class NormalizedScoresTest(absltest.TestCase):

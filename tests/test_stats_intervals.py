@@ -13,14 +13,13 @@ from absl.testing import absltest
 from absl.testing import parameterized
 
 import lakejax
-from lakejax import stats
-
 from helpers.coverage import LEVEL
 from helpers.coverage import NUM_REPS
 from helpers.coverage import NUM_SEEDS
 from helpers.coverage import check_coverage
 from helpers.stats import assert_close_in_se
 from helpers.stats import mean_se
+from lakejax import stats
 
 
 def _exact_success_probabilities():

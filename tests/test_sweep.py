@@ -7,9 +7,8 @@ import optax
 import pytest
 
 import lakejax
-from lakejax import agents
-
 from helpers.agent_checks import count_update_traces
+from lakejax import agents
 
 ENV = lakejax.make("FrozenLake-v1")
 KEYS = jax.random.split(jax.random.PRNGKey(3), 4)

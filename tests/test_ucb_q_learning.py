@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 import lakejax
-from lakejax import agents
-
 from helpers import agent_checks
 from helpers import stats
+from lakejax import agents
 
 ucbq_lib = importlib.import_module("lakejax.agents.ucb_q_learning")
 

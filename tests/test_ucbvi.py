@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 
 import lakejax
-from lakejax import agents
-from lakejax.agents import model_based
-
 from helpers import agent_checks
 from helpers import stats
+from lakejax import agents
+from lakejax.agents import model_based
 
 ucbvi_lib = importlib.import_module("lakejax.agents.ucbvi")
 ENV = lakejax.make()

@@ -164,7 +164,8 @@ def real_step(env: env_lib.FrozenLake, env_state: env_lib.EnvState, stats: Episo
                   next_env_state=next_env_state, stats=new_stats)
 
 
-def argmax_random_tie(bits: jax.Array, values: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+def argmax_random_tie(bits: jax.Array, values: jax.Array,
+                      mask: jax.Array | None = None) -> jax.Array:
   """Uniformly random index among the maximal entries of `values: [A]` (within `mask`).
 
   One uint32 word of randomness. NaN-free inputs are assumed; masked-out entries never win.

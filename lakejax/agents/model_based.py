@@ -50,12 +50,12 @@ def neighbours(env: env_lib.FrozenLake) -> Neighbours:
   states = jnp.arange(env.num_states)
   actions = jnp.arange(env.num_actions)
   directions = (actions[:, None] + jnp.arange(-1, 2)[None, :]) % env.num_actions  # [A, 3]
-  nxt = env_lib._move(env, states[:, None, None], directions[None])  # pylint: disable=protected-access
+  nxt = env_lib._move(env, states[:, None, None], directions[None])
   nxt = nxt.astype(jnp.int32)
   earlier = jnp.tril(jnp.ones((NUM_OUTCOMES, NUM_OUTCOMES), bool), k=-1)  # [k, k'] k' < k
   repeats = ((nxt[..., :, None] == nxt[..., None, :]) & earlier).any(axis=-1)
   tiles = env.tiles.reshape(-1)
-  reward = env_lib._tile_reward(env, tiles).astype(jnp.float32)  # pylint: disable=protected-access
+  reward = env_lib._tile_reward(env, tiles).astype(jnp.float32)
   return Neighbours(next=nxt, distinct=~repeats, landing_reward=reward,
                     live=~env_lib.terminal_mask(env), max_reward=reward.max())
 
@@ -88,8 +88,8 @@ def plan(nb: Neighbours, probs: jax.Array, bonus: jax.Array, num_steps: int):
 
   `Q_t(s, a) = sum_s' P(s' | s, a) (r(s') + live(s') V_{t+1}(s')) + bonus(s, a)`,
   `V_t(s) = max_a min(Q_t(s, a), max_value(T - t))` on live `s` (0 on terminal `s`), `V_T = 0`;
-  the policy is the argmax of the clipped `Q_t`, ties to the lowest action index. One `lax.scan` over the
-  `T` steps; each step is one `[S, A, S'] x [S']` contraction: `T S^2 A` multiply-adds.
+  the policy is the argmax of the clipped `Q_t`, ties to the lowest action index. One `lax.scan`
+  over the `T` steps; each step is one `[S, A, S'] x [S']` contraction: `T S^2 A` multiply-adds.
 
   Args:
     nb: the map's structure.

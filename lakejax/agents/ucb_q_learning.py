@@ -115,7 +115,8 @@ def ucb_q_learning(c=1e-4) -> base.Agent:
     alpha = (horizon + 1.0) / (horizon + nf)
     bonus = state.params.c * jnp.sqrt(horizon**3 * iota(state.env) / nf)
     h_next = jnp.minimum(h + 1, horizon - 1)
-    v_next = jnp.minimum(model_based.max_value(nb, horizon - h - 1), state.q[h_next, step.obs].max())
+    v_next = jnp.minimum(model_based.max_value(nb, horizon - h - 1),
+                         state.q[h_next, step.obs].max())
     v_next = jnp.where(step.terminated | (h + 1 >= horizon), 0.0, v_next)
     q_sa = state.q[h, s, action]
     q = state.q.at[h, s, action].set((1.0 - alpha) * q_sa + alpha * (step.reward + v_next + bonus))

@@ -44,13 +44,13 @@ from lakejax.stats.intervals import median_ci
 from lakejax.stats.intervals import probability_of_improvement
 from lakejax.stats.planning import seeds_for_difference
 from lakejax.stats.planning import seeds_for_halfwidth
-from lakejax.stats.sequential import BETS
 from lakejax.stats.sequential import BET_BOUND_FRACTION
 from lakejax.stats.sequential import BET_TRUNCATION
+from lakejax.stats.sequential import BETS
 from lakejax.stats.sequential import DEFAULT_GRID_SIZE
-from lakejax.stats.sequential import Decision
 from lakejax.stats.sequential import SEQUENCE_METHODS
 from lakejax.stats.sequential import STOP_REASONS
+from lakejax.stats.sequential import Decision
 from lakejax.stats.sequential import StopResult
 from lakejax.stats.sequential import confidence_sequence
 from lakejax.stats.sequential import difference_sequence

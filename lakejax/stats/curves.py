@@ -109,8 +109,8 @@ def episodes_to_threshold(curves, threshold, episodes_per_window: int | None = N
   # Any median or quantile that interpolates with the sentinel exceeds the last episode count.
   sentinel = jnp.asarray(1e30, curves.dtype)
   censored = jnp.where(reached, first, sentinel)
-  est, low, high = _bootstrap.columns_bootstrap(_bootstrap.key_or_default(key), censored[:, None], level, jnp.median,
-                                      num_resamples)
+  est, low, high = _bootstrap.columns_bootstrap(_bootstrap.key_or_default(key), censored[:, None],
+                                                level, jnp.median, num_resamples)
   last = episodes.max()
   to_inf = lambda v: jnp.where(v > last, jnp.inf, v)[0]
   median = Interval(to_inf(est), to_inf(low), to_inf(high), level, "bootstrap")

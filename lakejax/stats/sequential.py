@@ -1,10 +1,10 @@
 """Seeds sized by the question: confidence sequences, stopping rules and sample-size planning.
 
-A fixed-n confidence interval (`lakejax.stats.mean_ci`) is valid only at a number of seeds chosen before
-looking at the data. A study that adds seeds in batches and stops "when the interval is narrow
-enough" or "when it excludes 0" looks many times; a fixed-n interval checked at every look covers
-the mean less often than its level says (each look is one more chance to stop on a lucky draw).
-A *confidence sequence* (CS) `(C_t)` is a sequence of intervals with
+A fixed-n confidence interval (`lakejax.stats.mean_ci`) is valid only at a number of seeds chosen
+before looking at the data. A study that adds seeds in batches and stops "when the interval is
+narrow enough" or "when it excludes 0" looks many times; a fixed-n interval checked at every look
+covers the mean less often than its level says (each look is one more chance to stop on a lucky
+draw). A *confidence sequence* (CS) `(C_t)` is a sequence of intervals with
 
     P(mu in C_t for every t >= 1) >= level,
 
@@ -46,7 +46,8 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
   lets the bets rise to the bound as the scores concentrate (success rates near 0 or 1, paired
   differences that mostly cancel). The price: at Bernoulli means near 0.02 or 0.98 with a few
   hundred seeds the large early bets lose on the rare successes (1.03x the flat-cap width at
-  400 seeds; docs/studies_precision.md has the widths across means). `bets="flat"` gives the flat cap `min(lambda_i, 1/2)` on both sides, for comparison.
+  400 seeds; docs/studies_precision.md has the widths across means). `bets="flat"` gives the flat
+  cap `min(lambda_i, 1/2)` on both sides, for comparison.
 * `method="eb"`: the predictable-plug-in empirical-Bernstein CS (their Theorem 2), in closed form:
   `sum(lambda_i x_i) / sum(lambda_i) +- (log(2 / alpha) + sum v_i psi(lambda_i)) / sum(lambda_i)`
   with `v_i = (x_i - mu_hat_{i-1})^2`, `psi(l) = -log(1 - l) - l` and the bets above truncated at
@@ -76,9 +77,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from lakejax.stats._checks import check_int
+from lakejax.stats._checks import check_level
 from lakejax.stats._checks import check_positive
 from lakejax.stats._checks import check_scores
-from lakejax.stats._checks import check_level
 from lakejax.stats.intervals import Interval
 
 __all__ = (
@@ -335,7 +336,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> Interval:
   s1, s2 = np.cumsum(c, axis=0), np.cumsum(c * c, axis=0)
   mean = s1 / t + a[:1]
   var = np.maximum(s2 - s1 * s1 / t, 0.0) / np.maximum(t - 1.0, 1.0)
-  import scipy.stats  # pylint: disable=g-import-not-at-top  (lazy: about 1 s to import)
+  import scipy.stats  # lazy: about 1 s to import
   half = scipy.stats.norm.ppf((1.0 + level) / 2.0) * np.sqrt(var / t)
   f = jnp.result_type(float)
   return Interval(jnp.asarray(mean, f), jnp.asarray(mean - half, f),

@@ -78,9 +78,9 @@ from lakejax.study.figures import curve_figures
 from lakejax.study.figures import curve_xscale
 from lakejax.study.figures import standard_figures
 from lakejax.study.report import build_report
-from lakejax.study.report import format_reached
 from lakejax.study.report import format_difference
 from lakejax.study.report import format_interval
+from lakejax.study.report import format_reached
 from lakejax.study.report import pivot
 from lakejax.study.report import table
 from lakejax.study.results import ArmResult

@@ -1,9 +1,9 @@
 """Seeds sized by the question: `Until` arms run in batches, `Decide` pairs seeded in step.
 
 Every look adds one batch of seeds to each arm still running, then asks its stopping rules
-(`lakejax.stats.sequential`: time-uniform confidence sequences, valid at whatever look the run stops).
-A batch is one `run_experiment` over the next keys of `split(arm key, max_seeds)` with its own
-checkpoint file `OUT/checkpoints/<arm>/seeds_<lo>-<hi>.npz`: a rerun loads the batches on disk,
+(`lakejax.stats.sequential`: time-uniform confidence sequences, valid at whatever look the run
+stops). A batch is one `run_experiment` over the next keys of `split(arm key, max_seeds)` with its
+own checkpoint file `OUT/checkpoints/<arm>/seeds_<lo>-<hi>.npz`: a rerun loads the batches on disk,
 resumes a partial one and reaches the same decisions, so an interrupted extension finishes the
 same, and a stopped arm's results equal a run launched with its seeds, bit for bit.
 """
@@ -16,9 +16,9 @@ import jax
 import numpy as np
 
 from lakejax import experiment
-from lakejax.stats import sequential
 from lakejax.runner import Timing
 from lakejax.runner import TrainResult
+from lakejax.stats import sequential
 from lakejax.study import summary as summary_lib
 from lakejax.study.spec import Study
 from lakejax.study.spec import Until
@@ -145,5 +145,5 @@ def _arm_compile_s(sizes: list[int], timings: list[Timing]) -> float | None:
 
 def _pair_decision(d, scores, m: int, max_seeds: int, u: Until):
   return sequential.stop_when_difference(
-      scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m], halfwidth=d.halfwidth, null=0.0, batch=u.batch,
-      max_seeds=max_seeds, level=u.level, method=u.method, paired=d.paired)
+      scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m], halfwidth=d.halfwidth, null=0.0,
+      batch=u.batch, max_seeds=max_seeds, level=u.level, method=u.method, paired=d.paired)

@@ -138,7 +138,7 @@ def cli(config_cls, argv: Sequence[str] | None = None, *, presets: Mapping[str, 
   line override them. Validation errors from `config_cls.__post_init__` (a `ValueError`) end the
   program with the message, not a traceback. Starts `jax.distributed` when asked.
   """
-  import tyro  # pylint: disable=g-import-not-at-top
+  import tyro
 
   argv = list(sys.argv[1:] if argv is None else argv)
   try:

@@ -55,7 +55,7 @@ def band(items, key: str, x_tag: str, x=None):
 
 def standard_figures(done) -> None:
   """Writes the figures that `done.study.figures` keeps into `done.out` (PNG and PDF)."""
-  from lakejax import plots  # pylint: disable=g-import-not-at-top  (matplotlib on demand)
+  from lakejax import plots  # matplotlib on demand
 
   stems = done.study.figure_stems()
   plain = [a for a in done.arms.values() if not a.arm.sweep]
@@ -113,7 +113,7 @@ def curve_figures(done, arms, stems: dict, colors=None, title: str | None = None
     title: a prefix for each figure's title.
     out: the folder they go to (default `done.out`).
   """
-  from lakejax import plots  # pylint: disable=g-import-not-at-top  (matplotlib on demand)
+  from lakejax import plots  # matplotlib on demand
 
   series = {}  # label -> (result [seeds, ...], layout)
   for a in arms:

@@ -129,9 +129,9 @@ def _stopping_sections(done) -> list[str]:
   lines = ["", "## Seeds sized by precision", "",
            "Each arm ran in batches of seeds until its target was met, its comparisons were "
            "decided, or its `max_seeds`. The confidence sequence (95%, betting or empirical "
-           "Bernstein, `lakejax.stats.sequential`) is valid at the stopping time; the bootstrap interval "
-           "beside it would be valid only at a number of seeds fixed in advance and is shown for "
-           "reference. Time saved: the seeds not run against `max_seeds`, at this run's "
+           "Bernstein, `lakejax.stats.sequential`) is valid at the stopping time; the bootstrap "
+           "interval beside it would be valid only at a number of seeds fixed in advance and is "
+           "shown for reference. Time saved: the seeds not run against `max_seeds`, at this run's "
            "seconds per seed (an estimate).", ""]
   lines += table(["arm", "target", "seeds", "stopped", "sequence at the stop (valid)",
                   "bootstrap (fixed-n)", "half-width reached", "seeds not run (time saved)"], rows)
@@ -181,8 +181,9 @@ def build_report(done) -> str:
       block = s.block
       model = f"{block['model_steps']:,}" if "model_steps" in block else "-"
       rows.append([s.label, f"{block['num_seeds']} x {block['num_episodes']:,}",
-                   format_interval(block["final_success"]), format_interval(block["greedy_success"]),
-                   opt_text, format_interval(block["steps_per_episode"], 1),
+                   format_interval(block["final_success"]),
+                   format_interval(block["greedy_success"]), opt_text,
+                   format_interval(block["steps_per_episode"], 1),
                    f"{a.block['wall_time_s']:.1f}", f"{block['env_steps']:,}", model])
       if block.get("above_optimum"):
         notes.append(f"- {s.label}: {block['above_optimum']}.")

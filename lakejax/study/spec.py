@@ -265,7 +265,8 @@ def check_study(study: Study) -> None:
 def _check_until(arm: Arm) -> None:
   u = arm.budget.num_seeds
   where = f"arm {arm.name!r}: budget.num_seeds (Until)"
-  if u.halfwidth is not None and not (isinstance(u.halfwidth, (int, float)) and 0 < u.halfwidth < 1):
+  if u.halfwidth is not None and not (isinstance(u.halfwidth, (int, float))
+                                      and 0 < u.halfwidth < 1):
     raise ValueError(f"{where}: halfwidth must be a number in (0, 1) or None, got {u.halfwidth!r}")
   if u.metric not in METRICS or (u.metric.endswith("_regret") and not arm.regret):
     raise ValueError(f"{where}: metric must be one of {list(METRICS)} (the regrets need "
@@ -305,10 +306,14 @@ def _check_arm(arm: Arm) -> None:
     raise ValueError(f"arm {arm.name!r}: a batch of maps cannot also sweep; make one arm per value")
   if arm.reference is not None:
     if not arm.sweep or set(arm.reference) != set(arm.sweep):
-      raise ValueError(f"arm {arm.name!r}: reference must name the swept params {sorted(arm.sweep or {})}")
+      raise ValueError(f"arm {arm.name!r}: reference must name the swept params "
+                       f"{sorted(arm.sweep or {})}")
     if not any(all(math.isclose(float(arm.sweep[k][p]), float(v)) for k, v in arm.reference.items())
                for p in range(sweep_size(arm.sweep))):
-      raise ValueError(f"arm {arm.name!r}: reference {dict(arm.reference)} is not a value of the sweep")
-  if arm.key_path is not None and (not isinstance(arm.key_path, tuple)
-                                   or not all(layout_lib.is_int(i) and i >= 0 for i in arm.key_path)):
-    raise ValueError(f"arm {arm.name!r}: key_path must be a tuple of ints >= 0, got {arm.key_path!r}")
+      raise ValueError(f"arm {arm.name!r}: reference {dict(arm.reference)} is not a value of "
+                       "the sweep")
+  if arm.key_path is not None and (
+      not isinstance(arm.key_path, tuple)
+      or not all(layout_lib.is_int(i) and i >= 0 for i in arm.key_path)):
+    raise ValueError(f"arm {arm.name!r}: key_path must be a tuple of ints >= 0, "
+                     f"got {arm.key_path!r}")

@@ -1,7 +1,8 @@
 """A small study run as a script, for the tests that kill, rerun and distribute studies.
 
-Used by `tests/test_study.py` (SIGKILL at random points, reruns, two runs on one folder) and
-`tests/test_multihost.py` (two processes over `jax.distributed` on localhost). Not a test itself.
+Used by `tests/test_study.py` (SIGKILL at random points, reruns, two runs on one folder),
+`tests/test_multihost.py` (two processes over `jax.distributed` on localhost) and the session's
+in-process reference run (the `finished` fixture of tests/conftest.py). Not a test itself.
 
   python tests/_study_worker.py --out DIR [--no-progress] [--arms q omcts] \
       [--coordinator-address ... ]
@@ -16,6 +17,9 @@ themselves are tested in tests/test_plots.py and by the experiments' end-to-end 
 from __future__ import annotations
 
 import dataclasses
+import os
+
+import numpy as np
 
 import lakejax
 from lakejax import agents
@@ -49,6 +53,12 @@ def make_study(config: WorkerConfig) -> study.Study:
                 study.Budget(2, 20, log_every=5, chunk_episodes=5), "MCTS with Policy"))
   return study.Study("worker", tuple(a for a in arms if a.name in config.arms),
                      figures=("learning_curves",))
+
+
+def read_curves(out: str) -> dict[str, np.ndarray]:
+  """The curves a run of the study wrote to `out/curves.npz`, by key (without its metadata)."""
+  with np.load(os.path.join(out, "curves.npz"), allow_pickle=False) as f:
+    return {k: f[k] for k in f.files if k != "__meta_json__"}
 
 
 def main(argv=None):

@@ -140,6 +140,34 @@ def gym_ref():
 
 
 # ------------------------------------------------------------------------------------------------
+# The worker study (tests/_study_worker.py) of test_study, test_study_rerun and test_multihost.
+# Here, not in one of them, so that the three files share one reference run: a fixture imported
+# into a second test module is a second fixture there, and a session-scoped one runs again.
+
+
+@pytest.fixture(scope="session")
+def finished(tmp_path_factory):
+  """An uninterrupted in-process run of the worker's study: `(out, summary, curves)`."""
+  # Imported here, not at the top: lakejax.study and the agents, only for the sessions using it.
+  import _study_worker
+  from lakejax import study
+
+  out = str(tmp_path_factory.mktemp("finished"))
+  config = _study_worker.WorkerConfig(out=out, progress=False)
+  done = study.run_study(_study_worker.make_study(config), out, progress=False)
+  return out, done.summary, _study_worker.read_curves(out)
+
+
+@pytest.fixture(scope="session")
+def compile_cache(tmp_path_factory):
+  """The persistent compilation cache of every worker process: the test session's own (set up
+  above), so a worker reads back the programs that the in-process `finished` run compiled instead
+  of compiling them again; or one folder for the session's workers when the session's cache is
+  turned off."""
+  return os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path_factory.mktemp("compile_cache")
+
+
+# ------------------------------------------------------------------------------------------------
 # CPU seconds per test: `LAKEJAX_TEST_CPU_LOG=path pytest ...` appends one line per test phase,
 # "<nodeid>\t<phase>\t<wall s>\t<cpu s of this process>\t<cpu s of finished child processes>
 # \t<s in XLA compiles of this process>\t<xdist worker>\t<end, Unix time>", a ranking that, unlike

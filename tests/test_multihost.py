@@ -18,8 +18,6 @@ import pytest
 import _study_worker
 from test_study import _assert_same_curves
 from test_study import _worker_env
-from test_study import compile_cache  # noqa: F401  (fixtures: a shared compilation cache,
-from test_study import finished  # noqa: F401  (and the one-process reference run)
 
 WORKER = os.path.abspath(_study_worker.__file__)
 pytestmark = pytest.mark.xdist_group("study")  # with test_study: one `finished` reference run
@@ -54,7 +52,7 @@ def _wait(procs, timeout=300):
 # Its own waits add up to 10 minutes (a checkpoint within 300 s, then the relaunched pair within
 # 300 s), on top of the in-process reference study: above the suite's 300 s default.
 @pytest.mark.timeout(900)
-def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, compile_cache):  # noqa: F811
+def test_two_processes_resume_after_a_kill_and_equal_one(finished, tmp_path, compile_cache):
   """Process 1 is killed once the first arm has saved a chunk; process 0 then fails (or is
   stopped) as on a lost host. The pair relaunched finishes from process 0's checkpoints, and the
   curves, computed partly before and partly after the kill by two processes, are the one-process

@@ -20,17 +20,17 @@ import time
 import numpy as np
 import pytest
 
+import _study_worker
 import lakejax
+from _run_worker import worker_env
 from lakejax import agents
 from lakejax import checkpoint
 from lakejax import experiment
 from lakejax import study
 
-import _study_worker
-from _run_worker import worker_env
-
 WORKER = os.path.abspath(_study_worker.__file__)
-# test_multihost shares the `finished` reference run (session-scoped): one worker runs both files.
+# test_study_rerun and test_multihost share the session's `finished` reference run (conftest.py):
+# one worker runs the three files.
 pytestmark = pytest.mark.xdist_group("study")
 ENV = lakejax.make("FrozenLake-v1")
 
@@ -57,11 +57,14 @@ def test_compare_and_best_value_on_hand_made_scores():
   arm = _arm(sweep={"c": [1.4, 2.0]}, reference={"c": 1.4}, tags={"algorithm": "omcts"})
   a = study.summarise_arm(arm, result, lakejax.Timing(0.0, 1.0), 0.74, 10)
   best = a.block["best"]["final_success"]
-  assert best["best"] == "c = 2" and best["reference"] == "c = 1.4" and not best["best_is_reference"]
+  assert (best["best"] == "c = 2" and best["reference"] == "c = 1.4"
+          and not best["best_is_reference"])
   assert best["difference"]["estimate"] == pytest.approx(0.2)
   # Each sweep value is a series with the arm's tags plus its value, and a block in one schema.
-  assert [s.tags for s in a.series] == [{"algorithm": "omcts", "c": 1.4}, {"algorithm": "omcts", "c": 2.0}]
-  assert set(a.series[1].block["final_success"]) == {"estimate", "low", "high", "level", "method", "n"}
+  assert [s.tags for s in a.series] == [{"algorithm": "omcts", "c": 1.4},
+                                        {"algorithm": "omcts", "c": 2.0}]
+  assert set(a.series[1].block["final_success"]) == {"estimate", "low", "high", "level", "method",
+                                                     "n"}
   assert a.series[1].block["final_success"]["estimate"] == pytest.approx(0.6)
 
 
@@ -72,7 +75,8 @@ def test_select_and_group_by_tags():
   arms = {}
   for name, tags in (("a", {"map": "4x4", "algo": "q"}), ("b", {"map": "8x8", "algo": "q"}),
                      ("c", {"map": "4x4", "algo": "mcts"})):
-    arms[name] = study.summarise_arm(_arm(name, tags=tags), result, lakejax.Timing(0.0, 1.0), 0.7, 10)
+    arms[name] = study.summarise_arm(_arm(name, tags=tags), result, lakejax.Timing(0.0, 1.0), 0.7,
+                                     10)
   done = study.StudyResult(study.Study("s", tuple(a.arm for a in arms.values())), "", {}, arms, {})
   assert [a.arm.name for a in done.select(map="4x4")] == ["a", "c"]
   assert [a.arm.name for a in done.select(map="4x4", algo="q")] == ["a"]
@@ -131,7 +135,8 @@ def test_a_bad_budget_is_refused_naming_the_arm_before_any_compute(tmp_path, mon
 
 
 def test_a_sweep_over_a_parameter_the_agent_ignores_is_refused(tmp_path):
-  s = study.Study("s", (_arm(agent=agents.q_learning(epsilon=lambda k: 0.1), sweep={"epsilon": [0.1, 0.2]}),))
+  s = study.Study("s", (_arm(agent=agents.q_learning(epsilon=lambda k: 0.1),
+                             sweep={"epsilon": [0.1, 0.2]}),))
   with pytest.raises(ValueError, match="not read by this q_learning"):
     study.run_study(s, str(tmp_path), progress=False)
 
@@ -201,23 +206,9 @@ def test_cli_presets_flags_and_launch_errors(capsys):
 # In one process: interruptions at chosen points.
 
 
-def _curves(out):
-  with np.load(os.path.join(out, "curves.npz"), allow_pickle=False) as f:
-    return {k: f[k] for k in f.files if k != "__meta_json__"}
-
-
-@pytest.fixture(scope="session")
-def finished(tmp_path_factory):
-  """An uninterrupted in-process run of the worker's study: `(out, summary, curves)`."""
-  out = str(tmp_path_factory.mktemp("finished"))
-  config = _study_worker.WorkerConfig(out=out, progress=False)
-  done = study.run_study(_study_worker.make_study(config), out, progress=False)
-  return out, done.summary, _curves(out)
-
-
 def _assert_same_curves(out, reference, arms=None):
   """`out`'s curves equal the reference run's: all of them, or those of `arms` (names)."""
-  curves = _curves(out)
+  curves = _study_worker.read_curves(out)
   if arms is not None:
     reference = {k: v for k, v in reference.items() if k.split("/")[0] in arms}
   assert curves.keys() == reference.keys()
@@ -310,15 +301,6 @@ def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
 # As a user runs it: a script, killed with SIGKILL, rerun, started twice.
 
 
-@pytest.fixture(scope="session")
-def compile_cache(tmp_path_factory):
-  """The persistent compilation cache of every worker process: the test session's own
-  (tests/conftest.py), so a worker reads back the programs that the in-process `finished` run
-  compiled instead of compiling them again; or one folder for the session's workers when the
-  session's cache is turned off."""
-  return os.environ.get("JAX_COMPILATION_CACHE_DIR") or tmp_path_factory.mktemp("compile_cache")
-
-
 def _worker_env(cache):
   env = worker_env()
   env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
@@ -340,7 +322,8 @@ def _finish(proc, timeout=300):
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # three whole runs of the worker study, each a fresh process
-def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path, compile_cache):
+def test_sigkill_at_random_points_then_rerun_gives_the_same_curves(finished, tmp_path,
+                                                                   compile_cache):
   _, _, reference = finished
   cache = compile_cache
   t0 = time.perf_counter()
@@ -373,7 +356,8 @@ def test_two_runs_on_one_folder_the_second_refuses(finished, tmp_path, compile_c
   second = _start(out, cache)
   _, stderr = second.communicate(timeout=120)
   assert second.returncode != 0 and "Traceback" not in stderr
-  assert stderr.strip().splitlines()[-1].startswith(f"error: output folder '{out}' is in use by process")
+  assert stderr.strip().splitlines()[-1].startswith(
+      f"error: output folder '{out}' is in use by process")
   _finish(first)
   _assert_same_curves(str(out), reference)
 
@@ -385,4 +369,5 @@ def test_bad_input_from_the_command_line_is_one_line(tmp_path, compile_cache):
   proc = _start(a_file, compile_cache)
   _, stderr = proc.communicate(timeout=120)
   assert proc.returncode != 0 and "Traceback" not in stderr
-  assert stderr.strip() == f"error: output folder '{a_file}' is an existing file; pass another --out"
+  assert stderr.strip() == (
+      f"error: output folder '{a_file}' is an existing file; pass another --out")

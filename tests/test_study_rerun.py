@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pytest
 
+import _study_worker
 import lakejax
 from lakejax import agents
 from lakejax import checkpoint
@@ -25,10 +26,6 @@ from lakejax.study import report as report_lib
 from lakejax.study import summary as summary_lib
 
 cli_lib = sys.modules["lakejax.study.cli"]  # `study.cli` is the function of that name
-
-import _study_worker
-from test_study import finished  # pylint: disable=unused-import  (the session's reference run)
-
 pytestmark = pytest.mark.xdist_group("study")
 OUTPUTS = ("summary.json", "REPORT.md", "curves.npz")
 

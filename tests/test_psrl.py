@@ -13,15 +13,14 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import agent_checks
+from helpers import stats
 from lakejax import agents
 from lakejax import rng
+from lakejax._src.identity import fingerprint
 from lakejax.agents import model_based
 
 psrl_lib = importlib.import_module("lakejax.agents.psrl")  # the module (agents.psrl is the factory)
-from helpers import agent_checks
-from helpers import stats
-
-from lakejax._src.identity import fingerprint
 
 # One xdist worker for the file: the exact-regret run below is shared by two tests.
 pytestmark = pytest.mark.xdist_group("test_psrl")

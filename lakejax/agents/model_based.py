@@ -88,8 +88,8 @@ def plan(nb: Neighbours, probs: jax.Array, bonus: jax.Array, num_steps: int):
 
   `Q_t(s, a) = sum_s' P(s' | s, a) (r(s') + live(s') V_{t+1}(s')) + bonus(s, a)`,
   `V_t(s) = max_a min(Q_t(s, a), max_value(T - t))` on live `s` (0 on terminal `s`), `V_T = 0`;
-  the policy is the argmax of the clipped `Q_t`, ties to the lowest action index. One `lax.scan` over the
-  `T` steps; each step is one `[S, A, S'] x [S']` contraction: `T S^2 A` multiply-adds.
+  the policy is the argmax of the clipped `Q_t`, ties to the lowest action index. One `lax.scan`
+  over the `T` steps; each step is one `[S, A, S'] x [S']` contraction: `T S^2 A` multiply-adds.
 
   Args:
     nb: the map's structure.

@@ -121,5 +121,6 @@ def arrays_to_tree(arrays: dict[str, np.ndarray], prefix: str, like):
     restored.append(value)
   extra = [n for n in arrays if n.startswith(prefix + "/") and int(n.split("/")[-1]) >= len(leaves)]
   if extra:
-    raise ValueError(f"checkpoint has unexpected arrays {extra[:3]}: it was written for another config")
+    raise ValueError(f"checkpoint has unexpected arrays {extra[:3]}: it was written for another "
+                     "config")
   return jax.tree.unflatten(treedef, restored)

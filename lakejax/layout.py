@@ -58,13 +58,15 @@ def is_int(x) -> bool:
   return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
 
 
-def make_layout(num_episodes: int, log_every: int = 100, eval_every: int | None = None) -> RunLayout:
+def make_layout(num_episodes: int, log_every: int = 100,
+                eval_every: int | None = None) -> RunLayout:
   """Validates the run layout. `eval_every=None` picks the finest one with at most `MAX_EVALS`
   evaluations."""
   if not is_int(num_episodes) or num_episodes < 1:
     raise ValueError(f"num_episodes must be an int >= 1, got {num_episodes!r}")
   if not is_int(log_every) or not 1 <= log_every <= num_episodes:
-    raise ValueError(f"log_every must be an int in [1, num_episodes={num_episodes}], got {log_every!r}")
+    raise ValueError(f"log_every must be an int in [1, num_episodes={num_episodes}], "
+                     f"got {log_every!r}")
   if num_episodes % log_every:
     raise ValueError(
         f"num_episodes ({num_episodes}) must be a multiple of log_every ({log_every})")
@@ -88,7 +90,8 @@ def check_agent(agent) -> None:
 
 
 def check_regret(agent, regret) -> None:
-  """`ValueError` unless `regret` is a bool, and the agent gives `episode_policy` when it is True."""
+  """`ValueError` unless `regret` is a bool, and the agent gives `episode_policy` when it is
+  True."""
   if not isinstance(regret, (bool, np.bool_)):
     raise ValueError(f"regret must be a bool, got {regret!r}")
   if regret and agent.episode_policy is None:

@@ -40,7 +40,8 @@ def check_sweep(agent: Agent, env: env_lib.FrozenLake, sweep) -> tuple[dict, int
     except (TypeError, ValueError):
       arr = np.zeros((0,))
     if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
-      raise ValueError(f"sweep[{name!r}] must be a non-empty 1-D list of finite numbers, got {values!r}")
+      raise ValueError(f"sweep[{name!r}] must be a non-empty 1-D list of finite numbers, "
+                       f"got {values!r}")
     lengths.add(arr.size)
     out[name] = arr.astype(np.float32)
   if len(lengths) != 1:

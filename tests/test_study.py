@@ -302,7 +302,7 @@ def test_a_changed_arm_is_refused_with_its_checkpoint(finished, tmp_path):
 # As a user runs it: a script, killed with SIGKILL, rerun, started twice.
 
 
-def studystudy_worker_env(cache):
+def study_worker_env(cache):
   env = worker_env()
   env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
   env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
@@ -311,8 +311,8 @@ def studystudy_worker_env(cache):
 
 def _start(out, cache, *flags):
   return subprocess.Popen([sys.executable, WORKER, "--out", str(out), "--no-progress", *flags],
-                          env=studystudy_worker_env(cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                          text=True)
+                          env=study_worker_env(cache), stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
 
 
 def _finish(proc, timeout=300):

@@ -80,7 +80,8 @@ def check_out(out) -> str:
   try:
     os.makedirs(os.path.join(out, "checkpoints"), exist_ok=True)
   except OSError as e:
-    raise ValueError(f"cannot create output folder {out!r} ({e.strerror}); pass another --out") from None
+    raise ValueError(f"cannot create output folder {out!r} ({e.strerror}); pass another "
+                     "--out") from None
   if not os.access(out, os.W_OK | os.X_OK):
     raise ValueError(f"output folder {out!r} is not writable; pass another --out")
   return out
@@ -90,7 +91,7 @@ def check_out(out) -> str:
 def folder_lock(out: str):
   """Holds `OUT/.lock` (an exclusive `flock`) or refuses: one study per folder at a time. The
   kernel drops the lock when its process dies, so a killed run never leaves a stale lock."""
-  import fcntl  # pylint: disable=g-import-not-at-top  (POSIX only)
+  import fcntl  # POSIX only
 
   path = os.path.join(out, ".lock")
   with open(path, "a+") as f:

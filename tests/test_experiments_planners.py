@@ -76,7 +76,8 @@ def test_oracle_arms_are_the_stochastic_search_with_exact_leaves():
 def test_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   with pytest.raises((SystemExit, ValueError)) as e:
     run(planners, ["--quick", "--no-progress", "--out", str(tmp_path)] + argv)
-  assert field in str(e.value) + capsys.readouterr().err
+  # The error names the script's flag, not the config field behind it.
+  assert "--" + field.replace("_", "-") in str(e.value) + capsys.readouterr().err
   assert not (tmp_path / "summary.json").exists()
 
 

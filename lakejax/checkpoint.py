@@ -59,20 +59,11 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, Any], meta: dict | No
   atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
-  """Loads what `save_arrays` wrote, never unpickling. Returns `(arrays, meta)`.
-
-  Raises `ValueError` for a file that holds pickled objects or is not a readable `.npz` (e.g.
-  truncated), and `FileNotFoundError` when there is no file.
-  """
-  path = os.fspath(path)
+def _read(path: str, reader):
+  """`reader()`'s `(arrays, meta)`, with every way a file can fail to be a lakejax `.npz` (but
+  its absence) as one `ValueError` naming the path."""
   try:
-    data = np.load(path, allow_pickle=False)
-    if not isinstance(data, np.lib.npyio.NpzFile):
-      raise ValueError("it holds a single array, not an .npz archive")
-    with data:
-      arrays = {name: data[name] for name in data.files if name != _META_KEY}
-      meta = json.loads(str(data[_META_KEY])) if _META_KEY in data.files else {}
+    arrays, meta = reader()
   except FileNotFoundError:
     raise
   except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as e:
@@ -82,20 +73,36 @@ def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
   return arrays, meta
 
 
+def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+  """Loads what `save_arrays` wrote, never unpickling. Returns `(arrays, meta)`.
+
+  Raises `ValueError` for a file that holds pickled objects or is not a readable `.npz` (e.g.
+  truncated), and `FileNotFoundError` when there is no file.
+  """
+  path = os.fspath(path)
+
+  def reader():
+    data = np.load(path, allow_pickle=False)
+    if not isinstance(data, np.lib.npyio.NpzFile):
+      raise ValueError("it holds a single array, not an .npz archive")
+    with data:
+      arrays = {name: data[name] for name in data.files if name != _META_KEY}
+      meta = json.loads(str(data[_META_KEY])) if _META_KEY in data.files else {}
+    return arrays, meta
+
+  return _read(path, reader)
+
+
 def load_meta(path: str | os.PathLike) -> dict:
   """The metadata `save_arrays` wrote, without reading the arrays; errors as `load_arrays`."""
   path = os.fspath(path)
-  try:
+
+  def reader():
     with zipfile.ZipFile(path) as z:
       with z.open(_META_KEY + ".npy") as f:
-        meta = json.loads(str(np.lib.format.read_array(f, allow_pickle=False)))
-  except FileNotFoundError:
-    raise
-  except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as e:
-    raise ValueError(f"cannot load {path!r} as a lakejax .npz (no pickles allowed): {e}") from e
-  if not isinstance(meta, dict):
-    raise ValueError(f"cannot load {path!r}: its metadata is not a JSON object")
-  return meta
+        return None, json.loads(str(np.lib.format.read_array(f, allow_pickle=False)))
+
+  return _read(path, reader)[1]
 
 
 def tree_to_arrays(tree, prefix: str) -> dict[str, np.ndarray]:

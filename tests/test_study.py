@@ -23,11 +23,11 @@ import pytest
 import _study_worker
 import lakejax
 from _run_worker import worker_env
+from helpers.interrupt import interrupted_after_saves
 from lakejax import agents
 from lakejax import checkpoint
 from lakejax import driver
 from lakejax import study
-from lakejax._src import carry
 
 WORKER = os.path.abspath(_study_worker.__file__)
 # test_study_rerun and test_multihost share the session's `finished` reference run (conftest.py):
@@ -220,23 +220,12 @@ def assert_same_curves(out, reference, arms=None):
 def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_path, monkeypatch):
   _, _, reference = finished
   out = str(tmp_path)
-  saves = []
-  real_save = carry.save_checkpoint
-
-  def save_then_interrupt(*args):
-    real_save(*args)
-    saves.append(args[0])
-    if len(saves) == 3:  # the q arm's third of six chunks is on disk
-      raise KeyboardInterrupt
-
-  monkeypatch.setattr(carry, "save_checkpoint", save_then_interrupt)
   make = lambda: _study_worker.make_study(_study_worker.WorkerConfig(out=out))
-  with pytest.raises(KeyboardInterrupt):
+  with interrupted_after_saves(monkeypatch, 3) as saves:  # the q arm's third of six chunks
     study.run_study(make(), out, progress=False)
   _, meta = checkpoint.load_arrays(saves[-1])
   partial = meta["run_s"]
   assert meta["chunks_done"] == 3 and partial > 0
-  monkeypatch.setattr(carry, "save_checkpoint", real_save)
   done = study.run_study(make(), out, progress=False)
   assert_same_curves(out, reference)
   _, meta = checkpoint.load_arrays(saves[-1])

@@ -18,10 +18,10 @@ import pytest
 
 import _study_worker
 import lakejax
+from helpers.interrupt import interrupted_after_saves
 from lakejax import agents
 from lakejax import checkpoint
 from lakejax import study
-from lakejax._src import carry
 from lakejax._src import programs
 from lakejax.study import report as report_lib
 from lakejax.study import summary as summary_lib
@@ -125,19 +125,8 @@ def test_a_changed_checkpoint_or_config_is_not_up_to_date(first, tmp_path):
 
 def test_a_resumed_run_says_what_it_found_once_per_arm(tmp_path, monkeypatch, capsys):
   out = str(tmp_path)
-  saves = []
-  real_save = carry.save_checkpoint
-
-  def save_then_interrupt(*args):
-    real_save(*args)
-    saves.append(args[0])
-    if len(saves) == 2:  # the q arm's second of six chunks is on disk
-      raise KeyboardInterrupt
-
-  monkeypatch.setattr(carry, "save_checkpoint", save_then_interrupt)
-  with pytest.raises(KeyboardInterrupt):
+  with interrupted_after_saves(monkeypatch, 2):  # the q arm's second of six chunks is on disk
     _run(out, arms=("q",))
-  monkeypatch.setattr(carry, "save_checkpoint", real_save)
   capsys.readouterr()
   _run(out, arms=("q",))
   lines = capsys.readouterr().out.splitlines()

@@ -257,6 +257,10 @@ def _fmt(x: dict | None, digits: int = 2, sign: bool = False) -> str:
   if not isinstance(x, dict) or x.get("estimate") is None:
     return NOT_RECORDED
   s = "+" if sign else ""
+  # Two significant digits where the fixed decimals would print only zeros (0.0014, not 0.00).
+  scale = max(abs(v) for v in (x["estimate"], x.get("low") or 0, x.get("high") or 0))
+  if 0 < scale < 10 ** -digits:
+    digits = min(6, 1 - math.floor(math.log10(scale)))
   end = lambda v: "-" if v is None else f"{v:{s}.{digits}f}"
   return f"{x['estimate']:{s}.{digits}f} [{end(x.get('low'))}, {end(x.get('high'))}]"
 

@@ -62,7 +62,6 @@ nav:
       - experiments/ablate_simulations.md
       - experiments/epsilon_schedules.md
       - experiments/exploration.md
-      - experiments/planners.md
       - experiments/random_maps.md
   - Speed: speed.md
   - gymnasium and gymnax: gymnasium_gymnax.md

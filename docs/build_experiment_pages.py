@@ -372,7 +372,23 @@ def exploration_sentence(summary: dict, short: bool = False) -> str | None:
   return "; ".join(parts) or None
 
 
-SENTENCES = {"ablate_c": ablate_c_sentence, "exploration": exploration_sentence}
+def ablate_simulations_sentence(summary: dict, short: bool = False) -> str | None:
+  """The best (simulations, c) by final success, and the cheapest setting within its interval."""
+  best = (summary.get("best") or {}).get("final_success") or {}
+  top, cheap = best.get("best"), best.get("cheapest_within_ci")
+  if not top:
+    return None
+  n = (top.get("final_success") or {}).get("n")
+  text = (f"MCTS with Policy's best setting is {top['simulations']} simulations per move with "
+          f"c = {top['c']:g}: {_fmt(top.get('final_success'))} final success ({n} seeds)")
+  if cheap and not short and cheap.get("simulations") != top.get("simulations"):
+    text += (f"; the cheapest setting within that interval is {cheap['simulations']} simulations "
+             f"with c = {cheap['c']:g}: {_fmt(cheap.get('final_success'))}")
+  return text
+
+
+SENTENCES = {"ablate_c": ablate_c_sentence, "exploration": exploration_sentence,
+             "ablate_simulations": ablate_simulations_sentence}
 
 
 def study_sentence(study: str, summary: dict, short: bool = False) -> str:

@@ -279,3 +279,22 @@ def test_ablate_c_sentence_ranks_no_c_where_nothing_was_learned():
   assert "c = 4" not in sentence
   short = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}}, short=True)
   assert "Optimized MCTS 8x8 none learned" in short
+
+
+def test_ablate_simulations_sentence_names_the_best_and_the_cheapest_setting():
+  interval = lambda e, lo, hi: {"estimate": e, "low": lo, "high": hi, "n": 8}
+  summary = {"best": {"final_success": {
+      "best": {"simulations": 25, "c": 4.0, "final_success": interval(0.79, 0.62, 0.92)},
+      "cheapest_within_ci": {"simulations": 10, "c": 1.4,
+                             "final_success": interval(0.67, 0.46, 0.83)}}}}
+  sentence = pages_lib.study_sentence("ablate_simulations", summary)
+  assert sentence.startswith("MCTS with Policy's best setting is 25 simulations per move with "
+                             "c = 4: 0.79 [0.62, 0.92] final success (8 seeds)")
+  assert sentence.endswith("10 simulations with c = 1.4: 0.67 [0.46, 0.83]")
+  assert "cheapest" not in pages_lib.study_sentence("ablate_simulations", summary, short=True)
+
+
+def test_small_differences_keep_two_significant_digits():
+  diff = {"estimate": 0.0007, "low": -0.0010, "high": 0.0026}
+  assert pages_lib._fmt(diff, sign=True) == "+0.0007 [-0.0010, +0.0026]"
+  assert pages_lib._fmt({"estimate": 0.05, "low": 0.03, "high": 0.07}) == "0.05 [0.03, 0.07]"

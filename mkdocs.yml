@@ -63,6 +63,7 @@ nav:
       - experiments/epsilon_schedules.md
       - experiments/exploration.md
       - experiments/random_maps.md
+      - experiments/thts.md
   - Speed: speed.md
   - gymnasium and gymnax: gymnasium_gymnax.md
   - API reference:

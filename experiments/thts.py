@@ -227,12 +227,17 @@ def analyse(done: study.StudyResult, config: THTSConfig) -> study.Extra:
     policy = next((r for r in at_top if r["planner"] == POLICY), None)
     out["closest_at_largest_count"] = {"planner": best["planner"], "simulations": top,
                                        "regret": best["regret"]}
+    f = best["final_success"]
+    # A sampled success rate may land above the exact optimum; say when the gap is within noise.
+    holds = f.get("low") is not None and f.get("high") is not None and (
+        f["low"] <= optimum <= f["high"])
     answer.append(
-        f"on {map_name} at {top} simulations per move {best['planner']} came closest to the "
-        f"optimum {optimum:.3f} (final success {best['final_success']['estimate']:.3f}, regret "
-        f"{best['regret']:.3f}, {best['model_calls_per_real_step'] or 0:.0f} model calls per real "
-        "step)" + ("" if policy is None else
-                   f" against MCTS with Policy's {policy['final_success']['estimate']:.3f}"))
+        f"on {map_name} at {top} simulations per move {best['planner']} had the highest final "
+        f"success, {study.format_interval(f)} against the optimum {optimum:.3f}"
+        + (" (the interval holds the optimum: the gap is within sampling noise)" if holds else "")
+        + f", at {best['model_calls_per_real_step'] or 0:.0f} model calls per real step"
+        + ("" if policy is None else
+           f", against MCTS with Policy's {study.format_interval(policy['final_success'])}"))
     lines += ["", f"## {map_name} (exact optimum {optimum:.4f})", "",
               "Final success: the last windows' success rate, mean and 95% CI over seeds; regret "
               "= optimum - final success; model calls per real step as `agents.thts` defines "

@@ -128,7 +128,7 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
   zero = arms["4x4_muzero_learned_8"].block["final_success"]
   assert zero["method"] == "clopper_pearson" and zero["high"] == pytest.approx(0.0092, abs=1e-4)
-  assert "0.000 [0.000, 0.009]<br>" in extra.report
+  assert "0.0000 [0.0000, 0.0092]<br>" in extra.report  # two significant digits below 0.01
   extra.figures(str(tmp_path))
   # The cheapest-policy paragraph reads both arms' wall times: 1e6 us x 2 s / (200 x 200 steps).
   assert extra.report.count("10 simulated steps and 50 us of wall time per real step") == 2

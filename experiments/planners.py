@@ -9,11 +9,14 @@ Every arm of a map uses the same seed keys (common random numbers; a map's keys 
 which other maps run).
 
 The question at each count is "which planner is best, and by how much?". Seeds are sized by
-it: every comparison arm gets seeds in batches of 64 (up to 640, the fixed design this replaces,
-sized for +-0.02 by a binomial calculation) until the paired confidence sequence of MCTS with
-Policy's difference from it excludes 0 (`study.Decide`): a wide margin is decided in one batch,
-a close one takes more seeds. The oracle arms keep a fixed 400 x 5 episodes (+-0.019 at p =
-0.74). 8x8 runs 8 and 32 simulations: MCTS with Policy's cost grows with both.
+it: every comparison arm gets seeds in batches of 64 (up to 256) until the paired confidence
+sequence of MCTS with Policy's difference from it excludes 0 (`study.Decide`): a wide margin is
+decided in one batch, a close one takes more seeds, and a pair still undecided at 256 seeds is
+reported as such (on 8x8 both planners can sit near 0 after 50 episodes). The oracle arms keep a
+fixed 400 x 5 episodes (+-0.019 at p = 0.74) at 4 to 32 simulations: the stochastic search's cost
+per simulation grows with its tree, so 64 and 128 simulations would cost more than the rest of
+the study together on 2 cores (`--oracle-simulations 4 8 16 32 64 128` runs them). 8x8 runs 8
+and 32 simulations: MCTS with Policy's cost grows with both.
 
 Examples:
   python -m experiments.planners           # the default above
@@ -52,7 +55,7 @@ class PlannersConfig(study.Launch):
   """mctx searches"""
   leaves: tuple[str, ...] = LEAVES
   """mctx leaf values (rollout, learned)"""
-  seeds: int = 640
+  seeds: int = 256
   """the most seeds of a comparison arm (its Until budget's max_seeds)"""
   batch: int | None = None
   """seeds added to a comparison arm per look until MCTS with Policy's difference from it is
@@ -61,7 +64,7 @@ class PlannersConfig(study.Launch):
   """episodes per seed (every comparison arm)"""
   log_every: int = 5
   """episodes per window"""
-  oracle_simulations: tuple[int, ...] = (4, 8, 16, 32, 64, 128)
+  oracle_simulations: tuple[int, ...] = (4, 8, 16, 32)
   """simulations of the oracle arms (stochastic search, exact leaves); empty: none"""
   oracle_seeds: int = 400
   """seeds per oracle arm"""

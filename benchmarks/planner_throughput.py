@@ -6,11 +6,10 @@
 
 Part 1, side by side at the same simulations per move: each agent runs `--seeds` seeds x
 `--episodes` episodes of 4x4 through `lakejax.run_experiment` (compile time excluded and printed
-apart), and the table gives simulated (model) steps per second, real moves per second and model
-steps per real move. MCTS with Policy counts every simulated step (tree and rollout);
-mctx_planner counts each expansion's sampled step and every rollout step (see its docstring);
-each THTS preset (`agents.thts`) counts model calls, one read of the model at (s, a), which is
-one per sampled step in MCTS with Policy's count.
+apart), and the table gives model calls per second, real moves per second and model calls per
+real move. Every agent counts in one currency (`agents.thts`): a model call is one read of the
+model's row at (s, a), one per sampled step of MCTS with Policy (tree and rollout) and of mctx's
+sampled searches, one per afterstate expansion of the stochastic search.
 
 Part 2, where the time goes: one `update` (one search, then one real step) from `--seeds`
 states (`jit(vmap(update))`, the states mid-episode), timed per call for each search at several

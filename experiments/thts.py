@@ -12,8 +12,7 @@ sequence of its difference from MCTS with Policy at the same count and map exclu
 outcomes sampled by `P` instead of among the unsolved ones.
 
 One currency of compute: a model call is one read of the model's row at `(s, a)` (see
-`agents.thts`); the arms' `model_steps` count it, MCTS with Policy's and mctx's in the same
-currency (with the stochastic search's booking difference described in docs/agents.md).
+`agents.thts`); every arm's `model_steps` counts it, MCTS with Policy's and mctx's included.
 
 Examples:
   python -m experiments.thts            # the default: 4x4, 8 and 32 sims (about 15 min, 2 cores)

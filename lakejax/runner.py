@@ -89,7 +89,7 @@ class TrainResult:
     success, episode_return, episode_length: `[seeds, windows]` window means (see `Metrics`).
     greedy_success: `[seeds, evals]`.
     env_steps: `[seeds] int32`, real environment steps taken by each seed.
-    model_steps: `[seeds] int32`, simulated env steps of a planner's seeds (`Agent.model_steps`);
+    model_steps: `[seeds] int32`, model calls of a planner's seeds (`Agent.model_steps`);
       None for an agent that does not plan.
     agent_state: the final agent states, batched over seeds.
     regret, realized_regret: `[seeds, windows]` with `regret=True`, else None (see `Metrics`).

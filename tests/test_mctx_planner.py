@@ -156,13 +156,37 @@ def test_recurrent_functions_clip_the_discarded_branch_and_end_episodes():
   assert float(discount) == 0.0 and int(n.pos) == 5 and bool(n.done) and float(value) == 0.0
   (_, value, _, discount), n = out["chance_last_step"]
   assert float(discount) == 0.0 and int(n.time) == horizon and bool(n.done)
-  assert float(value) == 0.0 and int(n.steps) == 1  # no rollout past the limit
+  # The outcome reuses the row its afterstate's expansion read, and no rollout runs past the
+  # limit: no model call.
+  assert float(value) == 0.0 and int(n.steps) == 0
   (reward, discount, _, value), n = out["sampled_last_step"]
   assert float(discount) == 0.0 and bool(n.done) and float(value) == 0.0 and int(n.steps) == 1
   (reward, discount, _, value), n = out["sampled_after_end"]  # below a finished node
   assert (float(reward), float(discount), float(value), int(n.steps)) == (0.0, 0.0, 0.0, 0)
   (reward, discount, _, value), n = out["sampled_out_of_range"]  # clipped, never NaN
   assert np.isfinite(float(reward)) and np.isfinite(float(value))
+
+
+@pytest.mark.parametrize("leaf", ["optimal", "learned"])
+def test_the_stochastic_search_pays_one_model_call_per_afterstate_and_none_per_outcome(leaf):
+  # lakejax's one currency (agents.thts): a call is one read of row (s, a). The afterstate's
+  # expansion reads it; its outcome expansions reuse it; exact leaves read tables, not the model.
+  env = lakejax.make()
+  model = model_lib.make_model(leaf)
+  state = lakejax.agents.mctx_planner("stochastic_muzero", leaf, num_simulations=4).init(
+      jax.random.PRNGKey(0), env)
+  m = model_lib.ModelArrays(env=env, chance=lakejax.chance_model(env),
+                            prior_logits=state.prior_logits, value=state.value,
+                            optimal_values=state.optimal_values)
+  node = model_lib.NodeState(pos=jnp.int32(0), time=jnp.int32(0), done=jnp.asarray(False),
+                             steps=jnp.int32(0))
+  key = jax.random.PRNGKey(1)
+  _, after = model.decision(None, key, jnp.int32(2), node, m)
+  assert int(after.steps) == 1
+  _, landed = model.chance(None, key, jnp.int32(1), after, m)
+  assert int(landed.steps) == 0
+  _, finished = model.decision(None, key, jnp.int32(2), node._replace(done=jnp.asarray(True)), m)
+  assert int(finished.steps) == 0  # below a finished node nothing is read
 
 
 # ----------------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ class NodeState(NamedTuple):
   """A decision node's embedding (unbatched; mctx stores `[B, N]` of each).
 
   pos: `[] int32`; time: `[] int32`, elapsed steps; done: `[] bool`, the episode is over at or
-  above this node; steps: `[] int32`, model steps spent creating this node (0 in the branch mctx
+  above this node; steps: `[] int32`, model calls spent creating this node (0 in the branch mctx
   discards).
   """
 
@@ -158,17 +158,17 @@ def make_model(leaf_value: str) -> MctxModel:
     ns, prob, reward, live = outcome_flags(m, node.pos, node.time, action, node.done)
     logits = jnp.where(prob > 0, jnp.log(jnp.where(prob > 0, prob, 1.0)),
                        jnp.finfo(jnp.float32).min).astype(jnp.float32)
-    steps = jnp.int32(0)
+    active = used & ~node.done
+    steps = active.astype(jnp.int32)  # the model call: row (s, a), read once for every outcome
     if leaf_value == "rollout":
       raw = rng.raw_key(key)
       u = env_lib.uniform_from_bits(rng.fold_in(raw, 2)[0])
       cum = jnp.cumsum(prob.astype(jnp.float32))
       c = jnp.minimum(jnp.sum(u >= cum), num_outcomes - 1)
       c = jnp.where(prob[c] > 0, c, jnp.argmax(prob))  # float round-off at the top of cum
-      active = used & ~node.done
       ret, rsteps = rollout(rng.fold_in(raw, 3), ns[c], node.time + 1, active & live[c], m.env)
       value = reward[c] + jnp.where(live[c], ret, 0.0)
-      steps = rsteps + active.astype(jnp.int32)
+      steps = steps + rsteps
     else:
       v_next = (m.optimal_values[jnp.minimum(node.time + 1, m.env.max_episode_steps), ns]
                 if leaf_value == "optimal" else m.value[ns])
@@ -185,9 +185,9 @@ def make_model(leaf_value: str) -> MctxModel:
     c = jnp.clip(outcome, 0, num_outcomes - 1)
     ns, _, reward, live = outcome_flags(m, after.pos, after.time, after.action, after.done)
     done = ~live[c]
+    # The outcome's row was read by the afterstate's expansion: only its leaf value costs calls.
     value, steps = state_value(key, m, ns[c], after.time + 1, done, used)
-    node = NodeState(pos=ns[c], time=after.time + 1, done=done,
-                     steps=jnp.where(used, steps + (~after.done).astype(jnp.int32), 0))
+    node = NodeState(pos=ns[c], time=after.time + 1, done=done, steps=jnp.where(used, steps, 0))
     out = (prior(m, ns[c]), value, reward[c].astype(jnp.float32),
            jnp.where(done, 0.0, 1.0).astype(jnp.float32))
     return out, node

@@ -66,10 +66,14 @@ Randomness: `update(state, key)` splits `key` in two. The real step (slip, next 
 tie-break) draws from the first half, the search from the second, so the search never sees a
 random word of the real environment. The recurrent function gets one key per simulation.
 
-Cost: `model_steps` (`[] int32`) counts simulated env steps: each expansion's sampled step (none
-for a decision node of the stochastic search) plus every rollout step, the root's included (and,
-with rollout leaves, the rollout of the call mctx makes to the decision function at the root to
-shape a dummy afterstate); exact expectations (optimal and learned leaves) count 0.
+Cost: `model_steps` (`[] int32`) counts model calls, lakejax's one currency of compute (see
+`agents.thts`): a call is one read of the model's row at `(s, a)`, whether a step is sampled from
+it or an expectation taken over it. `muzero` and `gumbel_muzero` make one per expansion (its
+sampled step); the stochastic search one per afterstate expansion (the row whose outcomes and
+probabilities the chance node holds) and none per outcome expansion below it (the same row),
+including the call mctx makes to the decision function at the root to shape a dummy afterstate.
+Every rollout step is one more, the root's included; exact leaf values (optimal and learned)
+read tables, not the model, and cost none.
 """
 
 from __future__ import annotations
@@ -145,7 +149,7 @@ class MctxPlannerState:
     value: `[S] float32`, the learned value (`leaf_value="learned"`; else a `[1]` placeholder).
     optimal_values: `[T + 1, S]`, `optimal_success(env).values` (`leaf_value="optimal"`; else a
       `[1, S]` placeholder).
-    model_steps: `[] int32`, simulated env steps so far (see the module docstring); wraps past
+    model_steps: `[] int32`, model calls so far (see the module docstring); wraps past
       2^31 - 1.
     env_state: the real environment's state.
     stats: episode bookkeeping.

@@ -59,8 +59,9 @@ landings, probabilities and rewards), whether a sample is drawn from it or a Bel
 it whole. A trial edge costs one (the backup reuses the row the descent read), a rollout step one,
 a `"full_bellman"` backup `A - 1` more per node (the other actions' rows), and BRTDP's stop test
 one. `THTSState.model_steps` counts them. MCTS with Policy's `model_steps` counts one per sampled
-step (tree and rollout), which is one model call each in this currency; mctx_planner counts each
-expansion's sampled step and every rollout step, also one call each.
+step (tree and rollout), which is one model call each in this currency; mctx_planner counts the
+same calls (one per sampled expansion, one per afterstate expansion of the stochastic search, one
+per rollout step).
 
 Randomness: each `update` splits its key in two, the real step (slip, next start, root tie-break)
 from the first half and the planning from the second; planning step `g` of a move (descent and

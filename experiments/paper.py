@@ -4,9 +4,9 @@ Q-learning, Optimized MCTS and MCTS with Policy on slippery FrozenLake with the 
 over many seeds; the paper's claims beside our measurements (95% CIs) with verdicts.
 
 Examples:
-  python -m experiments.paper            # the default run (make paper), about 9 minutes on 2 cores
+  python -m experiments.paper            # the default run (make paper)
   python -m experiments.paper --quick    # a smoke run, under a minute
-  python -m experiments.paper --seeds 1000 --policy-halfwidth 0.04 --out results/paper1000
+  python -m experiments.paper --seeds 1000 --policy-seeds 512 --policy-halfwidth 0.04 --out results/paper1000
 """
 
 from __future__ import annotations
@@ -42,14 +42,18 @@ class PaperConfig(study.Launch):
   in 10 minutes on 2 cores with MCTS with Policy's seeds taking most of them"""
   episodes: int = 100_000
   """episodes per seed for Q-learning and Optimized MCTS"""
-  policy_seeds: int = 256
-  """the most seeds for MCTS with Policy (it plans `simulations` rollouts before every real
-  step); it runs in batches until its final success is known to `policy_halfwidth`"""
-  policy_halfwidth: float | None = 0.05
-  """target half-width of MCTS with Policy's final success (a confidence sequence, valid at
-  the stopping time); None: run all `policy_seeds`. Its 100-episode runs score 0 to 1 in steps
-  of 0.1, so its seeds are the bulk of the run's time: +-0.05 takes about 190 seeds (+-0.04
-  about 290, past 10 minutes on 2 cores), enough to place it against the paper's 35%"""
+  policy_seeds: int = 96
+  """seeds for MCTS with Policy (it plans `simulations` rollouts before every real step, so its
+  seeds are the bulk of the run's time). Its 100-episode runs score 0 to 1 in steps of 0.1 with
+  a per-seed standard deviation of about 0.19 (a default run's final success), so 96 seeds fixed
+  in advance give a bootstrap half-width of about 1.96 x 0.19 / sqrt(96) = 0.038, inside the
+  +-0.05 the verdicts need, and `make paper` stays within 10 minutes on 2 cores. With
+  `policy_halfwidth` they are the most seeds instead"""
+  policy_halfwidth: float | None = None
+  """target half-width of MCTS with Policy's final success: seeds run in batches until a
+  confidence sequence (valid at the stopping time) is that narrow, or to `policy_seeds`; None:
+  all `policy_seeds`, a fixed design. A sequence is wider than the fixed-n bootstrap, so +-0.05
+  takes about 190 seeds, twice the default's time"""
   policy_batch: int | None = None
   """seeds added to MCTS with Policy per look (default min(32, policy_seeds))"""
   policy_episodes: int = 100
@@ -91,6 +95,10 @@ class PaperConfig(study.Launch):
                                           or not 1 <= self.policy_batch <= self.policy_seeds):
       raise ValueError(f"policy_batch must be an int in [1, policy_seeds = {self.policy_seeds}], "
                        f"got {self.policy_batch!r}")
+    if self.policy_batch is not None and self.policy_halfwidth is None:
+      raise ValueError("policy_batch needs policy_halfwidth (without a target MCTS with Policy "
+                       f"runs all policy_seeds = {self.policy_seeds} at once), got "
+                       f"policy_batch={self.policy_batch!r}")
     if not self.baseline_seconds > 0:
       raise ValueError(f"baseline_seconds must be > 0, got {self.baseline_seconds!r}")
 
@@ -111,8 +119,9 @@ def make_study(config: PaperConfig) -> study.Study:
                                   key_path=(1,)),
       "mcts_with_policy": study.Arm(
           "mcts_with_policy", agents.mcts_with_policy(config.c, config.simulations), env,
-          study.Budget(study.Until(config.policy_halfwidth, max_seeds=config.policy_seeds,
-                                   batch=config.policy_batch or min(32, config.policy_seeds)),
+          study.Budget(config.policy_seeds if config.policy_halfwidth is None else study.Until(
+              config.policy_halfwidth, max_seeds=config.policy_seeds,
+              batch=config.policy_batch or min(32, config.policy_seeds)),
                        config.policy_episodes, config.policy_log_every),
           LABELS["mcts_with_policy"], tags={"algorithm": "mcts_with_policy"}, key_path=(2,)),
   }

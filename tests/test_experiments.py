@@ -156,6 +156,7 @@ def test_paper_verdicts():
     (["--map-name", "5x5"], "map_name"), (["--episodes", "150"], "num_episodes"),
     (["--seeds", "0"], "seeds"), (["--algorithms", "sarsa"], "algorithms"),
     (["--c", "-1"], "c must be"), (["--simulations", "0"], "simulations"),
+    (["--policy-batch", "2"], "policy_batch needs policy_halfwidth"),
 ])
 def test_paper_bad_config_is_refused_before_running(argv, field, tmp_path, capsys):
   with pytest.raises((SystemExit, ValueError)) as e:

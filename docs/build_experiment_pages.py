@@ -335,7 +335,7 @@ def ablate_c_sentence(summary: dict, short: bool = False) -> str | None:
   c = lambda v: "sqrt(2)" if math.isclose(v, math.sqrt(2)) else f"{v:g}"
   if short:
     kept = lambda key: sum(bool(g[key] and g[key]["in_set"]) for g in groups.values())
-    return ("best c by final success: " + "; ".join(
+    return ("best c by score: " + "; ".join(
         f"{g['label']} " + ("none learned" if g.get("nothing_learned") else c(g["best_c"]))
         for g in groups.values()) +
             f"; c = 1.4 not decided worse than the best in {kept('paper_c')} of {len(groups)} "
@@ -347,10 +347,13 @@ def ablate_c_sentence(summary: dict, short: bool = False) -> str | None:
       continue
     where = lambda p: ("best" if p["is_best"] else "in the set" if p["in_set"] else "worse") \
         if p else "not run"
-    parts.append(f"{g['label']}: c = {c(g['best_c'])} ({_fmt(g['best'])}; not decided worse: "
+    score = {"success_all_episodes": "success over all episodes"}.get(g.get("metric"),
+                                                                       "final success")
+    parts.append(f"{g['label']}: c = {c(g['best_c'])} ({score} {_fmt(g['best'])}; "
+                 "not decided worse: "
                  f"{', '.join(c(v) for v in g['not_decided_worse'])}; 1.4 {where(g['paper_c'])}, "
                  f"sqrt(2) {where(g['sqrt2'])})")
-  return "best c by final success: " + "; ".join(parts)
+  return "best c: " + "; ".join(parts)
 
 
 def exploration_sentence(summary: dict, short: bool = False) -> str | None:

@@ -2,21 +2,27 @@
 
 Groups: Optimized MCTS on 4x4 and 8x8, and MCTS with Policy on 4x4 and 8x8 at each of
 `policy_simulations` simulations per move. Every value of c of a group is one arm with an
-`Until` budget (seeds added a batch at a time until its final success is known to `halfwidth`,
-or to `max_seeds`), and all arms of a group share their seed keys (common random numbers), so
-any two values of c compare seed by seed.
+`Until` budget (seeds added a batch at a time until its score is known to `halfwidth`, or to
+`max_seeds`), and all arms of a group share their seed keys (common random numbers), so any two
+values of c compare seed by seed.
 
-Per group the report gives the best c (the highest mean final success) with its confidence
+The score. Optimized MCTS learns over thousands of episodes: its score is the final success
+(the last 10% of episodes). MCTS with Policy plans before every move and succeeds from its
+first episodes, and its runs are short (tens of episodes, each costing a search per step): its
+score is the success over all the run's episodes, the same question of the whole budget with a
+tenth of the final success's sampling variance (the last 10% of 20 episodes is 2 episodes).
+
+Per group the report gives the best c (the highest mean score) with its confidence
 sequence, the set of c values not decided worse than it (a value is decided worse when the paired
 difference sequence of the best minus it, `lakejax.stats.sequential.difference_sequence`, lies
 above 0; the sequences are time-uniform, so they stay valid at the seeds the arms stopped at), the
 place of the paper's c = 1.4 and of sqrt(2) in that set, and the best's difference from each.
-The figure `success_vs_c` draws final success against c with 95% bands, one panel per group.
+The figure `success_vs_c` draws the score against c with 95% bands, one panel per group.
 
 The default fits about 15 minutes on 2 cores. Most of it is MCTS with Policy, whose cost per
 episode grows with the simulations and, on 8x8, with episodes about 7 times longer: its arms run
-at most 32 seeds of 20 episodes (4x4) or 5 (8x8), so their half-width target is rarely met and
-their sets of c are wide; raise `policy_max_seeds` for a sharper answer.
+at most 32 seeds of 20 episodes (4x4) or 5 (8x8), so their half-width target is rarely met;
+raise `policy_max_seeds` for a sharper answer.
 
 Examples:
   python -m experiments.ablate_c                 # every group: about 15 minutes on 2 cores
@@ -41,7 +47,10 @@ ALGORITHMS = ("optimized_mcts", "mcts_with_policy")
 LABELS = {"optimized_mcts": "Optimized MCTS", "mcts_with_policy": "MCTS with Policy"}
 SQRT2 = math.sqrt(2.0)
 PAPER_C = 1.4
-METRIC = "final_success"
+# Each agent's score (see the module docstring): a metric of `study.Until`.
+METRICS = {"optimized_mcts": "final_success", "mcts_with_policy": "success_all_episodes"}
+METRIC_LABELS = {"final_success": "final success",
+                 "success_all_episodes": "success over all episodes"}
 LEARNED_FRACTION = 0.1  # below this fraction of the exact optimum, no value of c has learned
 
 
@@ -134,11 +143,11 @@ def make_study(config: AblateCConfig) -> study.Study:
   for g, (map_name, algo, sims) in enumerate(groups):
     if algo == "optimized_mcts":
       episodes = config.episodes_4x4 if map_name == "4x4" else config.episodes_8x8
-      budget = study.Budget(study.Until(config.halfwidth, METRIC, max_seeds=config.max_seeds,
+      budget = study.Budget(study.Until(config.halfwidth, METRICS[algo], max_seeds=config.max_seeds,
                                         batch=config.batch), episodes, config.log_every)
     else:
       budget = study.Budget(
-          study.Until(config.policy_halfwidth, METRIC, max_seeds=config.policy_max_seeds,
+          study.Until(config.policy_halfwidth, METRICS[algo], max_seeds=config.policy_max_seeds,
                       batch=config.policy_batch),
           config.policy_episodes_4x4 if map_name == "4x4" else config.policy_episodes_8x8,
           config.policy_log_every)
@@ -159,7 +168,8 @@ def make_study(config: AblateCConfig) -> study.Study:
       smooth_windows=config.smooth_windows, figures=(),
       title="Which c? The UCT exploration constant of both MCTS agents",
       intro=f"Grid c = {grid}. Each value of c is one arm whose seeds are added a batch at a "
-            "time until its final success is known to the target half-width or its seed cap; "
+            "time until its score (Optimized MCTS: final success; MCTS with Policy: success "
+            "over all episodes) is known to the target half-width or its seed cap; "
             "every value of a group (agent, map, simulations) uses the same seed keys, so the "
             "best c is compared with each other value by a paired difference sequence. The "
             "answer depends on the episode budget: a larger c explores longer, so its success "
@@ -170,8 +180,12 @@ def make_study(config: AblateCConfig) -> study.Study:
 # The answer per group.
 
 
+def metric(a: study.ArmResult) -> str:
+  return METRICS[a.tags["algorithm"]]
+
+
 def scores(a: study.ArmResult) -> np.ndarray:
-  return np.asarray(study.final_scores(a.result, METRIC), np.float64)
+  return np.asarray(study.final_scores(a.result, metric(a)), np.float64)
 
 
 def interval_dict(seq, n: int) -> dict:
@@ -188,7 +202,8 @@ def answer_group(arms: list[study.ArmResult]) -> dict:
     arms: the group's arms, one per value of c (tag `c`), with common seed keys.
 
   Returns:
-    `{"best_c", "best" (its confidence sequence), "values": [{c, final_success, n,
+    `{"best_c", "metric" (the group's score), "best" (its confidence sequence), "values": [{c,
+    score, n,
     best_minus_c (paired difference sequence over the seeds both ran), decided_worse}],
     "not_decided_worse": [c], "paper_c": {...}, "sqrt2": {...}}`.
   """
@@ -201,7 +216,7 @@ def answer_group(arms: list[study.ArmResult]) -> dict:
     y = scores(a)
     n = min(len(x), len(y))
     cs = (a.block.get("stopping") or {}).get("confidence_sequence")
-    row = {"c": a.tags["c"], "final_success": cs or a.block[METRIC], "n": int(len(y))}
+    row = {"c": a.tags["c"], "score": cs or a.block[metric(a)], "n": int(len(y))}
     if a is not best:
       diff = sequential.difference_sequence(x[:n], y[:n], paired=True)
       row["best_minus_c"] = interval_dict(diff, n)
@@ -226,9 +241,9 @@ def answer_group(arms: list[study.ArmResult]) -> dict:
                                best.tags["simulations"] or None),
           "map": best.tags["map"], "algorithm": best.tags["algorithm"],
           "simulations": best.tags["simulations"] or None,
-          "optimal_success": float(best.optimum), "best_c": best.tags["c"],
+          "optimal_success": float(best.optimum), "best_c": best.tags["c"], "metric": metric(best),
           "nothing_learned": bool(max(means) < LEARNED_FRACTION * float(best.optimum)),
-          "best": stopping.get("confidence_sequence") or best.block[METRIC],
+          "best": stopping.get("confidence_sequence") or best.block[metric(best)],
           "values": rows, "not_decided_worse": kept, "paper_c": place(PAPER_C),
           "sqrt2": place(SQRT2)}
 
@@ -239,14 +254,15 @@ def _fmt_c(c: float) -> str:
 
 def group_lines(g: dict) -> list[str]:
   fi = study.format_interval
+  score = METRIC_LABELS[g["metric"]]
   if g["nothing_learned"]:
     return [f"## {g['label']}", "",
-            f"No value of c learned within the budget: every final success is below "
+            f"No value of c learned within the budget: every {score} is below "
             f"{LEARNED_FRACTION:.0%} of the exact optimum {g['optimal_success']:.4f} (the best, "
             f"c = {_fmt_c(g['best_c'])}, {fi(g['best'], 3)}). Nothing is ranked; raise the "
             "episodes.", ""]
   lines = [f"## {g['label']}", "",
-           f"Best c = {_fmt_c(g['best_c'])}: final success {fi(g['best'], 3)} (exact optimum "
+           f"Best c = {_fmt_c(g['best_c'])}: {score} {fi(g['best'], 3)} (exact optimum "
            f"{g['optimal_success']:.4f}). Not decided worse than it: c in "
            f"{{{', '.join(_fmt_c(c) for c in g['not_decided_worse'])}}}.", ""]
   for key in ("paper_c", "sqrt2"):
@@ -258,12 +274,12 @@ def group_lines(g: dict) -> list[str]:
     diff = "" if p["best_minus_c"] is None else (
         f"; best minus it {study.format_difference(p['best_minus_c'], 3)}")
     lines.append(f"- c = {_fmt_c(p['c'])}: rank {p['rank']} of {len(g['values'])}, {where}{diff}")
-  lines += ["", "| c | final success (sequence) | seeds | best minus c (paired sequence) "
+  lines += ["", f"| c | {score} (sequence) | seeds | best minus c (paired sequence) "
             "| decided worse |",
             "|---|---|---|---|---|"]
   for r in g["values"]:
     diff = "-" if r["best_minus_c"] is None else study.format_difference(r["best_minus_c"], 3)
-    lines.append(f"| {_fmt_c(r['c'])} | {fi(r['final_success'], 3)} | {r['n']} | {diff} | "
+    lines.append(f"| {_fmt_c(r['c'])} | {fi(r['score'], 3)} | {r['n']} | {diff} | "
                  f"{'yes' if r['decided_worse'] else 'no'} |")
   return lines + [""]
 
@@ -311,13 +327,14 @@ def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
     panels = {}
     for name, arms in done.group("group").items():
       arms = sorted(arms, key=lambda a: a.tags["c"])
-      band = [a.block[METRIC] for a in arms]
+      band = [a.block[metric(a)] for a in arms]
       ends = ([b[k] for b in band] for k in ("estimate", "low", "high"))
-      panels[groups[name]["label"]] = {"final success": ([a.tags["c"] for a in arms], *ends)}
+      label = METRIC_LABELS[groups[name]["metric"]]
+      panels[groups[name]["label"]] = {label: ([a.tags["c"] for a in arms], *ends)}
     plots.score_vs_param(panels, os.path.join(out, "success_vs_c"),
                          xlabel="exploration constant c (symlog scale)", xscale="symlog",
                          ticks_at_values=False,  # 1.4 and sqrt(2) would overlap
-                         title="Final success against c (mean and 95% bootstrap band over seeds)")
+                         title="Score against c (mean and 95% bootstrap band over seeds)")
 
   return study.Extra(summary={"which_c": groups}, report="\n".join(lines), figures=figures)
 

@@ -6,7 +6,8 @@ over many seeds; the paper's claims beside our measurements (95% CIs) with verdi
 Examples:
   python -m experiments.paper            # the default run (make paper)
   python -m experiments.paper --quick    # a smoke run, under a minute
-  python -m experiments.paper --seeds 1000 --policy-seeds 512 --policy-halfwidth 0.04 --out results/paper1000
+  python -m experiments.paper --seeds 1000 --policy-seeds 512 --policy-halfwidth 0.04 \
+      --out results/paper1000
 """
 
 from __future__ import annotations

@@ -228,8 +228,11 @@ def test_ablate_c_sentence_names_the_best_c_and_the_set():
            "paper_c": {"is_best": False, "in_set": True},
            "sqrt2": {"is_best": False, "in_set": True}}
   sentence = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}})
-  assert "Optimized MCTS 4x4: c = 1 (0.70 [0.68, 0.72]; not decided worse: 1, 1.4, sqrt(2); " \
-         "1.4 in the set, sqrt(2) in the set)" in sentence
+  assert "Optimized MCTS 4x4: c = 1 (final success 0.70 [0.68, 0.72]; not decided worse: 1, " \
+         "1.4, sqrt(2); 1.4 in the set, sqrt(2) in the set)" in sentence
+  group.update(label="MCTS with Policy 4x4, 25 sims", metric="success_all_episodes")
+  sentence = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}})
+  assert "MCTS with Policy 4x4, 25 sims: c = 1 (success over all episodes 0.70" in sentence
 
 
 def test_provenance_records_the_machine_at_run_time():

@@ -183,7 +183,8 @@ def test_ablate_c_end_to_end(tmp_path):
   for name, group in summary["which_c"].items():
     values = group["values"]
     assert [v["c"] for v in values] == grid  # 1.4 and sqrt(2) are two arms
-    means = [v["final_success"]["estimate"] for v in values]
+    assert group["metric"] == ablate_c.METRICS[group["algorithm"]]
+    means = [v["score"]["estimate"] for v in values]
     assert group["best_c"] == grid[int(np.argmax(means))]
     assert group["best_c"] in group["not_decided_worse"]
     assert group["paper_c"]["c"] == 1.4 and group["sqrt2"]["c"] == 2 ** 0.5

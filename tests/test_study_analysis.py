@@ -320,3 +320,15 @@ def test_check_counts_accepts_distinct_counts_and_empty_when_allowed():
   with pytest.raises(ValueError, match=r"^--oracle-sims must be distinct ints >= 1 \(or none\), "
                                        r"got \[0\]$"):
     _Config(oracle_sims=(0,)).check_counts("sims", "oracle_sims", allow_empty=True)
+
+
+def test_the_scores_of_a_run_read_the_windows_they_name():
+  # 20 windows: success 0 except the last two (the final 10%) at 1, and one early window at 1.
+  success = np.zeros((2, 20))
+  success[:, -2:] = 1.0
+  success[1, 0] = 1.0
+  result = _result(success)
+  np.testing.assert_allclose(study.final_scores(result, "final_success"), [1.0, 1.0])
+  np.testing.assert_allclose(study.final_scores(result, "success_all_episodes"), [0.1, 0.15])
+  with pytest.raises(ValueError, match="success_all_episodes"):
+    study.final_scores(result, "success")

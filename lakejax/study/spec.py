@@ -53,7 +53,8 @@ _TAG_TYPES = (str, int, float, bool)
 
 
 # Per-seed scores in [0, 1] a precision target can be on (`summary.final_scores`).
-METRICS = ("final_success", "greedy_success", "final_regret", "mean_regret")
+METRICS = ("final_success", "success_all_episodes", "greedy_success", "final_regret",
+           "mean_regret")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,8 +74,10 @@ class Until:
   Attributes:
     halfwidth: the target half-width of the metric's confidence sequence, or None (the arm then
       runs until its `Decide`s stop, or to `max_seeds`).
-    metric: `final_success`, `greedy_success` or, with regret, `final_regret` or `mean_regret`
-      (the run's cumulative regret per episode).
+    metric: `final_success` (the last 10% of episodes), `success_all_episodes` (every episode
+      of the run: for short runs of an agent that succeeds from its first episodes, the same
+      question of the whole budget with a tenth of the sampling variance), `greedy_success` or,
+      with regret, `final_regret` or `mean_regret` (the run's cumulative regret per episode).
     max_seeds: the most seeds the arm may run (fixes its keys).
     batch: seeds added per look (static: one compile serves every batch).
     level: the sequence's time-uniform coverage.

@@ -323,18 +323,21 @@ def above_optimum_note(block: dict, optimum: float) -> str | None:
 
 def final_scores(result: TrainResult, metric: str) -> np.ndarray:
   """`[..., seeds]` per-run scores in [0, 1]: `final_success` (last 10% of windows),
-  `greedy_success` (the last exact evaluation), and with regret `final_regret` (last 10% of
-  windows) or `mean_regret` (over the run: cumulative regret / episodes)."""
+  `success_all_episodes` (every window), `greedy_success` (the last exact evaluation), and with
+  regret `final_regret` (last 10% of windows) or `mean_regret` (over the run: cumulative regret /
+  episodes)."""
   if metric == "final_success":
     return stats.tail_mean(result.success, FINAL_FRACTION)
+  if metric == "success_all_episodes":
+    return np.asarray(result.success, np.float64).mean(-1)
   if metric == "greedy_success":
     return np.asarray(result.greedy_success, np.float64)[..., -1]
   if metric == "final_regret" and result.regret is not None:
     return stats.tail_mean(result.regret, FINAL_FRACTION)
   if metric == "mean_regret" and result.regret is not None:  # cumulative regret / episodes
     return np.asarray(result.regret, np.float64).mean(-1)
-  raise ValueError(f"metric must be final_success, greedy_success or (with regret) final_regret "
-                   f"or mean_regret, got {metric!r}")
+  raise ValueError("metric must be final_success, success_all_episodes, greedy_success or (with "
+                   f"regret) final_regret or mean_regret, got {metric!r}")
 
 
 def compare(x, y, paired: bool = False) -> dict:

@@ -390,8 +390,40 @@ def ablate_simulations_sentence(summary: dict, short: bool = False) -> str | Non
   return text
 
 
+def planners_sentence(summary: dict, short: bool = False) -> str | None:
+  """Per map, the best planner at its largest simulation count and its margin over the
+  runner-up (a difference of means with its 95% CI)."""
+  maps = summary.get("planners")
+  if not isinstance(maps, dict):
+    return None
+  parts = []
+  for map_name, block in maps.items():
+    rows = [r for r in (block or {}).get("best_at_each_count") or [] if "runner_up" in r]
+    if not rows:
+      continue
+    top = max(rows, key=lambda r: r["simulations"])
+    diff = (top.get("best_minus_runner_up") or {}).get("difference")
+    n = (top.get("best_final_success") or {}).get("n")
+    parts.append(f"on {map_name} at {top['simulations']} simulations per move {top['best']} has "
+                 f"the highest final success, {_fmt(top.get('best_final_success'))}"
+                 + ("" if short else f" ({n} seeds)")
+                 + f", {_fmt(diff, sign=True)} over {top['runner_up']}")
+  return "; ".join(parts) or None
+
+
+def thts_sentence(summary: dict, short: bool = False) -> str | None:
+  """The study's own one-sentence answer (`summary["answer"]`)."""
+  del short
+  answer = summary.get("answer")
+  if not isinstance(answer, str) or not answer:
+    return None
+  answer = answer.removeprefix("Answer: ")
+  return answer[:-1] if answer.endswith(".") else answer
+
+
 SENTENCES = {"ablate_c": ablate_c_sentence, "exploration": exploration_sentence,
-             "ablate_simulations": ablate_simulations_sentence}
+             "ablate_simulations": ablate_simulations_sentence, "planners": planners_sentence,
+             "thts": thts_sentence}
 
 
 def study_sentence(study: str, summary: dict, short: bool = False) -> str:

@@ -301,3 +301,25 @@ def test_small_differences_keep_two_significant_digits():
   diff = {"estimate": 0.0007, "low": -0.0010, "high": 0.0026}
   assert pages_lib._fmt(diff, sign=True) == "+0.0007 [-0.0010, +0.0026]"
   assert pages_lib._fmt({"estimate": 0.05, "low": 0.03, "high": 0.07}) == "0.05 [0.03, 0.07]"
+
+
+def test_planners_sentence_names_the_best_planner_at_the_largest_count_and_its_margin():
+  interval = lambda e, lo, hi: {"estimate": e, "low": lo, "high": hi, "n": 64}
+  row = lambda sims, best, runner_up, e: {
+      "simulations": sims, "best": best, "best_final_success": interval(e, e - 0.05, e + 0.05),
+      "runner_up": runner_up,
+      "best_minus_runner_up": {"difference": interval(e - 0.1, e - 0.2, e)}}
+  summary = {"planners": {"4x4": {"best_at_each_count": [
+      row(8, "MCTS with Policy", "muzero (learned)", 0.6),
+      row(128, "gumbel_muzero (learned)", "MCTS with Policy", 0.7)]}}}
+  sentence = pages_lib.study_sentence("planners", summary)
+  assert sentence == ("on 4x4 at 128 simulations per move gumbel_muzero (learned) has the highest "
+                      "final success, 0.70 [0.65, 0.75] (64 seeds), +0.60 [+0.50, +0.70] over "
+                      "MCTS with Policy")
+
+
+def test_thts_sentence_is_the_studys_own_answer():
+  summary = {"answer": "Answer: on 4x4 at 32 simulations per move lrtdp had the highest final "
+                       "success."}
+  assert pages_lib.study_sentence("thts", summary) == (
+      "on 4x4 at 32 simulations per move lrtdp had the highest final success")

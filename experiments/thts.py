@@ -5,9 +5,12 @@ MCTS with Policy and an mctx arm (`stochastic_muzero` with rollout leaves) run r
 4x4, 8x8 and a batch of random 8x8 maps at several simulations per move. Each planner's knob
 (UCB1's `c`, the Boltzmann temperature, the power mean's `p`; MCTS with Policy's `c`) is tuned
 first on separate random maps, every planner with the same tuning budget (one sweep, one compile
-each, at the smallest simulation count), and the best value by final success is used on the
-study's maps. Seeds are sized by precision: each arm runs in batches until the paired confidence
-sequence of its difference from MCTS with Policy at the same count and map excludes 0
+each, at the smallest simulation count), and the best value by mean success is used on the
+study's maps. The score is the success over all of a run's episodes (`success_all_episodes`):
+the planners plan from their first move, and over 10 episodes a seed the final 10% would be a
+single episode, ten times the sampling variance; the regret is the exact optimum minus it.
+Seeds are sized by precision: each arm runs in batches until the paired confidence sequence of
+its score's difference from MCTS with Policy at the same count and map excludes 0
 (`study.Decide`), or to `seeds`. Ablations: DP-UCT without solved labels, and with labels but
 outcomes sampled by `P` instead of among the unsolved ones.
 
@@ -36,6 +39,7 @@ from lakejax import study
 from lakejax.agents import thts as thts_lib
 
 POLICY = "mcts_with_policy"
+SCORE = "success_all_episodes"  # the score of every arm (see the module docstring)
 MCTX = "mctx"
 MAPS = ("4x4", "8x8", "random8x8")
 PLANNERS = tuple(thts_lib.PRESETS) + (POLICY, MCTX)
@@ -124,7 +128,7 @@ def make_planner(planner: str, sims: int, knob=None, **overrides):
 
 
 def tune(config: THTSConfig) -> dict:
-  """`{planner: best knob value}` by mean final success on the tuning maps (a seed other than
+  """`{planner: best knob value}` by mean success on the tuning maps (a seed other than
   the study's random maps), each a sweep of one compile at the smallest simulation count."""
   if not config.tuning_maps:
     return {}
@@ -152,8 +156,8 @@ def tune(config: THTSConfig) -> dict:
 def make_study(config: THTSConfig) -> study.Study:
   picks = tune(config)
   arms, decide = [], []
-  budget = study.Budget(study.Until(max_seeds=config.seeds, batch=config.batch), config.episodes,
-                        config.log_every)
+  budget = study.Budget(study.Until(metric=SCORE, max_seeds=config.seeds, batch=config.batch),
+                        config.episodes, config.log_every)
   for index, map_name in enumerate(config.maps):
     if map_name == "random8x8":
       env = random_maps(config.seed, config.num_random_maps)
@@ -177,7 +181,8 @@ def make_study(config: THTSConfig) -> study.Study:
               tags={"map": map_name, "simulations": sims, "planner": ablation,
                     "family": "ablation"}))
       arms += made
-      decide += [study.Decide(made[0].name, a.name, paired=True) for a in made[1:]]
+      decide += [study.Decide(made[0].name, a.name, metric=SCORE, paired=True)
+                 for a in made[1:]]
   tuned = ", ".join(f"{p} {KNOBS[p][0]} = {v:g}" for p, v in picks.items()) or "none (defaults)"
   return study.Study(
       "thts", tuple(arms), comparisons=tuple((d.x, d.y) for d in decide), decide=tuple(decide),
@@ -187,8 +192,8 @@ def make_study(config: THTSConfig) -> study.Study:
              f" seeds x {config.tuning_episodes} episodes per value and map, at "
              f"{min(config.simulations)} simulations): {tuned}. Seeds added {config.batch} at a "
              f"time (up to {config.seeds}, {config.episodes} episodes each) until each arm's "
-             "paired difference from MCTS with Policy is decided. A model call is one read of "
-             "the model at (s, a)."),
+             "paired difference from MCTS with Policy in success over all episodes is decided. "
+             "A model call is one read of the model at (s, a)."),
       figures=())
 
 
@@ -197,8 +202,9 @@ def _optimum(arm) -> float:
 
 
 def analyse(done: study.StudyResult, config: THTSConfig) -> study.Extra:
-  """Per map: final success, regret to the optimum and model calls per real step for every arm;
-  the planner closest to the optimum at the largest count, and the figures."""
+  """Per map: success over all episodes, exact greedy success, regret to the optimum and model
+  calls per real step for every arm; the planner closest to the optimum at the largest count,
+  and the figures."""
   del config
   summary, lines, drawn = {}, [], {}
   answer = []
@@ -209,40 +215,43 @@ def analyse(done: study.StudyResult, config: THTSConfig) -> study.Extra:
     out = summary[map_name] = {"optimal_success": optimum, "arms": []}
     table = []
     for a in arms:
-      f = a.block["final_success"]
+      f = a.block[SCORE]
       calls = a.block.get("model_steps_per_env_step")
       row = {"arm": a.arm.name, "planner": a.tags["planner"], "simulations": a.tags["simulations"],
-             "final_success": f, "regret": optimum - f["estimate"],
+             "success": f, "greedy_success": a.block["greedy_success"],
+             "regret": optimum - f["estimate"],
              "model_calls_per_real_step": calls, "seeds": a.block["num_seeds"],
              "wall_us_per_real_step": a.block.get("wall_us_per_env_step")}
       out["arms"].append(row)
       table.append([row["planner"], row["simulations"], row["seeds"], study.format_interval(f),
-                    f"{row['regret']:.3f}", "-" if calls is None else f"{calls:.0f}",
+                    study.format_interval(row["greedy_success"]), f"{row['regret']:.3f}",
+                    "-" if calls is None else f"{calls:.0f}",
                     "-" if row["wall_us_per_real_step"] is None
                     else f"{row['wall_us_per_real_step']:.0f}"])
     top = max(a.tags["simulations"] for a in arms)
     at_top = [r for r in out["arms"] if r["simulations"] == top]
-    best = max(at_top, key=lambda r: r["final_success"]["estimate"])
+    best = max(at_top, key=lambda r: r["success"]["estimate"])
     policy = next((r for r in at_top if r["planner"] == POLICY), None)
     out["closest_at_largest_count"] = {"planner": best["planner"], "simulations": top,
                                        "regret": best["regret"]}
-    f = best["final_success"]
+    f = best["success"]
     # A sampled success rate may land above the exact optimum; say when the gap is within noise.
     holds = f.get("low") is not None and f.get("high") is not None and (
         f["low"] <= optimum <= f["high"])
     answer.append(
-        f"on {map_name} at {top} simulations per move {best['planner']} had the highest final "
-        f"success, {study.format_interval(f)} against the optimum {optimum:.3f}"
+        f"on {map_name} at {top} simulations per move {best['planner']} had the highest success "
+        f"over all episodes, {study.format_interval(f)} against the optimum {optimum:.3f}"
         + (" (the interval holds the optimum: the gap is within sampling noise)" if holds else "")
         + f", at {best['model_calls_per_real_step'] or 0:.0f} model calls per real step"
         + ("" if policy is None else
-           f", against MCTS with Policy's {study.format_interval(policy['final_success'])}"))
+           f", against MCTS with Policy's {study.format_interval(policy['success'])}"))
     lines += ["", f"## {map_name} (exact optimum {optimum:.4f})", "",
-              "Final success: the last windows' success rate, mean and 95% CI over seeds; regret "
-              "= optimum - final success; model calls per real step as `agents.thts` defines "
-              "them.", ""]
-    lines += study.table(["planner", "simulations", "seeds", "final success [95% CI]", "regret",
-                          "model calls / step", "wall us / step"], table)
+              "Success: the success rate over all of a run's episodes, mean and 95% CI over "
+              "seeds; exact greedy success: the final tables' greedy policy, by DP; regret = "
+              "optimum - success; model calls per real step as `agents.thts` defines them.", ""]
+    lines += study.table(["planner", "simulations", "seeds", "success [95% CI]",
+                          "exact greedy success", "regret", "model calls / step",
+                          "wall us / step"], table)
   sentence = "Answer: " + "; ".join(answer) + "."
   lines = ["", sentence] + lines
 
@@ -250,12 +259,13 @@ def analyse(done: study.StudyResult, config: THTSConfig) -> study.Extra:
     for map_name, (rows, optimum) in drawn.items():
       along = lambda key, x=None: {p: study.band(r, key, "simulations", x) for p, r in rows.items()}
       path = lambda stem: os.path.join(out_dir, f"{stem}_{map_name}")
-      plots.score_vs_param({"final success": along("final_success")},
+      plots.score_vs_param({"success over all episodes": along(SCORE),
+                            "exact greedy success": along("greedy_success")},
                            path("success_vs_simulations"),
                            xlabel="simulations per real move (log scale)", xscale="log",
                            optimum=optimum, title=f"{map_name}: success against simulations")
       calls = lambda a: max(a.block.get("model_steps_per_env_step") or 0.0, 1.0)
-      plots.score_vs_param({"final success": along("final_success", calls)},
+      plots.score_vs_param({"success over all episodes": along(SCORE, calls)},
                            path("success_vs_model_calls"),
                            xlabel="model calls per real step (log scale)", xscale="log",
                            optimum=optimum, ticks_at_values=False,

@@ -26,6 +26,7 @@ from experiments import epsilon_schedules
 from experiments import exploration
 from experiments import paper
 from experiments import random_maps
+from experiments import thts
 from script_runner import run
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -299,3 +300,30 @@ def test_exploration_end_to_end(tmp_path, capsys):
     _interval_ok(r["cumulative_regret"])
     _interval_ok(r["greedy_success"])
   assert "## Answer" in report and "4x4: the paper's Optimized MCTS" in report
+
+
+# ------------------------------------------------------------------------------------------------
+# thts.py
+
+
+@pytest.mark.slow  # a whole study end to end: two tuning sweeps and four arms compile
+def test_thts_end_to_end_answers_with_regret_and_model_calls(tmp_path):
+  out = str(tmp_path)
+  run(thts, ["--quick", "--no-progress", "--out", out, "--planners", "mcts_with_policy", "dp_uct"])
+  summary, report, _ = _outputs(out, ["success_vs_simulations_4x4", "success_vs_model_calls_4x4"])
+  block = summary["thts"]["4x4"]
+  optimum = block["optimal_success"]
+  assert optimum == pytest.approx(0.744190, abs=1e-6)
+  planners = {row["planner"] for row in block["arms"]}
+  assert planners == {"mcts_with_policy", "dp_uct", "dp_uct_no_labels", "dp_uct_sampled_outcomes"}
+  for row in block["arms"]:
+    arm = summary["arms"][row["arm"]]
+    # The score is the success over all episodes; the regret is the optimum minus it.
+    assert row["success"] == arm["success_all_episodes"]
+    assert row["regret"] == pytest.approx(optimum - row["success"]["estimate"])
+    assert row["model_calls_per_real_step"] > 0
+  decisions = summary["decisions"]
+  assert decisions and {d["metric"] for d in decisions} == {thts.SCORE}
+  assert all(d["x"] == "4x4_mcts_with_policy_4" for d in decisions)
+  assert summary["answer"].startswith("Answer: on 4x4 at 4 simulations per move ")
+  assert summary["answer"] in report

@@ -80,7 +80,7 @@ class AblateCConfig(study.Launch):
   policy_simulations: tuple[int, ...] = (25, 100)
   """simulations per real move of MCTS with Policy, one group per count"""
   policy_halfwidth: float = 0.1
-  """target half-width of each arm's final success (MCTS with Policy)"""
+  """target half-width of each arm's success over all episodes (MCTS with Policy)"""
   policy_max_seeds: int = 32
   """the most seeds per value of c (MCTS with Policy)"""
   policy_batch: int = 16

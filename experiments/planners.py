@@ -200,11 +200,11 @@ def map_tables(map_name, optimum, rows, out, cheapest) -> list[str]:
   steps = lambda a: a.block.get("model_steps_per_env_step")  # None: the arm does not plan
   cell = lambda a: (f"{study.format_interval(a.block['final_success'])}<br>greedy "
                     f"{study.format_interval(a.block['greedy_success'])}"
-                    + ("" if steps(a) is None else f"<br>{steps(a):.0f} sim steps / step"))
+                    + ("" if steps(a) is None else f"<br>{steps(a):.0f} model calls / step"))
   lines = ["", f"## {map_name}: final success per planner (exact optimum {optimum:.4f})", "",
            "Final success: success rate over the last 10% of episodes, mean and 95% CI over "
-           "seeds; under it the exact greedy success (mean [95% CI]) and simulated env steps per "
-           "real step.", ""]
+           "seeds; under it the exact greedy success (mean [95% CI]) and model calls per real "
+           "step (one read of the model's row at (s, a), `agents.thts`).", ""]
   lines += study.pivot("planner", {f"{p} ({r[0].block['num_seeds']} seeds)": r
                                    for p, r in rows.items()}, "simulations", cell, header=SIMS)
   widest = max(a.block["final_success"]["high"] - a.block["final_success"]["low"]
@@ -221,15 +221,15 @@ def map_tables(map_name, optimum, rows, out, cheapest) -> list[str]:
        for row in out["best_at_each_count"] if "runner_up" in row])
   if cheapest is not None:
     c = out["cheapest_policy_vs_every_mctx_arm"]
-    cost = lambda a: (f"{'no' if steps(a) is None else f'{steps(a):.0f}'} simulated steps and "
+    cost = lambda a: (f"{'no' if steps(a) is None else f'{steps(a):.0f}'} model calls and "
                       f"{a.block['wall_us_per_env_step']:.0f} us of wall time per real step")
     lines += ["", f"{POLICY} at its fewest simulations ({c['policy_simulations']}: "
               f"{cost(cheapest[0])}) against the closest mctx arm at any count "
               f"({c['closest_mctx_arm']}: {cost(cheapest[1])}): "
               f"{study.format_difference(c['difference'])} final success (difference of means, "
-              "95% CI). Simulated steps count sampled env steps only; the exact expectations of "
-              "learned leaves and chance nodes cost tree work instead, which the wall time "
-              "includes."]
+              "95% CI). A model call is one read of the model's row at (s, a): a sampled step, or "
+              "an afterstate's outcomes in the stochastic search; learned leaves read tables, "
+              "not the model, and cost tree work instead, which the wall time includes."]
   return lines  # wall times: the arms' table above
 
 

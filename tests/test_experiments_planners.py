@@ -122,7 +122,7 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert cheapest["policy"] == "4x4_mcts_with_policy_8"
   assert cheapest["closest"] == "4x4_gumbel_muzero_rollout_32"
   assert "planners" not in out  # each arm's numbers are its own block in summary.json
-  assert "10 sim steps / step" in extra.report  # 2000 simulated steps per 200 real ones
+  assert "10 model calls / step" in extra.report  # 2000 model calls per 200 real steps
   assert "## 4x4: the best planner at each count" in extra.report
   assert "## 4x4: the oracle" in extra.report
   # All-zero arms get the exact binomial bound over their 200 seeds x 2 final episodes.
@@ -131,7 +131,7 @@ def test_analysis_names_the_best_planner_at_each_count_and_its_margin(tmp_path):
   assert "0.0000 [0.0000, 0.0092]<br>" in extra.report  # two significant digits below 0.01
   extra.figures(str(tmp_path))
   # The cheapest-policy paragraph reads both arms' wall times: 1e6 us x 2 s / (200 x 200 steps).
-  assert extra.report.count("10 simulated steps and 50 us of wall time per real step") == 2
+  assert extra.report.count("10 model calls and 50 us of wall time per real step") == 2
   for stem in ("success_vs_simulations_4x4", "success_vs_compute_4x4", "success_vs_wall_time_4x4",
                "learning_curves_4x4",
                "success_vs_env_steps_4x4", "oracle_4x4"):
@@ -153,6 +153,6 @@ def test_quick_end_to_end_with_one_mctx_arm(tmp_path):
   summary = json.load(open(os.path.join(out, "summary.json")))
   text = json.dumps(summary)
   assert "4x4_gumbel_muzero_learned_4" in text and "4x4_mcts_with_policy_4" in text
-  assert "model_steps" in text  # both arms plan: simulated steps are reported
+  assert "model_steps" in text  # both arms plan: their model calls are reported
   assert "oracle" not in summary["planners"]["4x4"]
   assert summary["planners"]["4x4"]["best_at_each_count"][0]["simulations"] == 4

@@ -62,6 +62,7 @@ nav:
       - experiments/ablate_simulations.md
       - experiments/epsilon_schedules.md
       - experiments/exploration.md
+      - experiments/planners.md
       - experiments/random_maps.md
       - experiments/thts.md
   - Speed: speed.md

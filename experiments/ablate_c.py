@@ -19,13 +19,13 @@ above 0; the sequences are time-uniform, so they stay valid at the seeds the arm
 place of the paper's c = 1.4 and of sqrt(2) in that set, and the best's difference from each.
 The figure `success_vs_c` draws the score against c with 95% bands, one panel per group.
 
-The default fits about 15 minutes on 2 cores. Most of it is MCTS with Policy, whose cost per
+Most of the default's time is MCTS with Policy (its page gives the wall time), whose cost per
 episode grows with the simulations and, on 8x8, with episodes about 7 times longer: its arms run
 at most 32 seeds of 20 episodes (4x4) or 5 (8x8), so their half-width target is rarely met;
 raise `policy_max_seeds` for a sharper answer.
 
 Examples:
-  python -m experiments.ablate_c                 # every group: about 15 minutes on 2 cores
+  python -m experiments.ablate_c                 # every group (make results runs it)
   python -m experiments.ablate_c --quick         # a smoke run
   python -m experiments.ablate_c --maps 4x4 --policy-maps 4x4 --grid 0.5 1 1.4 2
 """

@@ -18,7 +18,7 @@ One currency of compute: a model call is one read of the model's row at `(s, a)`
 `agents.thts`); every arm's `model_steps` counts it, MCTS with Policy's and mctx's included.
 
 Examples:
-  python -m experiments.thts            # the default: 4x4, 8 and 32 sims (about 15 min, 2 cores)
+  python -m experiments.thts            # the default: 4x4, 8 and 32 sims
   python -m experiments.thts --quick    # a smoke run
   python -m experiments.thts --maps 4x4 8x8 random8x8 --simulations 8 32 128 512   # the full grid
 """

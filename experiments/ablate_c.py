@@ -265,6 +265,14 @@ def group_lines(g: dict) -> list[str]:
            f"Best c = {_fmt_c(g['best_c'])}: {score} {fi(g['best'], 3)} (exact optimum "
            f"{g['optimal_success']:.4f}). Not decided worse than it: c in "
            f"{{{', '.join(_fmt_c(c) for c in g['not_decided_worse'])}}}.", ""]
+  if len(g["not_decided_worse"]) == len(g["values"]) > 1:
+    widest = max((r["best_minus_c"]["high"] - r["best_minus_c"]["low"]) / 2
+                 for r in g["values"] if r["best_minus_c"] is not None)
+    flag = "--policy-max-seeds" if g["algorithm"] == "mcts_with_policy" else "--max-seeds"
+    lines += [f"Nothing is decided at these seeds: the paired difference sequences are up to "
+              f"+-{widest:.2f} wide. They are valid at any stopping time, so they are wider than "
+              f"the figure's bootstrap bands, which hold only at a number of seeds fixed in "
+              f"advance; more seeds (`{flag}`) sharpen the answer.", ""]
   for key in ("paper_c", "sqrt2"):
     p = g[key]
     if p is None:
@@ -329,8 +337,9 @@ def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
       arms = sorted(arms, key=lambda a: a.tags["c"])
       band = [a.block[metric(a)] for a in arms]
       ends = ([b[k] for b in band] for k in ("estimate", "low", "high"))
-      label = METRIC_LABELS[groups[name]["metric"]]
-      panels[groups[name]["label"]] = {label: ([a.tags["c"] for a in arms], *ends)}
+      g = groups[name]
+      panels[f"{g['label']}\n{METRIC_LABELS[g['metric']]}"] = {
+          LABELS[g["algorithm"]]: ([a.tags["c"] for a in arms], *ends)}
     plots.score_vs_param(panels, os.path.join(out, "success_vs_c"),
                          xlabel="exploration constant c (symlog scale)", xscale="symlog",
                          ticks_at_values=False,  # 1.4 and sqrt(2) would overlap

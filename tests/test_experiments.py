@@ -198,6 +198,24 @@ def test_ablate_c_end_to_end(tmp_path):
   assert "## Optimized MCTS 4x4" in report and "## MCTS with Policy 4x4, 2 sims" in report
 
 
+def test_ablate_c_says_when_nothing_is_decided():
+  ci = lambda e, lo, hi: {"estimate": e, "low": lo, "high": hi}
+  row = lambda c, worse, diff: {"c": c, "score": ci(0.5, 0.3, 0.7), "n": 32,
+                                "best_minus_c": diff, "decided_worse": worse}
+  group = dict(label="MCTS with Policy 4x4, 25 sims", algorithm="mcts_with_policy", best_c=1.0,
+               metric="success_all_episodes", optimal_success=0.7442, nothing_learned=False,
+               best=ci(0.5, 0.3, 0.7), paper_c=None, sqrt2=None,
+               values=[row(0.0, False, ci(0.4, -0.02, 0.82)), row(1.0, False, None)],
+               not_decided_worse=[0.0, 1.0])
+  text = "\n".join(ablate_c.group_lines(group))
+  assert ("Nothing is decided at these seeds: the paired difference sequences are up to +-0.42"
+          in text)
+  assert "`--policy-max-seeds`" in text
+  group.update(values=[row(0.0, True, ci(0.4, 0.1, 0.7)), row(1.0, False, None)],
+               not_decided_worse=[1.0])
+  assert "Nothing is decided" not in "\n".join(ablate_c.group_lines(group))
+
+
 def test_ablate_c_says_when_the_best_c_moves():
   group = lambda label, best, kept: dict(label=label, algorithm="optimized_mcts", best_c=best,
                                          not_decided_worse=kept, nothing_learned=False)

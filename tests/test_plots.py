@@ -285,6 +285,19 @@ class ScoreVsParamTest(FilesMixin, parameterized.TestCase):
                                ticks_at_values=False).axes[0]
     self.assertFalse(np.isin(own.get_xticks(), ticks[1:]).all())
 
+  def test_many_panels_wrap_onto_rows(self):
+    panels = {f"panel {i}": self._panels()["final"] for i in range(5)}
+    fig = plots.score_vs_param(panels, xlabel="x", xscale="log", max_columns=3)
+    self.assertLen(fig.axes, 5)  # one Axes per panel: the second row's empty place removed
+    rows = sorted({round(ax.get_position().y0, 3) for ax in fig.axes})
+    self.assertLen(rows, 2)
+    self.assertEqual([ax.get_title() for ax in fig.axes], list(panels))
+    # x labels on the lowest panel of each column, y labels on the first column.
+    self.assertEqual([bool(ax.get_xlabel()) for ax in fig.axes], [False, False, True, True, True])
+    self.assertEqual([bool(ax.get_ylabel()) for ax in fig.axes], [True, False, False, True, False])
+    with self.assertRaisesRegex(ValueError, "max_columns"):
+      plots.score_vs_param(panels, xlabel="x", max_columns=0)
+
   def test_validation(self):
     bad = {"final": {"a": (np.arange(3.0), np.zeros(2), np.zeros(3), np.zeros(3))}}
     with self.assertRaisesRegex(ValueError, "one length"):

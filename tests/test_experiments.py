@@ -324,16 +324,17 @@ def test_exploration_end_to_end(tmp_path, capsys):
 # thts.py
 
 
-@pytest.mark.slow  # a whole study end to end: two tuning sweeps and four arms compile
+@pytest.mark.slow  # a whole study end to end: two tuning sweeps and two arms compile
 def test_thts_end_to_end_answers_with_regret_and_model_calls(tmp_path):
   out = str(tmp_path)
-  run(thts, ["--quick", "--no-progress", "--out", out, "--planners", "mcts_with_policy", "dp_uct"])
+  run(thts, ["--quick", "--no-progress", "--out", out, "--planners", "mcts_with_policy", "dp_uct",
+             "--no-ablations"])
   summary, report, _ = _outputs(out, ["success_vs_simulations_4x4", "success_vs_model_calls_4x4"])
   block = summary["thts"]["4x4"]
   optimum = block["optimal_success"]
   assert optimum == pytest.approx(0.744190, abs=1e-6)
   planners = {row["planner"] for row in block["arms"]}
-  assert planners == {"mcts_with_policy", "dp_uct", "dp_uct_no_labels", "dp_uct_sampled_outcomes"}
+  assert planners == {"mcts_with_policy", "dp_uct"}
   for row in block["arms"]:
     arm = summary["arms"][row["arm"]]
     # The score is the success over all episodes; the regret is the optimum minus it.
@@ -345,3 +346,17 @@ def test_thts_end_to_end_answers_with_regret_and_model_calls(tmp_path):
   assert all(d["x"] == "4x4_mcts_with_policy_4" for d in decisions)
   assert summary["answer"].startswith("Answer: on 4x4 at 4 simulations per move ")
   assert summary["answer"] in report
+
+
+def test_thts_ablations_are_dp_uct_without_labels_and_with_sampled_outcomes():
+  config = thts.THTSConfig(maps=("4x4",), simulations=(4,), planners=("mcts_with_policy", "dp_uct"),
+                           tuning_maps=0)
+  s = thts.make_study(config)
+  arms = {a.name: a for a in s.arms}
+  assert sorted(arms) == ["4x4_dp_uct_4", "4x4_dp_uct_no_labels_4", "4x4_dp_uct_sampled_outcomes_4",
+                          "4x4_mcts_with_policy_4"]
+  assert arms["4x4_dp_uct_no_labels_4"].tags["family"] == "ablation"
+  # Every arm is decided against MCTS with Policy on the study's score, seed by seed.
+  assert {(d.x, d.y, d.metric, d.paired) for d in s.decide} == {
+      ("4x4_mcts_with_policy_4", name, thts.SCORE, True) for name in arms
+      if name != "4x4_mcts_with_policy_4"}

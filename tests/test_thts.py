@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import lakejax
+from helpers import stats as test_stats
 from helpers import thts_reference as reference
 from lakejax import maps
 from lakejax import solve
@@ -187,12 +188,13 @@ def test_choices_and_values_agree_with_the_numpy_spec(preset, map_name, trials, 
   p_spec, v_spec = _spec_choices(maps.named_map(map_name), env.max_episode_steps, trials,
                                  seeds_spec, success_rate, **spec)
   p_agent, v_agent = _agent_choices(preset, env, trials, seeds_agent)
-  # Per action, the difference of two frequencies within 4 standard errors (pooled p).
+  # Per action, the difference of two frequencies within the suite's Z standard errors (pooled
+  # p; 1e-9 for the actions neither side ever chooses).
   pooled = (p_spec * seeds_spec + p_agent * seeds_agent) / (seeds_spec + seeds_agent)
-  se = np.sqrt(pooled * (1 - pooled) * (1 / seeds_spec + 1 / seeds_agent))
-  assert (np.abs(p_spec - p_agent) <= 4 * se + 1e-9).all(), (p_spec, p_agent)
-  se_v = np.sqrt(v_spec.var() / seeds_spec + v_agent.var() / seeds_agent)
-  assert abs(v_spec.mean() - v_agent.mean()) <= 4 * se_v + 1e-9, (v_spec.mean(), v_agent.mean())
+  se = np.sqrt(pooled * (1 - pooled) * (1 / seeds_spec + 1 / seeds_agent)) + 1e-9
+  test_stats.assert_close_in_se(p_agent, p_spec, se, "root choice frequencies")
+  se_v = np.sqrt(v_spec.var() / seeds_spec + v_agent.var() / seeds_agent) + 1e-9
+  test_stats.assert_close_in_se(v_agent.mean(), v_spec.mean(), se_v, "root value")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,9 +219,8 @@ def test_uct_matches_mcts_with_policy_on_a_one_step_horizon():
   n_thts = visits(agent, lambda st: st.tables.n_sa[0, 0])
   n_mwp = visits(reference_agent, lambda st: st.n[0])
   assert (n_thts.sum(-1) == num_simulations).all() and (n_mwp.sum(-1) == num_simulations).all()
-  se = np.sqrt(n_thts.var(0) / seeds + n_mwp.var(0) / seeds)
-  assert (np.abs(n_thts.mean(0) - n_mwp.mean(0)) <= 4 * se + 1e-9).all(), (n_thts.mean(0),
-                                                                            n_mwp.mean(0))
+  se = np.sqrt(n_thts.var(0) / seeds + n_mwp.var(0) / seeds) + 1e-9
+  test_stats.assert_close_in_se(n_thts.mean(0), n_mwp.mean(0), se, "root visit counts")
   # And the searches do work: "left" (never the goal) is visited least.
   assert n_thts.mean(0)[0] < n_thts.mean(0)[1:].min()
 
@@ -254,14 +255,17 @@ HONESTY_FAST = ["dp_uct"]
 @pytest.mark.parametrize("preset", [
     p if p in HONESTY_FAST else pytest.param(p, marks=pytest.mark.slow) for p in thts.PRESETS])
 def test_no_planner_scores_above_the_optimum(preset):
-  """Real episodes on 4x4 (persistent tables, 16 trials a move): the success rate is not above
-  the exact optimum by more than 3 standard errors."""
-  env = lakejax.make()
+  """Real episodes on 4x4 with a 25-step limit (persistent tables, 16 trials a move): the
+  success rate is not above that lake's exact optimum by more than 3 standard errors. The short
+  limit keeps episodes and trials short; a planner that reads the real step's bits still
+  succeeds far above the optimum."""
+  env = lakejax.make(max_episode_steps=25)
+  optimum = float(solve.optimal_success(env).success)
   seeds, episodes = 64, 2
   succ = _episodes(thts.PRESETS[preset](num_simulations=16), env, _keys(5, seeds), episodes)
   rate = succ.sum() / (seeds * episodes)
-  se = np.sqrt(OPTIMUM_4X4 * (1 - OPTIMUM_4X4) / (seeds * episodes))
-  assert rate <= OPTIMUM_4X4 + 3 * se, rate
+  test_stats.assert_below_in_se(rate, optimum, test_stats.binomial_se(optimum, seeds * episodes),
+                                f"{preset}'s success rate")
 
 
 def test_a_c_sweep_is_one_compile_and_changes_the_search():

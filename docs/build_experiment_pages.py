@@ -335,8 +335,9 @@ def ablate_c_sentence(summary: dict, short: bool = False) -> str | None:
   c = lambda v: "sqrt(2)" if math.isclose(v, math.sqrt(2)) else f"{v:g}"
   if short:
     kept = lambda key: sum(bool(g[key] and g[key]["in_set"]) for g in groups.values())
-    return ("best c by score: " + "; ".join(
-        f"{g['label']} " + ("none learned" if g.get("nothing_learned") else c(g["best_c"]))
+    return ("best c: " + "; ".join(
+        f"{g['label']}: "
+        + ("none learned" if g.get("nothing_learned") else f"c = {c(g['best_c'])}")
         for g in groups.values()) +
             f"; c = 1.4 not decided worse than the best in {kept('paper_c')} of {len(groups)} "
             f"groups, sqrt(2) in {kept('sqrt2')}")
@@ -369,8 +370,10 @@ def exploration_sentence(summary: dict, short: bool = False) -> str | None:
       continue
     last = leaders[-1]
     n = (last.get("leader_regret") or {}).get("n")
-    parts.append(f"on {map_name} {last['leader']} has the least cumulative regret after "
-                 f"{last['episodes']:,} episodes, {last['runner_up']} "
+    # Arm labels carry their map ("PSRL 4x4"); the sentence names the map once.
+    bare = lambda label: label.removesuffix(f" {map_name}")
+    parts.append(f"on {map_name} {bare(last['leader'])} has the least cumulative regret after "
+                 f"{last['episodes']:,} episodes, {bare(last['runner_up'])} "
                  f"{_fmt(last['difference'], sign=True)} more" + (f" ({n} seeds)" if n else ""))
   return "; ".join(parts) or None
 

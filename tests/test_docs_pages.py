@@ -281,7 +281,11 @@ def test_ablate_c_sentence_ranks_no_c_where_nothing_was_learned():
   assert "Optimized MCTS 8x8: no value of c learned within the budget, nothing ranked" in sentence
   assert "c = 4" not in sentence
   short = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}}, short=True)
-  assert "Optimized MCTS 8x8 none learned" in short
+  assert "Optimized MCTS 8x8: none learned" in short
+  group.update(nothing_learned=False, paper_c={"is_best": True, "in_set": True})
+  short = pages_lib.study_sentence("ablate_c", {"which_c": {"g": group}}, short=True)
+  assert short.startswith("best c: Optimized MCTS 8x8: c = 4; c = 1.4 not decided worse than the "
+                          "best in 1 of 1 groups"), short
 
 
 def test_ablate_simulations_sentence_names_the_best_and_the_cheapest_setting():
@@ -323,3 +327,13 @@ def test_thts_sentence_is_the_studys_own_answer():
                        "success."}
   assert pages_lib.study_sentence("thts", summary) == (
       "on 4x4 at 32 simulations per move lrtdp had the highest final success")
+
+
+def test_exploration_sentence_names_the_map_once():
+  leader = {"leader": "PSRL 8x8", "runner_up": "Q-learning 8x8", "episodes": 200,
+            "difference": {"estimate": 156.05, "low": 155.07, "high": 156.92},
+            "leader_regret": {"n": 32}}
+  sentence = pages_lib.study_sentence(
+      "exploration", {"exploration": {"8x8": {"leaders": [leader]}}})
+  assert sentence == ("on 8x8 PSRL has the least cumulative regret after 200 episodes, "
+                      "Q-learning +156.05 [+155.07, +156.92] more (32 seeds)"), sentence

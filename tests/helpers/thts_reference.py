@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 _DROW = (0, 1, 0, -1)  # left, down, right, up
 _DCOL = (-1, 0, 1, 0)
 
@@ -57,20 +55,23 @@ class Lake:
 
 
 class _Node:
+  # Plain Python lists, not NumPy arrays: the spec's cost is its per-step bookkeeping on 4 actions
+  # and 3 outcomes, where NumPy's per-call overhead is most of the time.
   __slots__ = ("n", "v", "solved", "n_a", "q", "n_c", "solved_a")
 
   def __init__(self):
     self.n, self.v, self.solved = 0, 0.0, False
-    self.n_a = np.zeros(4, int)
-    self.q = np.zeros(4)
-    self.n_c = np.zeros((4, 3), int)
-    self.solved_a = np.zeros(4, bool)
+    self.n_a = [0] * 4
+    self.q = [0.0] * 4
+    self.n_c = [[0] * 3 for _ in range(4)]
+    self.solved_a = [False] * 4
 
 
 def plan(lake: Lake, horizon: int, t0: int, s0: int, num_trials: int, c: float, rng,
          backup: str = "max_mc", labels: bool = False, unsolved_outcomes: bool = False):
   """`num_trials` trials from `(t0, s0)` with fresh tables: `(root action, root value)`."""
   nodes = {}
+  everything = [True] * 4
 
   def node(t, s):
     if (t, s) not in nodes:
@@ -87,12 +88,18 @@ def plan(lake: Lake, horizon: int, t0: int, s0: int, num_trials: int, c: float, 
     return 0.0 if over(t, s) else (nodes[(t, s)].v if (t, s) in nodes else 0.0)
 
   def choose(mask, rng):
-    hits = np.flatnonzero(mask)
-    return int(hits[int(rng.random() * len(hits))])
+    """Uniform over the indices where `mask` holds."""
+    hits = [i for i, m in enumerate(mask) if m]
+    return hits[int(rng.random() * len(hits))]
 
   def draw(w, rng):
-    cum = np.cumsum(w)
-    return min(int(np.searchsorted(cum, rng.random() * cum[-1], side="right")), len(w) - 1)
+    """An index drawn with probability proportional to `w`."""
+    cum, total = [], 0.0
+    for x in w:
+      total += x
+      cum.append(total)
+    u = rng.random() * total
+    return min(sum(x <= u for x in cum), len(w) - 1)
 
   for _ in range(num_trials):
     if is_solved(t0, s0):
@@ -100,21 +107,23 @@ def plan(lake: Lake, horizon: int, t0: int, s0: int, num_trials: int, c: float, 
     t, s, path = t0, s0, []
     while not is_solved(t, s):
       nd = node(t, s)
-      allowed = ~nd.solved_a if labels else np.ones(4, bool)
-      if not allowed.any():
-        allowed = np.ones(4, bool)
-      untried = allowed & (nd.n_a == 0)
-      if untried.any():
+      allowed = [not x for x in nd.solved_a] if labels else everything
+      if not any(allowed):
+        allowed = everything
+      untried = [ok and n == 0 for ok, n in zip(allowed, nd.n_a)]
+      if any(untried):
         a = choose(untried, rng)
       else:
-        total = math.log(max(nd.n_a.sum(), 1))
-        scores = np.where(allowed, nd.q + c * np.sqrt(total / np.maximum(nd.n_a, 1)), -np.inf)
-        a = choose(scores == scores.max(), rng)
+        total = math.log(max(sum(nd.n_a), 1))
+        scores = [q + c * math.sqrt(total / max(n, 1)) if ok else -math.inf
+                  for ok, q, n in zip(allowed, nd.q, nd.n_a)]
+        top = max(scores)
+        a = choose([x == top for x in scores], rng)
       outs = lake.outcomes[s][a]
-      w = np.array([p for p, _, _, _ in outs])
+      w = [p for p, _, _, _ in outs]
       if unsolved_outcomes:
-        w2 = np.array([p * (not is_solved(t + 1, s2)) for p, s2, _, _ in outs])
-        w = w2 if w2.sum() > 0 else w
+        w2 = [p * (not is_solved(t + 1, s2)) for p, s2, _, _ in outs]
+        w = w2 if sum(w2) > 0 else w
       k = draw(w, rng)
       path.append((t, s, a, k))
       t, s = t + 1, outs[k][1]
@@ -122,25 +131,29 @@ def plan(lake: Lake, horizon: int, t0: int, s0: int, num_trials: int, c: float, 
       nd = node(t, s)
       nd.n += 1
       nd.n_a[a] += 1
-      nd.n_c[a, k] += 1
+      nd.n_c[a][k] += 1
       for b in (range(4) if labels else (a,)):  # without labels only the edge taken changes
         outs = lake.outcomes[s][b]
-        targets = np.array([r + value(t + 1, s2) for _, s2, r, _ in outs])
-        done = np.array([p <= 0 or is_solved(t + 1, s2) for p, s2, _, _ in outs])
-        nd.solved_a[b] = done.all()
-        probs = np.array([p for p, _, _, _ in outs])
+        targets = [r + value(t + 1, s2) for _, s2, r, _ in outs]
+        done = [p <= 0 or is_solved(t + 1, s2) for p, s2, _, _ in outs]
+        nd.solved_a[b] = all(done)
+        probs = [p for p, _, _, _ in outs]
         if labels and nd.solved_a[b]:
-          nd.q[b] = float(probs @ targets)  # every outcome known: the exact value
+          nd.q[b] = _dot(probs, targets)  # every outcome known: the exact value
         elif b == a and backup == "max_mc":
-          nd.q[b] = float(nd.n_c[b] @ targets) / nd.n_a[b]
+          nd.q[b] = _dot(nd.n_c[b], targets) / nd.n_a[b]
         elif b == a:
-          w = probs * ((nd.n_c[b] > 0) | done)
-          nd.q[b] = float(w @ targets) / w.sum()
-      known = (nd.n_a > 0) | (nd.solved_a if labels else False)
-      nd.v = float(np.max(np.where(known, nd.q, -np.inf)))
+          w = [p if (n > 0 or d) else 0.0 for p, n, d in zip(probs, nd.n_c[b], done)]
+          nd.q[b] = _dot(w, targets) / sum(w)
+      known = [n > 0 or (labels and sa) for n, sa in zip(nd.n_a, nd.solved_a)]
+      nd.v = max(q for q, k in zip(nd.q, known) if k)
       if labels:
-        nd.solved = bool(nd.solved_a.all())
+        nd.solved = all(nd.solved_a)
   root = nodes[(t0, s0)]
-  tried = root.n_a > 0
-  best = np.where(tried, root.q, -np.inf)
-  return choose(best == best.max(), rng), root.v
+  best = [q if n > 0 else -math.inf for q, n in zip(root.q, root.n_a)]
+  top = max(best)
+  return choose([x == top for x in best], rng), root.v
+
+
+def _dot(x, y) -> float:
+  return sum(a * b for a, b in zip(x, y))

@@ -84,7 +84,15 @@ def main(argv=None) -> int:
   for study in studies:
     print(f"\n== {study}: {' '.join(['python'] + command(study)[1:])}", flush=True)
     start = time.perf_counter()
-    subprocess.run(command(study), cwd=ROOT, env=env, check=True)
+    try:
+      code = subprocess.run(command(study), cwd=ROOT, env=env).returncode
+    except KeyboardInterrupt:  # the study saw the Ctrl-C too and kept its checkpoints
+      code = 130
+    if code:
+      # The study printed its own error; what was run is in results/<study>/checkpoints/.
+      print(f"error: {study} stopped (exit status {code}); `make results` again resumes it "
+            "from its checkpoints", file=sys.stderr, flush=True)
+      return code
     took[study] = time.perf_counter() - start
     print(f"== {study}: {pages_lib.format_seconds(took[study])}", flush=True)
   print("\n" + ", ".join(f"{s} {pages_lib.format_seconds(t)}" for s, t in took.items())

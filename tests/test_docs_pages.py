@@ -267,6 +267,21 @@ def test_make_results_plans_from_the_pages_wall_times(tmp_path):
   assert runner.command("paper")[1:] == ["-m", "experiments.paper", "--out", "results/paper"]
 
 
+def test_make_results_stops_at_a_failed_study_with_one_line(monkeypatch, tmp_path, capsys):
+  """A study that exits non-zero (its own error, a kill) stops the run: one line saying how to
+  resume, its status as make's, the later studies not started, no pages rebuilt."""
+  runner = _results_runner()
+  started = tmp_path / "started"
+  monkeypatch.setattr(runner, "command", lambda study: [
+      sys.executable, "-c", f"open({str(started)!r}, 'a').write('{study} '); raise SystemExit(3)"])
+  monkeypatch.setattr(runner.pages_lib, "main", lambda argv: pytest.fail("pages rebuilt"))
+  assert runner.main(["paper", "ablate_c"]) == 3
+  assert started.read_text() == "paper "
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == ["error: paper stopped (exit status 3); `make results` again resumes it from its "
+                 "checkpoints"]
+
+
 def test_make_results_runs_every_study_script():
   scripts = {name[:-3] for name in os.listdir(os.path.join(ROOT, "experiments"))
              if name.endswith(".py") and not name.startswith("_")}

@@ -66,6 +66,10 @@ def _root_search(preset, num_simulations, **kwargs):
     ({"outcome_selection": "gap"}, "outcome_selection"),
     ({"backup": "full_bellman"}, "leaf_value"),
     ({"entropy_bonus": True}, "entropy_bonus"),
+    ({"action_selection": "boltzmann", "entropy_bonus": "yes"}, "entropy_bonus"),
+    ({"action_selection": "boltzmann", "temperature": True}, "temperature"),
+    ({"backup": "full_bellman", "leaf_value": "one", "outcome_selection": "gap", "tau": 1.0},
+     "tau"),
 ])
 def test_factory_rejects_invalid_ingredients(kwargs, field):
   with pytest.raises(ValueError, match=f"^{field} "):

@@ -76,7 +76,6 @@ import math
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from lakejax import _checks
 from lakejax import env as env_lib
@@ -205,21 +204,6 @@ def _entropy(pi):
   return -jnp.sum(jnp.where(pi > 0, pi * jnp.log(jnp.where(pi > 0, pi, 1.0)), 0.0))
 
 
-def _check_real(value, name, low, strict=False):
-  if isinstance(value, jax.core.Tracer):
-    return
-  kind = np.asarray(value).dtype.kind if not isinstance(value, (str, bytes)) else "U"
-  v = np.asarray(value, np.float64) if kind in "iuf" else None
-  if v is None or v.ndim != 0 or not np.isfinite(v) or (v <= low if strict else v < low):
-    raise ValueError(f"{name} must be a finite real number {'>' if strict else '>='} {low}, "
-                     f"got {value!r}")
-
-
-def _check_choice(value, name, allowed):
-  if not isinstance(value, str) or value not in allowed:
-    raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-
-
 def thts(*, backup: str = "mc", action_selection: str = "ucb1", outcome_selection: str = "sample",
          trial_length: str = "first_new", leaf_value: str = "rollout", labels: bool = False,
          c=None, temperature=None, epsilon=None, p=None, entropy_bonus: bool = False,
@@ -261,14 +245,13 @@ def thts(*, backup: str = "mc", action_selection: str = "ucb1", outcome_selectio
 def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_value, labels, c,
            temperature, epsilon, p, entropy_bonus, tau, num_simulations, persistent, name):
   """`(agent, search)` of one configuration, validated."""
-  _check_choice(backup, "backup", BACKUPS)
-  _check_choice(action_selection, "action_selection", ACTION_SELECTIONS)
-  _check_choice(outcome_selection, "outcome_selection", OUTCOME_SELECTIONS)
-  _check_choice(trial_length, "trial_length", TRIAL_LENGTHS)
-  _check_choice(leaf_value, "leaf_value", LEAF_VALUES)
-  for flag, flag_name in ((labels, "labels"), (entropy_bonus, "entropy_bonus")):
-    if not isinstance(flag, (bool, np.bool_)):
-      raise ValueError(f"{flag_name} must be a bool, got {flag!r}")
+  _checks.check_choice("backup", backup, BACKUPS)
+  _checks.check_choice("action_selection", action_selection, ACTION_SELECTIONS)
+  _checks.check_choice("outcome_selection", outcome_selection, OUTCOME_SELECTIONS)
+  _checks.check_choice("trial_length", trial_length, TRIAL_LENGTHS)
+  _checks.check_choice("leaf_value", leaf_value, LEAF_VALUES)
+  _checks.check_bool("labels", labels, static=True)
+  _checks.check_bool("entropy_bonus", entropy_bonus, static=True)
   num_simulations = _checks.check_int("num_simulations", num_simulations, 1)
   _checks.check_bool("persistent", persistent)
   ucb = action_selection == "ucb1"
@@ -281,8 +264,8 @@ def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_va
   if boltz:
     temperature = 0.1 if temperature is None else temperature
     epsilon = 1.0 if epsilon is None else epsilon
-    _check_real(temperature, "temperature", 0.0, strict=True)
-    _check_real(epsilon, "epsilon", 0.0)
+    _checks.check_real("temperature", temperature, 0.0, low_open=True)
+    _checks.check_real("epsilon", epsilon, 0.0)
   else:
     for value, value_name in ((temperature, "temperature"), (epsilon, "epsilon")):
       if value is not None:
@@ -292,7 +275,7 @@ def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_va
       raise ValueError("entropy_bonus must be False: only boltzmann selection reads it, got True")
   if backup == "power_mean":
     p = 2.0 if p is None else p
-    _check_real(p, "p", 1.0)
+    _checks.check_real("p", p, 1.0)
   elif p is not None:
     raise ValueError(f"p must be None: only the power_mean backup reads it, got {p!r}")
   gap = outcome_selection == "gap"
@@ -305,7 +288,7 @@ def _build(*, backup, action_selection, outcome_selection, trial_length, leaf_va
     raise ValueError("leaf_value must be 'zero' or 'one' with the full_bellman backup, "
                      "got 'rollout'")
   if gap:
-    _check_real(tau, "tau", 1.0, strict=True)
+    _checks.check_real("tau", tau, 1.0, low_open=True)
   tau = float(tau)
   leaf_constant = {"rollout": 0.0, "zero": 0.0, "one": 1.0}[leaf_value]
   rollout = leaf_value == "rollout"

@@ -697,8 +697,7 @@ def brtdp(tau=10.0, **kwargs) -> base.Agent:
   The real move is greedy in `U`, as every `"full_bellman"` preset's (RTDP acts on its optimistic
   value). The paper's anytime policy is greedy in the pessimistic bound (its cost upper bound,
   here `L`); this preset does not implement it. With fresh tables and few trials per move, `U` is
-  still 1 on most of the lake, so the first episode's moves favour safe, unexplored states over
-  the goal.
+  still 1 on most of the lake, and a move greedy in it is not yet directed at the goal.
   """
   return _preset("brtdp", dict(backup="full_bellman", action_selection="greedy",
                                outcome_selection="gap", trial_length="horizon", leaf_value="one",

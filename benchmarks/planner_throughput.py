@@ -3,6 +3,7 @@
     python -m benchmarks.planner_throughput                    # 1000 seeds, 32 simulations per move
     python -m benchmarks.planner_throughput --simulations 8 --episodes 2
     python -m benchmarks.planner_throughput --profile-only     # only the time-per-search table
+    python -m benchmarks.planner_throughput --floor-only       # only the 8x8 time per move
 
 Part 1, side by side at the same simulations per move: each agent runs `--seeds` seeds x
 `--episodes` episodes of 4x4 through `lakejax.run_experiment` (compile time excluded and printed
@@ -16,6 +17,11 @@ states (`jit(vmap(update))`, the states mid-episode), timed per call for each se
 simulation counts, with exact leaves (tree work only) and with rollout leaves. mctx allocates
 `[B, num_simulations + 1, A]` tree arrays per search and walks the tree from the root in every
 simulation, so its cost per simulation grows with the simulation count.
+
+Part 3, the floor of the THTS study's large grid: the wall time of one real move (`update`, one
+search and one real step) of DP-UCT and MCTS with Policy on 8x8, `jit(vmap(update))` over
+`--floor-seeds` seeds from fresh tables, timed over `--floor-moves` moves after the first (which
+compiles), at each of `--floor-simulations`.
 """
 
 from __future__ import annotations
@@ -37,14 +43,23 @@ def parse_args(argv=None):
   parser.add_argument("--profile-repeats", type=int, default=3)
   parser.add_argument("--profile-only", action="store_true")
   parser.add_argument("--no-profile", action="store_true")
+  parser.add_argument("--floor-simulations", type=int, nargs="+", default=[128, 512])
+  parser.add_argument("--floor-seeds", type=int, default=8)
+  parser.add_argument("--floor-moves", type=int, default=10)
+  parser.add_argument("--floor-only", action="store_true")
+  parser.add_argument("--no-floor", action="store_true")
   parser.add_argument("--no-pin", action="store_true",
                       help="do not pin the process to one core (see benchmarks.pin)")
   args = parser.parse_args(argv)
-  for name in ("seeds", "episodes", "simulations", "profile_repeats"):
+  for name in ("seeds", "episodes", "simulations", "profile_repeats", "floor_seeds",
+               "floor_moves"):
     if getattr(args, name) < 1:
       parser.error(f"--{name.replace('_', '-')} must be >= 1")
-  if min(args.profile_simulations) < 1:
-    parser.error("--profile-simulations must be >= 1")
+  for name in ("profile_simulations", "floor_simulations"):
+    if min(getattr(args, name)) < 1:
+      parser.error(f"--{name.replace('_', '-')} must be >= 1")
+  if sum((args.profile_only, args.floor_only)) > 1:
+    parser.error("--profile-only and --floor-only exclude each other")
   return args
 
 
@@ -129,6 +144,35 @@ def profile_rows(args, env):
   return rows
 
 
+def floor_rows(args):
+  import jax
+
+  import lakejax
+  from lakejax import agents
+
+  env = lakejax.make("FrozenLake8x8-v1")
+  keys = jax.random.split(jax.random.PRNGKey(2), args.floor_seeds)
+  rows = []
+  for sims in args.floor_simulations:
+    for name, agent in (("mcts_with_policy", agents.mcts_with_policy(num_simulations=sims)),
+                        ("thts dp_uct", agents.thts.dp_uct(num_simulations=sims))):
+      state = jax.vmap(agent.init, in_axes=(0, None))(keys, env)
+      update = jax.jit(jax.vmap(agent.update))
+      move_keys = lambda i: jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
+      t0 = time.perf_counter()
+      state = jax.block_until_ready(update(state, move_keys(0)))  # compiles
+      first = time.perf_counter() - t0
+      t0 = time.perf_counter()
+      for i in range(1, args.floor_moves + 1):
+        state = jax.block_until_ready(update(state, move_keys(i)))
+      per_move = (time.perf_counter() - t0) / args.floor_moves
+      rows.append({"agent": name, "simulations": sims, "seeds": args.floor_seeds,
+                   "s_per_move": per_move, "first_call_s": first})
+      print(f"  {name:18s} {sims:4d} sims: {per_move:.3f} s per move of {args.floor_seeds} seeds "
+            f"(first call, with its compile: {first:.1f} s)", flush=True)
+  return rows
+
+
 def main(argv=None):
   args = parse_args(argv)
   lakejax.use_cpu_devices(1)
@@ -139,13 +183,17 @@ def main(argv=None):
   print(f"devices: {jax.devices()}; pinned to cores {cores}" if cores else
         f"devices: {jax.devices()}; not pinned")
   out = {}
-  if not args.profile_only:
+  if not (args.profile_only or args.floor_only):
     print(f"{args.seeds} seeds x {args.episodes} episodes, {args.simulations} simulations per "
           f"move, mctx leaf_value={args.leaf_value!r}:")
     out["throughput"] = throughput_rows(args, env)
-  if not args.no_profile:
+  if not (args.no_profile or args.floor_only):
     print(f"time per search ({args.seeds} seeds at once, best of {args.profile_repeats}):")
     out["profile"] = profile_rows(args, env)
+  if not (args.no_floor or args.profile_only):
+    print(f"8x8, time per real move ({args.floor_seeds} seeds at once, mean of "
+          f"{args.floor_moves} moves after the first):")
+    out["floor"] = floor_rows(args)
   return out
 
 

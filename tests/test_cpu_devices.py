@@ -11,6 +11,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -47,6 +49,7 @@ def test_the_users_xla_flags_count_wins():
   assert out == ["2", "2"]
 
 
+@pytest.mark.slow  # imports every script in a fresh subprocess
 def test_importing_the_scripts_sets_no_device_count():
   out = _python("""
       import os

@@ -593,7 +593,7 @@ def test_honest_agent_never_beats_the_optimum_and_a_cheating_planner_does():
 
 
 @pytest.mark.parametrize("persistent, num_episodes, numpy_seeds", [
-    (True, 15, 40),
+    pytest.param(True, 15, 40, marks=pytest.mark.slow),  # 40 plain reference loops
     (False, 30, 20),
 ])
 def test_agrees_with_gymnasium_reference(persistent, num_episodes, numpy_seeds):

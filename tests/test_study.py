@@ -217,6 +217,7 @@ def assert_same_curves(out, reference, arms=None):
     np.testing.assert_array_equal(curves[k], v, err_msg=k)
 
 
+@pytest.mark.slow  # a study interrupted in a subprocess, then rerun
 def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_path, monkeypatch):
   _, _, reference = finished
   out = str(tmp_path)
@@ -232,6 +233,7 @@ def test_ctrl_c_mid_arm_then_rerun_reports_the_whole_wall_time(finished, tmp_pat
   assert done.summary["arms"]["q"]["wall_time_s"] == meta["run_s"] > partial
 
 
+@pytest.mark.slow  # a study interrupted in a subprocess, then rerun
 def test_interrupted_report_writing_then_rerun(finished, tmp_path, monkeypatch):
   _, _, reference = finished
   out = str(tmp_path)

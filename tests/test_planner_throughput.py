@@ -18,6 +18,7 @@ def test_bad_flags_are_one_line(argv, flag, capsys):
   assert flag in capsys.readouterr().err.strip().splitlines()[-1]
 
 
+@pytest.mark.slow  # compiles both planners on 8x8
 def test_floor_times_a_move_of_each_planner():
   args = planner_throughput.parse_args(["--floor-simulations", "2", "--floor-seeds", "2",
                                         "--floor-moves", "1"])

@@ -260,9 +260,8 @@ HONESTY_FAST = ["dp_uct"]
     p if p in HONESTY_FAST else pytest.param(p, marks=pytest.mark.slow) for p in thts.PRESETS])
 def test_no_planner_scores_above_the_optimum(preset):
   """Real episodes on 4x4 with a 25-step limit (persistent tables, 16 trials a move): the
-  success rate is not above that lake's exact optimum by more than 3 standard errors. The short
-  limit keeps episodes and trials short; a planner that reads the real step's bits still
-  succeeds far above the optimum."""
+  success rate is not above that lake's exact optimum by more than the suite's Z standard errors
+  (`tests/helpers/stats`). The short limit keeps episodes and trials short."""
   env = lakejax.make(max_episode_steps=25)
   optimum = float(solve.optimal_success(env).success)
   seeds, episodes = 64, 2

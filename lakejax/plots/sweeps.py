@@ -50,7 +50,7 @@ def score_vs_param(panels: Mapping[str, Mapping[str, tuple]], path=None, *, xlab
   width, height = style.WIDE_FIGSIZE if len(panels) > 1 else style.COLUMN_FIGSIZE
   figsize = figsize or (width, height * rows)
   with style.new_figure(figsize) as fig:
-    grid = np.atleast_1d(fig.subplots(rows, columns, sharey=True, squeeze=False)).ravel()
+    grid = fig.subplots(rows, columns, sharey=True, squeeze=False).ravel()
     for ax in grid[len(panels):]:
       ax.remove()  # the last row's empty places
     axes = grid[:len(panels)]

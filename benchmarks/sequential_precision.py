@@ -18,7 +18,14 @@ many); about 10 minutes on one loaded CPU core. Part 4: near 0 and 1, the bettin
 bets up to 0.9 of the bound at m (`bets="bounded"`, the default) against the flat cap 1/2
 (`bets="flat"`), the bootstrap and the exact Clopper-Pearson interval, at means 0.002 to 0.98 on
 Bernoulli seeds and on a continuous per-seed score, and the coverage when the rule stops as soon
-as the interval excludes the truth at means 0.002, 0.02 and 0.98.
+as the interval excludes the truth at means 0.002, 0.02 and 0.98. Part 5 (`--part twins`): the
+control-variate twins (`lakejax.stats.twins`) of real runs on 4x4 (a fixed epsilon-greedy
+policy, MCTS with Policy and Q-learning, `--twin-seeds` seeds each): the variance ratio, then
+studies resampled from those seeds (so the truth is their mean success, exactly; their control
+variates centred so that every twin has that mean) in batches of 16 with
+each batch's `beta` fitted on the earlier ones, scored by the asymptotic sequence (`"clt"`): how
+often it ever misses the truth at a look, the coverage when the rule stops as soon as it excludes
+the truth, and its width at 256 seeds against the betting sequence of the raw scores.
 """
 
 from __future__ import annotations
@@ -192,7 +199,66 @@ def coverage_near_bounds(reps, rng, budget=512, batch=8, halfwidth=0.01):
   print()
 
 
-PARTS = ("all", "fixed_n", "stopping", "peeking", "bounds")
+def _twin_runs(num_seeds: int):
+  """`{label: (y [seeds], c [seeds])}`: raw success over all episodes and its control variate
+  of three kinds of runs on 4x4."""
+  import jax
+
+  from lakejax import agents
+
+  env = lakejax.make("FrozenLake-v1")
+  optimum = lakejax.optimal_success(env)
+  v_star = float(optimum.success)
+  eps = agents.fixed_policy(0.9 * jax.nn.one_hot(optimum.policy[0], 4) + 0.1 / 4)
+  runs = {"epsilon-greedy 0.1 (fixed), 10 episodes": (eps, 10, 10),
+          "MCTS with Policy, 16 simulations, 10 episodes": (
+              agents.mcts_with_policy(num_simulations=16), 10, 10),
+          "Q-learning, 500 episodes": (agents.q_learning(num_episodes=500), 500, 50)}
+  keys = jax.random.split(jax.random.PRNGKey(11), num_seeds)
+  out = {}
+  for label, (agent, episodes, log_every) in runs.items():
+    t0 = time.time()
+    r = lakejax.train(agent, env, keys, episodes, log_every=log_every)
+    y = np.asarray(r.success, np.float64).mean(1)
+    out[label] = (y, stats.control_variate(y, np.asarray(r.decision_gap).mean(1), v_star))
+    print(f"<!-- {label}: {num_seeds} seeds in {time.time() - t0:.0f} s -->", flush=True)
+  return out
+
+
+def twins(reps, rng, num_seeds, budget=512, batch=16):
+  print(f"## Control-variate twins of real runs: the asymptotic sequence at the stopping time, "
+        f"{reps} studies resampled from {num_seeds} seeds, batches of {batch}, budget {budget}")
+  print("| run | variance ratio (fitted beta) | studies | ever missed at a look | coverage at "
+        "stop (stops on excluding the truth) | width at 256, twin CLT | width at 256, raw "
+        "betting | ratio |")
+  print("|---|---|---|---|---|---|---|---|")
+  for label, (y, c) in _twin_runs(num_seeds).items():
+    ratio = stats.variance_ratio(y, stats.twin(y, c))
+    # The resampled population's own truth: its mean success, which every twin of it has as its
+    # mean only once its control variate is centred (c has mean 0 in expectation, not exactly
+    # over a finite set of seeds; left as it is, the twins' truth would be off by mean(c)).
+    c = c - c.mean()
+    truth = float(y.mean())
+    idx = rng.integers(0, y.shape[0], (budget, reps))
+    scores = np.stack([stats.predictable_twin(y[idx[:, r]], c[idx[:, r]],
+                                              [batch] * (budget // batch))[0]
+                       for r in range(reps)], axis=1)
+    cs = sequential.confidence_sequence(scores, method="clt")
+    looks = np.arange(batch - 1, budget, batch)
+    low, high = np.asarray(cs.low), np.asarray(cs.high)
+    missed = float(((low[looks] > truth) | (high[looks] < truth)).any(axis=0).mean())
+    stop = sequential.first_stop(cs, null=truth, batch=batch)
+    cov = float(((stop.interval.low <= truth) & (truth <= stop.interval.high)).mean())
+    raw = sequential.confidence_sequence(y[idx[:256]], grid_size=500)
+    w_twin, _ = _mean_se(high[255] - low[255])
+    w_raw, _ = _mean_se(np.asarray(raw.high[-1]) - np.asarray(raw.low[-1]))
+    ratio_text = "inf" if ratio is None else f"{ratio:.2f}"
+    print(f"| {label} | {ratio_text} | {reps} | {missed:.3f} | {cov:.3f} | {w_twin:.4f} | "
+          f"{w_raw:.4f} | {w_raw / w_twin:.2f} |", flush=True)
+  print()
+
+
+PARTS = ("all", "fixed_n", "stopping", "peeking", "bounds", "twins")
 
 
 def main(argv=None):
@@ -201,6 +267,8 @@ def main(argv=None):
   parser.add_argument("--seed", type=int, default=0)
   parser.add_argument("--part", choices=PARTS, default="all",
                       help="run one part (bounds: part 4, with reps capped at 200)")
+  parser.add_argument("--twin-seeds", type=int, default=1024,
+                      help="seeds of each real run that part 5's studies resample")
   args = parser.parse_args(argv)
   lakejax.use_cpu_devices(1)
   p = float(lakejax.optimal_success(lakejax.make("FrozenLake-v1")).success)
@@ -216,6 +284,10 @@ def main(argv=None):
     near_bounds(min(args.reps, 200), rng)
     coverage_near_bounds(min(args.reps, 200) * 2, rng)
     print(f"<!-- part 4: {time.time() - t0:.0f} s -->")
+  if args.part in ("all", "twins"):
+    t0 = time.time()
+    twins(args.reps, rng, args.twin_seeds)
+    print(f"<!-- part 5: {time.time() - t0:.0f} s -->")
 
 
 if __name__ == "__main__":

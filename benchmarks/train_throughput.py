@@ -10,7 +10,10 @@ the figure of merit is simulated (model) steps per second. The exploration agent
 `psrl`, `ucbvi`; `--agents`) have no plain loop here: their rows give env-steps/s and, for the
 two that plan at each episode start, the measured cost of that DP per episode (`begin_episode`
 on `runner.NUM_BEGIN_SLOTS` slots at once, divided by their number). `--regret` runs with exact
-regret recording on.
+regret recording on. With Q-learning among the agents, a last row measures what the decision
+gaps cost (`runner.train_timed` with `decision_gaps` on and off, `--gap-repeats` alternating
+runs of each, `--seeds` seeds x `--gap-episodes` episodes; the median run times and the overhead,
+which should stay under 5%).
 """
 
 from __future__ import annotations
@@ -40,8 +43,13 @@ def parse_args(argv=None):
   parser.add_argument("--explore-episodes", type=int, default=200,
                       help="episodes per seed for ucb_q_learning, psrl and ucbvi")
   parser.add_argument("--regret", action="store_true", help="record exact regret (slower)")
+  parser.add_argument("--gap-episodes", type=int, default=2000,
+                      help="episodes per seed of the decision-gap cost row")
+  parser.add_argument("--gap-repeats", type=int, default=3,
+                      help="alternating timed runs with the decision gaps on and off")
   args = parser.parse_args(argv)
-  for name in ("seeds", "episodes", "policy_seeds", "policy_episodes", "simulations", "devices"):
+  for name in ("seeds", "episodes", "policy_seeds", "policy_episodes", "simulations", "devices",
+               "gap_episodes", "gap_repeats"):
     if getattr(args, name) < 1:
       parser.error(f"--{name.replace('_', '-')} must be >= 1")
   return args
@@ -126,7 +134,35 @@ def main(argv=None):
           f"{timing.run_s:.1f} s); plain loop {plain_rate:.3g} env-steps/s, "
           f"{row['plain_episodes_per_s']:.3g} episodes/s{extra}; ratio {row['ratio']:.0f}x",
           flush=True)
+  if "q_learning" in args.agents:
+    rows.append(gap_cost_row(args, env))
   return rows
+
+
+def gap_cost_row(args, env):
+  """Q-learning's run time with the decision gaps on against off, alternating runs."""
+  import jax
+  import numpy as np
+
+  from lakejax import agents
+
+  episodes = args.gap_episodes
+  agent = agents.q_learning(num_episodes=episodes)
+  keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
+  times = {True: [], False: []}
+  for _ in range(args.gap_repeats):
+    for gaps in (True, False):
+      _, timing = lakejax.train_timed(agent, env, keys, episodes, log_every=100,
+                                      decision_gaps=gaps)
+      times[gaps].append(timing.run_s)
+  on, off = float(np.median(times[True])), float(np.median(times[False]))
+  row = {"agent": "q_learning decision gaps", "seeds": args.seeds, "episodes": episodes,
+         "run_s_gaps_on": on, "run_s_gaps_off": off, "overhead": on / off - 1.0,
+         "repeats": args.gap_repeats}
+  print(f"{'decision gaps':18s} q_learning {args.seeds} seeds x {episodes} episodes: median run "
+        f"{on:.2f} s with gaps, {off:.2f} s without ({args.gap_repeats} alternating runs "
+        f"each): overhead {100 * row['overhead']:+.1f}%", flush=True)
+  return row
 
 
 def exploration_row(name, args, env):

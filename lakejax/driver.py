@@ -165,7 +165,7 @@ def prepare_run(agent: Agent, env: env_lib.FrozenLake, keys, options: RunConfig)
     raise ValueError("sweep over a batch of maps is not supported: run one sweep per map")
   keys = jnp.tile(seed_keys, (num_values, 1)) if sweep else seed_keys
   memory.check_memory(agent, one_env, keys.shape[0], layout, options.max_memory_bytes,
-                      options.regret)
+                      options.regret, per_run_env=maps is not None)
   optimal_value = _check_optimal_value(options.optimal_value, options.regret, maps)
   return PreparedRun(options=options, agent=agent, env=env, maps=maps, layout=layout, keys=keys,
                      seed_keys=seed_keys, sweep=sweep, num_values=num_values, one_env=one_env,

@@ -21,20 +21,26 @@ def tree_bytes(tree) -> int:
 
 
 def estimate_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int,
-                    layout: RunLayout, regret: bool = False) -> dict[str, int]:
-  """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys, and the
+                    layout: RunLayout, regret: bool = False,
+                    per_run_env: bool = False) -> dict[str, int]:
+  """Bytes a run needs: host metrics, device agent states (in, out and scratch), keys, the
   exact greedy evaluation (`solve.evaluate_policy` builds the `[S, A, S']` model per seed, with
-  a `[S, A, 3, S']` one-hot on the way: 4 such tensors, which dominate on large maps)."""
+  a `[S, A, 3, S']` one-hot on the way: 4 such tensors, which dominate on large maps) and the
+  `[T, S, A]` float32 Q* table of the decision gaps (one per run with `per_run_env`, each run on
+  its own map; else one)."""
   states = jax.eval_shape(lambda k: runner.init_states(agent, env, k),
                           jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32))
   state_bytes = tree_bytes(states)
-  window_metrics = 5 if regret else 3  # regret=True adds regret and realized_regret
+  # regret=True adds regret and realized_regret; every run records decision_gap.
+  window_metrics = 6 if regret else 4
   metrics_bytes = num_seeds * (window_metrics * layout.num_windows + layout.num_evals) * 4
   itemsize = np.dtype(env.success_rate.dtype).itemsize
   evaluation_bytes = num_seeds * 4 * env.num_states * env.num_actions * env.num_states * itemsize
-  total = metrics_bytes + 3 * state_bytes + evaluation_bytes + num_seeds * 8
+  q_table_bytes = ((num_seeds if per_run_env else 1) * env.max_episode_steps * env.num_states
+                   * env.num_actions * 4)
+  total = metrics_bytes + 3 * state_bytes + evaluation_bytes + q_table_bytes + num_seeds * 8
   return {"metrics": metrics_bytes, "agent_states": state_bytes,
-          "evaluation": evaluation_bytes, "total": total}
+          "evaluation": evaluation_bytes, "q_table": q_table_bytes, "total": total}
 
 
 def format_bytes(n: float) -> str:
@@ -55,12 +61,13 @@ def available_memory_bytes() -> int:
 
 
 def check_memory(agent: Agent, env: env_lib.FrozenLake, num_seeds: int, layout: RunLayout,
-                 max_memory_bytes: int | None = None, regret: bool = False) -> dict[str, int]:
+                 max_memory_bytes: int | None = None, regret: bool = False,
+                 per_run_env: bool = False) -> dict[str, int]:
   """Raises `ValueError` with the estimate and what would fit when a run would not fit."""
   if max_memory_bytes is not None and (not is_int(max_memory_bytes) or max_memory_bytes < 1):
     raise ValueError(f"max_memory_bytes must be an int >= 1 or None, got {max_memory_bytes!r}")
   limit = int(0.8 * available_memory_bytes()) if max_memory_bytes is None else int(max_memory_bytes)
-  need = estimate_memory(agent, env, num_seeds, layout, regret)
+  need = estimate_memory(agent, env, num_seeds, layout, regret, per_run_env)
   if need["total"] > limit:
     per_seed = need["total"] / num_seeds
     max_seeds = int(limit // per_seed)

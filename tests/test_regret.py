@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import functools
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,12 +12,12 @@ import pytest
 
 import lakejax
 from helpers import agent_checks
+from helpers.fixed_policy import fixed_policy_agent
 from helpers.stats import assert_close_in_se
 from helpers.stats import mean_se
 from lakejax import agents
 from lakejax import stats
 from lakejax._src.identity import fingerprint
-from lakejax.agents import base
 
 ENV = lakejax.make("FrozenLake-v1")
 
@@ -73,35 +72,6 @@ def test_optimal_time_dependent_policy_scores_the_optimum():
 
 # ------------------------------------------------------------------------------------------------
 # Frozen test agents: a fixed policy, exactly known.
-
-
-@chex.dataclass(frozen=True)
-class FixedState:
-  env_state: lakejax.EnvState
-  stats: base.EpisodeStats
-  params: dict
-  env: lakejax.FrozenLake
-
-
-def fixed_policy_agent(pi: jax.Array, name: str) -> base.Agent:
-  """An agent that never learns: action probabilities `pi [T, S, A]` at elapsed time t."""
-  def init(key, env):
-    _, env_state = lakejax.reset(key, env)
-    return FixedState(env_state=env_state, stats=base.init_stats(), params={}, env=env)
-
-  def update(state, key):
-    from lakejax import rng
-    bits = rng.random_words(key, 3)
-    probs = pi[state.env_state.time, state.env_state.pos]
-    u = lakejax.env.uniform_from_bits(bits[0])
-    action = jnp.minimum(jnp.searchsorted(jnp.cumsum(probs), u, side="right"), 3)
-    step = base.real_step(state.env, state.env_state, state.stats, action.astype(jnp.int32),
-                          bits[1:])
-    return state.replace(env_state=step.next_env_state, stats=step.stats)
-
-  return base.Agent(init=init, update=update, name=name,
-                    greedy_policy=lambda s: jnp.argmax(pi[0], axis=-1).astype(jnp.int32),
-                    episode_policy=lambda s: pi)
 
 
 OPTIMAL = fixed_policy_agent(

@@ -506,8 +506,11 @@ class MemoryTest(absltest.TestCase):
     for agent in self._agents():
       need = memory.estimate_memory(agent, ENV, 1000, schedule)
       self.assertLess(need["total"], TWO_GB, agent.name)
-      # The metrics alone: 1000 seeds x (3 x 1000 windows + 100 checkpoints) float32.
-      self.assertEqual(need["metrics"], 1000 * (3 * 1000 + 100) * 4)
+      # The metrics alone: 1000 seeds x (4 x 1000 windows + 100 checkpoints) float32 (success,
+      # return, length and decision gap per window).
+      self.assertEqual(need["metrics"], 1000 * (4 * 1000 + 100) * 4)
+      # One [T, S, A] float32 Q* table for the decision gaps of a shared env.
+      self.assertEqual(need["q_table"], ENV.max_episode_steps * ENV.num_states * 4 * 4)
 
   def test_compiled_memory_is_bounded_and_grows_with_windows_only(self):
     agent = q_learning()  # its epsilon decay follows each run

@@ -1,12 +1,15 @@
 """The public surface of lakejax.stats: every module's `__all__` re-exported, nothing private."""
 
 import importlib
+import pkgutil
 
 from absl.testing import absltest
 
 from lakejax import stats
 
-MODULES = ("aggregates", "curves", "intervals", "planning", "sequential")
+# Every public module of the package, found (a new module cannot be left out of the check).
+MODULES = tuple(sorted(m.name for m in pkgutil.iter_modules(stats.__path__)
+                       if not m.name.startswith("_")))
 
 
 class PublicApiTest(absltest.TestCase):

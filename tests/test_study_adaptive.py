@@ -13,6 +13,7 @@ import lakejax
 from lakejax import agents
 from lakejax import checkpoint
 from lakejax import driver
+from lakejax import stats
 from lakejax import study
 from lakejax._src import carry
 
@@ -34,7 +35,8 @@ def _study(*arms, decide=()):
 
 def _fields(result):
   return {k: np.asarray(getattr(result, k))
-          for k in ("success", "episode_return", "episode_length", "greedy_success", "env_steps")}
+          for k in ("success", "episode_return", "episode_length", "greedy_success", "env_steps",
+                    "decision_gap")}
 
 
 def _curves(done, name):
@@ -129,12 +131,36 @@ def test_a_decide_pair_runs_both_arms_in_step_until_its_difference_is_known(tmp_
   assert all(a.block["stopping"]["num_seeds"] == 24 for a in done.arms.values())
 
 
+@pytest.mark.slow  # a study of 24 seeds in batches
+def test_a_twin_arm_stops_on_predictable_twins(fixed, tmp_path):
+  """An `Until` on a twin: its sequence is the asymptotic one over twins whose `beta` per batch
+  comes from the earlier batches, recomputed here from the launched run's curves."""
+  arm = study.Arm("q", AGENT, ENV, _until(halfwidth=0.001, metric="final_success_cv"),
+                  key_path=(0,))
+  done = study.run_study(_study(arm), str(tmp_path), progress=False)
+  stopping = done.arms["q"].block["stopping"]
+  assert stopping["rule"]["method"] == "clt" and stopping["num_seeds"] == 24
+  cs = stopping["confidence_sequence"]
+  assert cs["method"] == "clt" and "asymptotically" in cs["valid"]
+  tail = slice(-1, None)  # the last 10% of 10 windows
+  y = fixed["success"][:, tail].mean(1)
+  gap = fixed["decision_gap"][:, tail].mean(1)
+  c = stats.control_variate(y, gap, float(study.exact_optimum(ENV)))
+  twins, _ = stats.predictable_twin(y, c, [8, 8, 8])
+  np.testing.assert_allclose(cs["estimate"], twins.mean(), rtol=1e-6)
+  assert cs["estimate"] != pytest.approx(stats.twin(y, c).mean(), abs=1e-9)
+  block = done.arms["q"].block["final_success_cv"]
+  assert block["variance_ratio"] >= 1.0 and block["n"] == 24
+
+
 @pytest.mark.parametrize("budget, message", [
     (study.Until(halfwidth=1.5), "halfwidth must be a number in"),
     (study.Until(metric="final_regret"), "metric must be one of .*the regrets need regret=True"),
     (study.Until(batch=0), "batch must be an int >= 1"),
     (study.Until(batch=64, max_seeds=32), "batch \\(64\\) must be at most max_seeds"),
     (study.Until(method="naive"), "method must be"),
+    (study.Until(metric="final_success_cv", method="betting"),
+     "metric 'final_success_cv' is not bounded in \\[0, 1\\], so method must be 'clt' or None"),
 ])
 def test_bad_targets_are_refused_naming_the_arm(budget, message):
   arm = study.Arm("q", AGENT, ENV, study.Budget(budget, EPISODES, LOG_EVERY))

@@ -15,7 +15,8 @@ import numpy as np
 from lakejax import checkpoint
 from lakejax.layout import RunLayout
 
-METRIC_NAMES = ("success", "episode_return", "episode_length", "greedy_success")
+# Every run records decision_gap (`runner.advance`'s decision gaps, on in every driven run).
+METRIC_NAMES = ("success", "episode_return", "episode_length", "greedy_success", "decision_gap")
 REGRET_METRIC_NAMES = ("regret", "realized_regret")  # only in runs with regret=True
 
 

@@ -19,6 +19,12 @@ Two loops, each with a named carry:
 step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend on
 which slot runs it, or when.
 
+Decision gaps (`optimal_q` given): every real step from `(t, s)` with action `a` adds its exact
+loss `V*_t(s) - Q*_t(s, a)` to the slot's running sum for the episode, read from the `(t, s)` of
+the state before the step and the action the step records (`EpisodeStats.last_action`); an
+episode's sum goes to its window when it ends. A seed is handed back only at an episode end, so
+the running sum of a slot that takes a new seed is 0.
+
 Episode-start work (an agent's `begin_episode`, the exact evaluation for `regret`) is done
 before a slot's first step of each episode, for the pending slots only, `NUM_BEGIN_SLOTS` at a
 time, with that first step's key. A seed handed to a slot is always at an episode start (its
@@ -52,6 +58,7 @@ class SlotInfo(NamedTuple):
   valid: jax.Array  # [slots] bool, holds a seed
   key: jax.Array  # [slots, 2] the seed's step key
   first: jax.Array  # [slots] the seed's episodes at the start of the period
+  q_row: jax.Array  # [slots] int32, the seed's row of a per-seed `optimal_q` (else unused)
 
 
 class SlotCarry(NamedTuple):
@@ -63,6 +70,7 @@ class SlotCarry(NamedTuple):
   # Only with episode-start work (`begin_episode` or `regret=True`), else None:
   pending: jax.Array | None = None  # [slots] bool, the slot's episode starts, not yet begun
   start_value: jax.Array | None = None  # [slots], V^pi of the slot's episode (regret=True)
+  episode_gap: jax.Array | None = None  # [slots] float32, decision gaps so far this episode
 
 
 class PendingStarts(NamedTuple):
@@ -85,6 +93,7 @@ class SlotPool(NamedTuple):
   # Only with episode-start work (`begin_episode` or `regret=True`), else None:
   pending: jax.Array | None = None  # [slots] bool, the slot's episode starts, not yet begun
   start_value: jax.Array | None = None  # [slots], V^pi of the slot's episode (regret=True)
+  episode_gap: jax.Array | None = None  # [slots] float32, decision gaps so far this episode
 
 
 def select(mask: jax.Array, new, old):
@@ -122,6 +131,14 @@ class Period:
   start: Callable  # vmapped over slots: (states, keys) -> (states, values)
   starts: bool  # whether episodes have start work (`begin_episode` or regret)
   regret: bool
+  # Q*_t(s, a) that decision gaps are read from: `[T, S, A]` shared by every seed, or `[R, T, S,
+  # A]` with seed i on row `q_rows[i]`; None: no decision gaps.
+  optimal_q: jax.Array | None = None
+  q_rows: jax.Array | None = None  # [seeds] int32 with a per-seed `optimal_q`
+
+  @property
+  def gaps(self) -> bool:
+    return self.optimal_q is not None
 
   @property
   def num_seeds(self) -> int:
@@ -129,15 +146,16 @@ class Period:
 
   @property
   def num_metrics(self) -> int:
-    return 4 if self.regret else 3
+    return 3 + int(self.regret) + int(self.gaps)
 
   def gather(self, tree, index):
     """Rows `index` of a `[seeds, ...]` tree (an idle slot's out-of-range index reads the last)."""
     return jax.tree.map(lambda x: x[jnp.minimum(index, self.num_seeds - 1)], tree)
 
   def info_for(self, seed) -> SlotInfo:
+    rows = seed if self.q_rows is None else self.gather(self.q_rows, seed)
     return SlotInfo(valid=seed < self.num_seeds, key=self.gather(self.step_keys, seed),
-                    first=self.gather(self.first_episode, seed))
+                    first=self.gather(self.first_episode, seed), q_row=rows.astype(jnp.int32))
 
   def finished(self, info: SlotInfo, slot_states) -> jax.Array:
     """`[slots]` bool: the slot's seed has its `eval_every` episodes of the period."""
@@ -164,15 +182,30 @@ class Period:
                            PendingStarts(c.states, c.pending, c.start_value))
     return c._replace(states=p.states, pending=p.pending, start_value=p.start_value)
 
-  def add_to_windows(self, c: SlotCarry, steps_before: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """`(sums, ended)`: each episode that ended on this step added to its window's sums. With
-    one window per evaluation a plain add that fuses with the step; otherwise a scatter
-    (measured: a one-hot add over 10 windows costs more than the scatter)."""
+  def decision_gap(self, info: SlotInfo, before, action: jax.Array) -> jax.Array:
+    """`[slots]` exact loss `V*_t(s) - Q*_t(s, a)` of each slot's action `a` taken from the
+    env state `before` (`(t, s)`): one row of `optimal_q` per slot."""
+    q = self.optimal_q
+    if q.ndim == 3:
+      rows = q[before.time, before.pos]  # [slots, A]
+    else:
+      rows = q[info.q_row, before.time, before.pos]
+    taken = jnp.take_along_axis(rows, action[:, None], axis=-1)[:, 0]
+    return rows.max(axis=-1) - taken
+
+  def add_to_windows(self, c: SlotCarry, steps_before: jax.Array,
+                     episode_gap: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    """`(sums, ended)`: each episode that ended on this step added to its window's sums (with
+    gaps, `episode_gap` is the episode's sum of decision gaps, this step's included). With one
+    window per evaluation a plain add that fuses with the step; otherwise a scatter (measured: a
+    one-hot add over 10 windows costs more than the scatter)."""
     stats = c.states.stats
     columns = [stats.last_success.astype(jnp.float32), stats.last_return,
                stats.last_length.astype(jnp.float32)]
     if self.regret:
       columns.append(c.start_value)
+    if self.gaps:
+      columns.append(episode_gap)
     values = jnp.stack(columns, axis=-1)
     ended = stats.done & (stats.steps != steps_before) & c.info.valid
     values = jnp.where(ended[:, None], values, 0.0)
@@ -188,9 +221,18 @@ class Period:
     if self.starts:
       c = self.begin_pending(c)
     steps_before = c.states.stats.steps
+    before = c.states.env_state  # (t, s) of each slot's next real step
     keys = jax.vmap(rng.fold_in)(c.info.key, steps_before)
     c = c._replace(states=self.update(c.states, keys))
-    sums, ended = self.add_to_windows(c, steps_before)
+    episode_gap = None
+    if self.gaps:
+      # A planning piece that did not reach its real step adds nothing.
+      stepped = c.states.stats.steps != steps_before
+      gap = self.decision_gap(c.info, before, c.states.stats.last_action)
+      episode_gap = c.episode_gap + jnp.where(stepped, gap, 0.0)
+    sums, ended = self.add_to_windows(c, steps_before, episode_gap)
+    if self.gaps:
+      c = c._replace(episode_gap=jnp.where(ended, 0.0, episode_gap))
     if self.starts:
       return c._replace(sums=sums, pending=c.pending | ended)
     return c._replace(sums=sums)
@@ -205,7 +247,7 @@ class Period:
     slots the next waiting seeds."""
     c = jax.lax.while_loop(self.stepping, self.step, SlotCarry(
         info=self.info_for(pool.seed), states=pool.states, sums=pool.sums,
-        pending=pool.pending, start_value=pool.start_value))
+        pending=pool.pending, start_value=pool.start_value, episode_gap=pool.episode_gap))
     num_seeds = self.num_seeds
     finished = self.finished(c.info, c.states)
     back = jnp.where(finished, pool.seed, num_seeds)  # out of range: dropped
@@ -218,6 +260,8 @@ class Period:
     if self.starts:
       # A seed handed to a slot is at an episode start; an idle slot has nothing pending.
       extra = dict(pending=(c.pending | finished) & (seed < num_seeds), start_value=c.start_value)
+    if self.gaps:  # a finished seed's episode just ended: its sum is 0 already
+      extra["episode_gap"] = jnp.where(finished, 0.0, c.episode_gap)
     return SlotPool(all_states=all_states, all_sums=all_sums, seed=seed,
                     states=select(finished, self.gather(all_states, seed), c.states),
                     sums=jnp.where(finished[:, None, None], 0.0, c.sums),
@@ -231,6 +275,8 @@ class Period:
     if self.starts:
       extra = dict(pending=jnp.ones((self.num_slots,), bool),
                    start_value=jnp.zeros((self.num_slots,), jnp.float32))
+    if self.gaps:
+      extra["episode_gap"] = jnp.zeros((self.num_slots,), jnp.float32)
     return SlotPool(all_states=states, all_sums=jnp.zeros((self.num_seeds,) + shape, jnp.float32),
                     seed=seed, states=self.gather(states, seed),
                     sums=jnp.zeros((self.num_slots,) + shape, jnp.float32),
@@ -239,7 +285,8 @@ class Period:
 
 def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayout,
                     num_slots: int, env: env_lib.FrozenLake | None = None,
-                    regret: bool = False):
+                    regret: bool = False, optimal_q: jax.Array | None = None,
+                    q_rows: jax.Array | None = None):
   """Steps every seed until it has `layout.eval_every` more episodes, `num_slots` at a time.
 
   Args:
@@ -250,10 +297,14 @@ def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayou
     num_slots: seeds stepped at once (static, at most the number of seeds).
     env: the env shared by every seed, None: each state's own.
     regret: static; also sum each episode's exact `V^{pi_k}`.
+    optimal_q: `[T, S, A]` Q* of the shared env, or `[R, T, S, A]` with seed i's on row
+      `q_rows[i]`: also sum each episode's decision gaps. None: no gaps.
+    q_rows: `[seeds] int32` with a per-seed `optimal_q`; None: row i for seed i.
 
   Returns:
     `(states, sums [seeds, windows_per_eval, M])`: per window the sums of success, return and
-    length over its `log_every` episodes (M = 3), and with `regret` of `V^{pi_k}` (M = 4).
+    length over its `log_every` episodes, then with `regret` of `V^{pi_k}` and with
+    `optimal_q` of the episodes' decision gaps (M = 3 to 5).
   """
   # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
   # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
@@ -264,7 +315,8 @@ def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayou
   period = Period(agent=agent, layout=layout, num_slots=num_slots, step_keys=step_keys,
                   first_episode=states.stats.episodes, update=update,
                   start=jax.vmap(episode_start_fn(agent, env, regret)),
-                  starts=regret or agent.begin_episode is not None, regret=regret)
+                  starts=regret or agent.begin_episode is not None, regret=regret,
+                  optimal_q=optimal_q, q_rows=q_rows)
   pool = jax.lax.while_loop(lambda pool: jnp.any(pool.seed < period.num_seeds), period.swap,
                             period.initial_pool(states))
   return pool.all_states, pool.all_sums

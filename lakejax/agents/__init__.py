@@ -4,6 +4,8 @@ from lakejax.agents import thts
 from lakejax.agents.base import Agent
 from lakejax.agents.base import EpisodeStats
 from lakejax.agents.base import for_run
+from lakejax.agents.fixed_policy import FixedPolicyState
+from lakejax.agents.fixed_policy import fixed_policy
 from lakejax.agents.mcts_with_policy import MCTSWithPolicyState
 from lakejax.agents.mcts_with_policy import mcts_with_policy
 from lakejax.agents.mctx_planner import MctxPlannerState
@@ -24,6 +26,7 @@ from lakejax.agents.ucbvi import ucbvi
 __all__ = (
     "Agent",
     "EpisodeStats",
+    "FixedPolicyState",
     "MCTSWithPolicyState",
     "MctxPlannerState",
     "OptimizedMCTSState",
@@ -33,6 +36,7 @@ __all__ = (
     "UCBQLearningState",
     "UCBVIState",
     "default_epsilon_schedule",
+    "fixed_policy",
     "for_run",
     "mcts_with_policy",
     "mctx_planner",

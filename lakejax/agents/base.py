@@ -99,6 +99,8 @@ class EpisodeStats:
     last_return: `[] float`, return of the last completed episode.
     last_length: `[] int32`, length of the last completed episode.
     last_success: `[] bool`, whether the last completed episode landed on a goal.
+    last_action: `[] int32`, the action of the last real step, which the runner scores against
+      the exact optimum (`runner.advance`'s decision gaps).
   """
 
   episodes: jax.Array
@@ -108,6 +110,7 @@ class EpisodeStats:
   last_return: jax.Array
   last_length: jax.Array
   last_success: jax.Array
+  last_action: jax.Array
 
 
 def init_stats() -> EpisodeStats:
@@ -119,6 +122,7 @@ def init_stats() -> EpisodeStats:
       last_return=jnp.zeros((), jnp.float32),
       last_length=jnp.zeros((), jnp.int32),
       last_success=jnp.zeros((), bool),
+      last_action=jnp.zeros((), jnp.int32),
   )
 
 
@@ -159,6 +163,7 @@ def real_step(env: env_lib.FrozenLake, env_state: env_lib.EnvState, stats: Episo
       last_return=jnp.where(done, episode_return, stats.last_return),
       last_length=jnp.where(done, after.time, stats.last_length),
       last_success=jnp.where(done, success, stats.last_success),
+      last_action=jnp.asarray(action, jnp.int32),
   )
   return RealStep(obs=landing, reward=reward, terminated=terminated, truncated=truncated,
                   next_env_state=next_env_state, stats=new_stats)

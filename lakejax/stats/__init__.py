@@ -8,6 +8,8 @@
   cumulative regret, the modal greedy policy).
 * `lakejax.stats.sequential`: seeds sized by the question: confidence sequences valid at a
   data-dependent stopping time, and the stopping rules of a study that adds seeds in batches.
+* `lakejax.stats.twins`: control-variate twins of success scores from the exact decision gaps
+  of a known model (`control_variate`, `fitted_beta`, `predictable_twin`, `variance_ratio`).
 * `lakejax.stats.planning`: the seeds a half-width or a difference needs, from a pilot
   (`seeds_for_halfwidth`, `seeds_for_difference`).
 
@@ -47,22 +49,33 @@ from lakejax.stats.planning import seeds_for_halfwidth
 from lakejax.stats.sequential import BET_BOUND_FRACTION
 from lakejax.stats.sequential import BET_TRUNCATION
 from lakejax.stats.sequential import BETS
+from lakejax.stats.sequential import BOUNDED_METHODS
+from lakejax.stats.sequential import CLT_OPTIMIZE_AT
 from lakejax.stats.sequential import DEFAULT_GRID_SIZE
 from lakejax.stats.sequential import SEQUENCE_METHODS
 from lakejax.stats.sequential import STOP_REASONS
 from lakejax.stats.sequential import Decision
 from lakejax.stats.sequential import StopResult
+from lakejax.stats.sequential import clt_margin
 from lakejax.stats.sequential import confidence_sequence
 from lakejax.stats.sequential import difference_sequence
 from lakejax.stats.sequential import first_stop
 from lakejax.stats.sequential import fixed_n_sequence
 from lakejax.stats.sequential import stop_when
 from lakejax.stats.sequential import stop_when_difference
+from lakejax.stats.twins import control_variate
+from lakejax.stats.twins import fitted_beta
+from lakejax.stats.twins import gap_score
+from lakejax.stats.twins import predictable_twin
+from lakejax.stats.twins import twin
+from lakejax.stats.twins import variance_ratio
 
 __all__ = (
     "BETS",
     "BET_BOUND_FRACTION",
     "BET_TRUNCATION",
+    "BOUNDED_METHODS",
+    "CLT_OPTIMIZE_AT",
     "DEFAULT_GRID_SIZE",
     "DEFAULT_NUM_RESAMPLES",
     "DEFAULT_SEED",
@@ -79,16 +92,20 @@ __all__ = (
     "aggregate_scores",
     "binomial_ci",
     "bootstrap_ci",
+    "clt_margin",
     "cohens_d",
     "confidence_sequence",
+    "control_variate",
     "cumulative_regret",
     "difference_ci",
     "difference_sequence",
     "episodes_to_threshold",
     "first_stop",
+    "fitted_beta",
     "fixed_n_sequence",
     "format_difference",
     "format_interval",
+    "gap_score",
     "iqm",
     "iqm_ci",
     "mean_ci",
@@ -97,6 +114,7 @@ __all__ = (
     "normalized_scores",
     "optimality_gap",
     "performance_profile",
+    "predictable_twin",
     "probability_of_improvement",
     "seeds_for_difference",
     "seeds_for_halfwidth",
@@ -104,4 +122,6 @@ __all__ = (
     "stop_when",
     "stop_when_difference",
     "tail_mean",
+    "twin",
+    "variance_ratio",
 )

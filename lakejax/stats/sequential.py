@@ -54,6 +54,18 @@ Waudby-Smith & Ramdas (2023), "Estimating means of bounded random variables by b
   `BET_TRUNCATION` = 1/2 (psi needs bets below 1). Cheaper (no grid), and wider than betting
   (17% at 1600 Bernoulli(0.744) seeds).
 
+* `method="clt"`: the asymptotic confidence sequence of Waudby-Smith, Arbour, Sinha, Kennedy &
+  Ramdas (2024), "Time-uniform central limit theory and asymptotic confidence sequences", Ann.
+  Statist. (their Theorem 2.2, and Proposition 2.5 for martingale dependence): `mean_t +- s_t
+  sqrt(2 (t rho^2 + 1) / (t^2 rho^2) log(sqrt(t rho^2 + 1) / alpha))`, with `s_t` the sample
+  standard deviation of the first t scores and `rho^2 = (-2 log alpha + log(1 - 2 log alpha)) /
+  n*` tuned for `n* = optimize_at` seeds (default `CLT_OPTIMIZE_AT`). For unbounded scores
+  (the control-variate twins of `lakejax.stats.twins`, whose batches may carry a
+  predictable `beta` each). Its coverage is asymptotic (exact as t grows, uniformly over time
+  from then on), not guaranteed at every t like the two above; `benchmarks.sequential_precision`
+  measures its miscoverage on twins of real runs. No running intersection (an early interval
+  rests on a poor variance estimate); with one score the interval is the whole line.
+
 The bets above spread the width over all t; `optimize_at=n*` sizes them for n* seeds instead,
 which on Bernoulli(0.744) seeds brought the betting CS from 1.71x to 1.22x the fixed-n normal
 width at 1600 seeds (docs/studies_precision.md has the measured costs and a recipe).
@@ -86,11 +98,14 @@ __all__ = (
     "BETS",
     "BET_BOUND_FRACTION",
     "BET_TRUNCATION",
+    "BOUNDED_METHODS",
+    "CLT_OPTIMIZE_AT",
     "DEFAULT_GRID_SIZE",
     "Decision",
     "SEQUENCE_METHODS",
     "STOP_REASONS",
     "StopResult",
+    "clt_margin",
     "confidence_sequence",
     "difference_sequence",
     "first_stop",
@@ -99,7 +114,11 @@ __all__ = (
     "stop_when_difference",
 )
 
-SEQUENCE_METHODS = ("betting", "eb")
+SEQUENCE_METHODS = ("betting", "eb", "clt")
+# Methods whose scores must lie in [0, 1]; "clt" takes any finite scores.
+BOUNDED_METHODS = ("betting", "eb")
+# Seeds the "clt" sequence is tuned for when no `optimize_at` is given.
+CLT_OPTIMIZE_AT = 256
 # Flat cap of the bets while the scores look spread out (and of every EB bet).
 BET_TRUNCATION = 0.5
 # Fraction c of the bound 1/m (1/(1 - m)) that a betting CS's + (-) bets may reach at m: every
@@ -158,6 +177,28 @@ def _plugin_bets(x: np.ndarray, alpha: float, optimize_at: int | None = None):
   spread = t * np.log1p(t) if optimize_at is None else float(optimize_at)
   lam = np.sqrt(2.0 * math.log(2.0 / alpha) / (var_prev * spread))
   return lam, mu_prev, var_prev
+
+
+def clt_margin(t, alpha: float, optimize_at: int | None = None) -> np.ndarray:
+  """The `"clt"` sequence's half-width per unit standard deviation after `t` scores (`[...]`)."""
+  n_star = CLT_OPTIMIZE_AT if optimize_at is None else optimize_at
+  log_a = math.log(alpha)
+  rho2 = (-2.0 * log_a + math.log(1.0 - 2.0 * log_a)) / float(n_star)
+  t = np.asarray(t, np.float64)
+  return np.sqrt(2.0 * (t * rho2 + 1.0) / (t * t * rho2) * np.log(np.sqrt(t * rho2 + 1.0) / alpha))
+
+
+def _clt_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
+  """Asymptotic CS ends for `x: [n, k]` (any finite scores); infinite after one score."""
+  n = x.shape[0]
+  t = np.arange(1, n + 1, dtype=np.float64)[:, None]
+  c = x - x[:1]  # shifted sums: no cancellation of large means
+  s1, s2 = np.cumsum(c, axis=0), np.cumsum(c * c, axis=0)
+  mean = s1 / t + x[:1]
+  var = np.maximum(s2 - s1 * s1 / t, 0.0) / np.maximum(t - 1.0, 1.0)
+  half = np.sqrt(var) * clt_margin(t, alpha, optimize_at)
+  half = np.where(t > 1, half, np.inf)
+  return mean - half, mean + half
 
 
 def _eb_ends(x: np.ndarray, alpha: float, optimize_at: int | None):
@@ -262,15 +303,18 @@ def _betting_ends(x: np.ndarray, alpha: float, grid_size: int, optimize_at: int 
 def confidence_sequence(x, level: float = 0.95, method: str = "betting",
                         running_intersection: bool = True, grid_size: int = DEFAULT_GRID_SIZE,
                         optimize_at: int | None = None, bets: str = "bounded") -> Interval:
-  """Time-uniform confidence sequence for the mean of scores in [0, 1], after every prefix.
+  """Time-uniform confidence sequence for the mean of scores in [0, 1] (any finite scores with
+  `method="clt"`), after every prefix.
 
   Args:
     x: `[n, ...]` scores in [0, 1] in the order they arrived (seeds first); extra axes are
       independent streams (e.g. `[n, repetitions]` in a simulation).
     level: time-uniform coverage in (0, 1): with probability >= level every interval of the
       sequence covers the mean, so the one at any stopping time does.
-    method: `"betting"` (hedged capital, narrower) or `"eb"` (empirical Bernstein, closed form).
-    running_intersection: intersect each interval with all earlier ones (valid, monotone ends).
+    method: `"betting"` (hedged capital, narrower), `"eb"` (empirical Bernstein, closed form)
+      or `"clt"` (asymptotic, for unbounded scores; see the module docstring).
+    running_intersection: intersect each interval with all earlier ones (valid, monotone ends);
+      ignored by `"clt"`.
     grid_size: grid intervals of m in [0, 1] for `"betting"` (ends rounded outward to it);
       ignored by `"eb"`.
     optimize_at: None (bets `~ 1 / sqrt(t log t)`, width spread over all t) or a number of
@@ -285,9 +329,9 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
     `Interval` with fields `[n, ...]`: row `t - 1` is the interval after the first `t`
     scores; `estimate` is the running sample mean.
   """
-  a = check_scores("x", x)
-  level = check_level(level)
   method = _method(method)
+  a = check_scores("x", x) if method in BOUNDED_METHODS else _check_finite("x", x)
+  level = check_level(level)
   bets = _bets_rule(bets)
   grid_size = check_int("grid_size", grid_size, minimum=2)
   if optimize_at is not None:
@@ -295,7 +339,10 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
   alpha = 1.0 - level
   n, rest = a.shape[0], a.shape[1:]
   cols = a.reshape(n, -1)
-  if method == "eb":
+  if method == "clt":
+    low, high = _clt_ends(cols, alpha, optimize_at)
+    running_intersection = False
+  elif method == "eb":
     low, high = _eb_ends(cols, alpha, optimize_at)
   else:
     low, high = _betting_ends(cols, alpha, grid_size, optimize_at, bets)
@@ -307,6 +354,15 @@ def confidence_sequence(x, level: float = 0.95, method: str = "betting",
   f = jnp.result_type(float)
   return Interval(jnp.asarray(est.reshape(shape), f), jnp.asarray(low.reshape(shape), f),
                         jnp.asarray(high.reshape(shape), f), level, method)
+
+
+def _check_finite(name: str, x) -> np.ndarray:
+  a = np.asarray(x, dtype=np.float64)
+  if a.ndim < 1 or a.shape[0] == 0:
+    raise ValueError(f"{name} must be non-empty with seeds first, got shape {a.shape}")
+  if not np.isfinite(a).all():
+    raise ValueError(f"{name} must be finite numbers")
+  return a
 
 
 def fixed_n_sequence(x, level: float = 0.95) -> Interval:
@@ -323,11 +379,7 @@ def fixed_n_sequence(x, level: float = 0.95) -> Interval:
   Returns:
     `Interval` with fields `[n, ...]`, method `"normal"`.
   """
-  a = np.asarray(x, dtype=np.float64)
-  if a.ndim < 1 or a.shape[0] == 0:
-    raise ValueError(f"x must be non-empty with seeds first, got shape {a.shape}")
-  if not np.isfinite(a).all():
-    raise ValueError("x must be finite numbers")
+  a = _check_finite("x", x)
   level = check_level(level)
   n = a.shape[0]
   t = np.arange(1, n + 1, dtype=np.float64).reshape((n,) + (1,) * (a.ndim - 1))
@@ -362,6 +414,9 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
   - m_d) >= 0` for every d in [-1, 1] iff `-1 / (1 - m_d) <= l <= 1 / (1 + m_d)`. Arms that
   rarely differ (both near 0 or both near 1) concentrate `d` at 0, and their bets rise to it.
 
+  With `method="clt"` (any finite scores), paired arms get the asymptotic sequence of the
+  per-seed differences themselves.
+
   Args:
     x: `[n, ...]` scores in [0, 1] of arm X; y: `[n, ...]` of arm Y, same shape.
     level, method, running_intersection, grid_size, optimize_at, bets: as in
@@ -370,14 +425,18 @@ def difference_sequence(x, y, level: float = 0.95, method: str = "betting",
   Returns:
     `Interval` with fields `[n, ...]`, estimate the running difference of means.
   """
-  a = check_scores("x", x)
-  b = check_scores("y", y)
+  method = _method(method)
+  check = check_scores if method in BOUNDED_METHODS else _check_finite
+  a = check("x", x)
+  b = check("y", y)
   if a.shape != b.shape:
     raise ValueError(f"x and y must have the same shape (arms observed in step), got {a.shape} "
                      f"and {b.shape}")
   level = check_level(level)
   kw = dict(method=method, running_intersection=running_intersection, grid_size=grid_size,
             optimize_at=optimize_at, bets=bets)
+  if paired and method == "clt":
+    return confidence_sequence(a - b, level=level, **kw)
   if paired:
     cs = confidence_sequence((a - b + 1.0) / 2.0, level=level, **kw)
     return Interval(2.0 * cs.estimate - 1.0, 2.0 * cs.low - 1.0, 2.0 * cs.high - 1.0,
@@ -473,7 +532,7 @@ def stop_when(x, halfwidth: float | None = None, null: float | None = None, batc
     `Decision`.
   """
   halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
-  a = check_scores("x", x)
+  a = check_scores("x", x) if _method(method) in BOUNDED_METHODS else _check_finite("x", x)
   if a.ndim != 1:
     raise ValueError(f"x must be 1-D [n] (one arm), got shape {a.shape}")
   cs = confidence_sequence(a, level=level, method=method, grid_size=grid_size,
@@ -500,7 +559,8 @@ def stop_when_difference(x, y, halfwidth: float | None = None, null: float | Non
     `Decision` whose interval is the difference CS.
   """
   halfwidth, null, batch, max_seeds = _check_rule(halfwidth, null, batch, max_seeds)
-  a, b = check_scores("x", x), check_scores("y", y)
+  check = check_scores if _method(method) in BOUNDED_METHODS else _check_finite
+  a, b = check("x", x), check("y", y)
   if a.ndim != 1 or a.shape != b.shape:
     raise ValueError(f"x and y must be 1-D [n] of one length, got {a.shape} and {b.shape}")
   cs = difference_sequence(a, b, level=level, method=method, paired=paired, grid_size=grid_size,

@@ -43,12 +43,17 @@ A study is the methods section of an experiment. The package has one module per 
   None and `fraction_reached` 0), `greedy_milestones` (`{"0.5": m, "0.9": m}`: the episodes at
   which a seed's exact greedy success first reaches 50% and 90% of its final exact greedy
   success, `m` the median over seeds as an interval plus `fraction_reached`; see `summary`),
-  `env_steps`; with regret `cumulative_regret`, `final_regret`, `final_realized_regret`; for a
-  planner `model_steps`, `model_steps_per_env_step`; `above_optimum` (a note or None). A
-  comparison: `x`, `y`, and per metric (`final_success`, `greedy_success`) `difference` (x - y)
-  and `poi` (P(X > Y), ties half), intervals without `n`. An arm with an `Until` budget also has
+  `env_steps`; the control-variate twins `final_success_cv` and `success_all_episodes_cv`
+  (the twin's interval over seeds with `beta` fitted on them, plus `beta` and
+  `variance_ratio`, the raw per-seed variance over the twin's, None where the twin's is 0;
+  `lakejax.stats.twins`); with regret `cumulative_regret`, `final_regret`,
+  `final_realized_regret`; for a planner `model_steps`, `model_steps_per_env_step`;
+  `above_optimum` (a note or None). A comparison: `x`, `y`, and per metric (`final_success`,
+  `greedy_success`, `final_success_cv`) `difference` (x - y) and `poi` (P(X > Y), ties half),
+  intervals without `n`. An arm with an `Until` budget also has
   `stopping`: `rule`, `reason` (`target_met`, `decided`, `max_seeds`), `num_seeds`, `batches`,
-  `halfwidth_reached`, `confidence_sequence` (valid at the stopping time), `fixed_n_interval`
+  `halfwidth_reached`, `confidence_sequence` (valid at the stopping time; asymptotically, for a
+  twin metric), `fixed_n_interval`
   (the bootstrap, for reference), `seeds_not_run`, `time_saved_s_estimate`; a study with
   `decide` has `decisions` (`x`, `y`, `metric`, `reason`, `num_seeds`, `difference_sequence`,
   `bootstrap_difference`).

@@ -6,6 +6,11 @@ stops). A batch is one `run_experiment` over the next keys of `split(arm key, ma
 own checkpoint file `OUT/checkpoints/<arm>/seeds_<lo>-<hi>.npz`: a rerun loads the batches on disk,
 resumes a partial one and reaches the same decisions, so an interrupted extension finishes the
 same, and a stopped arm's results equal a run launched with its seeds, bit for bit.
+
+A twin metric (`spec.TWIN_METRICS`) is scored by `twins_lib.predictable_twin`: the `beta`
+of each batch is fitted on the arm's earlier batches only (1 for the first), so that the scores
+stay a martingale difference sequence around the mean and the asymptotic sequence (`"clt"`)
+stays valid at the stopping time.
 """
 
 from __future__ import annotations
@@ -19,13 +24,18 @@ from lakejax import driver
 from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 from lakejax.stats import sequential
+from lakejax.stats import twins as twins_lib
 from lakejax.study import summary as summary_lib
+from lakejax.study.spec import TWIN_METRICS
 from lakejax.study.spec import Study
 from lakejax.study.spec import Until
+from lakejax.study.spec import sequence_method
 
 __all__ = ("run_until_arms",)
 
 VALID_CS = "at the stopping time (time-uniform confidence sequence)"
+VALID_CLT = ("at the stopping time, asymptotically (time-uniform CLT confidence sequence; "
+             "benchmarks.sequential_precision measures its miscoverage)")
 VALID_FIXED = "only at a number of seeds fixed in advance (shown for reference)"
 
 
@@ -38,15 +48,26 @@ def _concat(parts: list[TrainResult]) -> TrainResult:
 
 def _rule(u: Until) -> dict:
   return {"halfwidth": u.halfwidth, "metric": u.metric, "batch": u.batch,
-          "max_seeds": u.max_seeds, "level": u.level, "method": u.method}
+          "max_seeds": u.max_seeds, "level": u.level,
+          "method": sequence_method(u.metric, u.method)}
+
+
+def scores_of(result: TrainResult, metric: str, optimum, batch_sizes) -> np.ndarray:
+  """`[seeds]` per-seed scores of an arm's seeds so far, as its stopping rules see them: a
+  twin's `beta` per batch from the earlier batches (`predictable_twin`), else the raw score."""
+  if metric in TWIN_METRICS:
+    y, c = summary_lib.twin_parts(result, metric, optimum)
+    return twins_lib.predictable_twin(y, c, batch_sizes)[0]
+  return summary_lib.final_scores(result, metric)
 
 
 def _cs_block(cs, n: int) -> dict:
+  valid = VALID_CLT if cs.method == "clt" else VALID_CS
   return {**cs._replace(estimate=float(cs.estimate), low=float(cs.low),
-                        high=float(cs.high)).to_dict(), "n": n, "valid": VALID_CS}
+                        high=float(cs.high)).to_dict(), "n": n, "valid": valid}
 
 
-def run_until_arms(study: Study, arms, keys: dict, prepare):
+def run_until_arms(study: Study, arms, keys: dict, prepare, optima: dict):
   """Runs the study's `Until` arms look by look until each stops.
 
   Args:
@@ -55,6 +76,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
     keys: arm name -> `[max_seeds, 2]` seed keys.
     prepare: `(arm, keys, checkpoint_path) -> driver.PreparedRun` (the study's options,
       `resume` among them: a batch on disk is loaded, a partial one resumed).
+    optima: arm name -> exact optimum `V*` (the twins' gap scores are measured from it).
 
   Returns:
     `(results, decisions)`: arm name -> `(TrainResult, Timing, stopping block)`, and one block
@@ -76,7 +98,8 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
       s["sizes"].append(hi - lo)
       s["n"] = hi
     so_far = {name: _concat(s["parts"]) for name, s in state.items()}
-    scores = lambda name, metric: summary_lib.final_scores(so_far[name], metric)
+    scores = lambda name, metric: scores_of(so_far[name], metric, optima[name],
+                                            state[name]["sizes"])
     for i, d in enumerate(study.decide):
       if pairs[i] is None:
         ux, uy = state[d.x]["arm"].budget.num_seeds, state[d.y]["arm"].budget.num_seeds
@@ -90,7 +113,7 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
       u = s["arm"].budget.num_seeds
       own = None if u.halfwidth is None else sequential.stop_when(
           scores(name, u.metric), halfwidth=u.halfwidth, batch=u.batch, max_seeds=u.max_seeds,
-          level=u.level, method=u.method)
+          level=u.level, method=sequence_method(u.metric, u.method))
       mine = [i for i, d in enumerate(study.decide) if name in (d.x, d.y)]
       if s["n"] >= u.max_seeds:
         s["reason"] = "max_seeds"
@@ -104,8 +127,9 @@ def run_until_arms(study: Study, arms, keys: dict, prepare):
     result = _concat(s["parts"])
     timing = Timing(compile_s=_arm_compile_s(s["sizes"], s["timings"]),
                     run_s=sum(t.run_s for t in s["timings"]))
-    x = summary_lib.final_scores(result, u.metric)
-    cs = sequential.confidence_sequence(x, level=u.level, method=u.method)
+    x = scores_of(result, u.metric, optima[name], s["sizes"])
+    cs = sequential.confidence_sequence(x, level=u.level,
+                                        method=sequence_method(u.metric, u.method))
     last = cs._replace(estimate=cs.estimate[-1], low=cs.low[-1], high=cs.high[-1])
     per_seed = timing.run_s / max(1, s["n"])
     results[name] = (result, timing, {
@@ -146,4 +170,5 @@ def _arm_compile_s(sizes: list[int], timings: list[Timing]) -> float | None:
 def _pair_decision(d, scores, m: int, max_seeds: int, u: Until):
   return sequential.stop_when_difference(
       scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m], halfwidth=d.halfwidth, null=0.0,
-      batch=u.batch, max_seeds=max_seeds, level=u.level, method=u.method, paired=d.paired)
+      batch=u.batch, max_seeds=max_seeds, level=u.level,
+      method=sequence_method(d.metric, u.method), paired=d.paired)

@@ -129,7 +129,9 @@ def _stopping_sections(done) -> list[str]:
   lines = ["", "## Seeds sized by precision", "",
            "Each arm ran in batches of seeds until its target was met, its comparisons were "
            "decided, or its `max_seeds`. The confidence sequence (95%, betting or empirical "
-           "Bernstein, `lakejax.stats.sequential`) is valid at the stopping time; the bootstrap "
+           "Bernstein over scores in [0, 1], or for a control-variate twin the asymptotic "
+           "time-uniform CLT one, `lakejax.stats.sequential`) is valid at the stopping time; the "
+           "bootstrap "
            "interval beside it would be valid only at a number of seeds fixed in advance and is "
            "shown for reference. Time saved: the seeds not run against `max_seeds`, at this run's "
            "seconds per seed (an estimate).", ""]
@@ -152,6 +154,17 @@ def _stopping_sections(done) -> list[str]:
   if note:
     lines += ["", note]
   return lines
+
+
+def _twin_cell(block: dict) -> str:
+  """`final_success_cv` with its variance ratio, or "-" for a run without decision gaps."""
+  twin = block.get("final_success_cv")
+  if twin is None:
+    return "-"
+  ratio = twin["variance_ratio"]
+  if ratio is None and twin["n"] < 2:
+    return format_interval(twin)
+  return f"{format_interval(twin)} ({'inf' if ratio is None else f'{ratio:.1f}x'})"
 
 
 def build_report(done) -> str:
@@ -181,15 +194,19 @@ def build_report(done) -> str:
       block = s.block
       model = f"{block['model_steps']:,}" if "model_steps" in block else "-"
       rows.append([s.label, f"{block['num_seeds']} x {block['num_episodes']:,}",
-                   format_interval(block["final_success"]),
+                   format_interval(block["final_success"]), _twin_cell(block),
                    format_interval(block["greedy_success"]), opt_text,
                    format_interval(block["steps_per_episode"], 1),
                    f"{a.block['wall_time_s']:.1f}", f"{block['env_steps']:,}", model])
       if block.get("above_optimum"):
         notes.append(f"- {s.label}: {block['above_optimum']}.")
-  lines += table(["arm", "seeds x episodes", "final success", "exact greedy success",
+  lines += table(["arm", "seeds x episodes", "final success", "final success, twin (variance "
+                  "ratio)", "exact greedy success",
                   "exact optimum", "steps per episode (final)", "wall time (s)", "env steps",
                   "simulated steps"], rows)
+  lines += ["", "The twin scores the same episodes from each decision's exact loss "
+            "(`lakejax.stats.twins`): the same mean as the raw score, without the slip noise; the "
+            "variance ratio is the raw per-seed variance over the twin's (inf: the twin is exact)."]
   lines += _stopping_sections(done)
   sweeps = [a for a in done.arms.values() if a.arm.sweep]
   if any(len(a.series) > 1 for a in sweeps):
@@ -203,7 +220,8 @@ def build_report(done) -> str:
         ["x vs y", "metric", "difference of means x - y", "P(x > y)"],
         [[f"{labels[row['x']]} vs {labels[row['y']]}", metric,
           format_difference(row[metric]["difference"]), format_interval(row[metric]["poi"])]
-         for row in comparisons for metric in ("final_success", "greedy_success")])
+         for row in comparisons for metric in ("final_success", "final_success_cv",
+                                               "greedy_success") if metric in row])
     lines += ["", "A difference whose CI contains 0, or a P(x > y) whose CI contains 0.5, is no "
               "evidence of a difference. P(x > y) is how often a random run of x beats a random "
               "run of y; with bimodal per-seed scores it can sit at 0.5 while the means differ."]

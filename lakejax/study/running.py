@@ -64,10 +64,10 @@ __all__ = (
 
 # The format of the `summary.json` this code writes (its key `format`). A summary without it, or
 # with another, was written by other code: a rerun rebuilds it from the checkpoints.
-SUMMARY_FORMAT = "lakejax.study/2"
+SUMMARY_FORMAT = "lakejax.study/3"
 
 CURVE_FIELDS = ("success", "episode_return", "episode_length", "greedy_success", "env_steps",
-                "model_steps", "regret", "realized_regret")
+                "model_steps", "regret", "realized_regret", "decision_gap")
 
 
 def check_out(out) -> str:
@@ -369,7 +369,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     prepare = _prepare(study, out, resume, progress, optima)  # Until arms' batches
     decisions = []
     if until:
-      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare)
+      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare, optima)
       runs.update(adaptive_runs)
     arms = {}
     for arm in study.arms:

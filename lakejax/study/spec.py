@@ -52,9 +52,22 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _TAG_TYPES = (str, int, float, bool)
 
 
-# Per-seed scores in [0, 1] a precision target can be on (`summary.final_scores`).
+# The control-variate twins of the sampled success rates (`summary.TWINS`): unbounded scores,
+# whose sequences are the asymptotic ones (`method="clt"` of `lakejax.stats.sequential`).
+TWIN_METRICS = ("final_success_cv", "success_all_episodes_cv")
+# Per-seed scores a precision target can be on (`summary.final_scores`): in [0, 1], or twins.
 METRICS = ("final_success", "success_all_episodes", "greedy_success", "final_regret",
-           "mean_regret")
+           "mean_regret") + TWIN_METRICS
+# Confidence sequences an `Until` may name (None: the metric's own, `sequence_method`).
+UNTIL_METHODS = (None, "betting", "eb", "clt")
+
+
+def sequence_method(metric: str, method: str | None = None) -> str:
+  """The confidence sequence a stopping rule on `metric` uses: `"clt"` for a twin (not bounded
+  in [0, 1]), else `method` (default `"betting"`)."""
+  if metric in TWIN_METRICS:
+    return "clt"
+  return "betting" if method is None else method
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,12 +89,16 @@ class Until:
       runs until its `Decide`s stop, or to `max_seeds`).
     metric: `final_success` (the last 10% of episodes), `success_all_episodes` (every episode
       of the run: for short runs of an agent that succeeds from its first episodes, the same
-      question of the whole budget with a tenth of the sampling variance), `greedy_success` or,
-      with regret, `final_regret` or `mean_regret` (the run's cumulative regret per episode).
+      question of the whole budget with a tenth of the sampling variance), `greedy_success`,
+      with regret `final_regret` or `mean_regret` (the run's cumulative regret per episode), or
+      the control-variate twin `final_success_cv` or `success_all_episodes_cv` (the same mean
+      as its raw score, from the exact decision gaps; each batch's `beta` is fitted on the
+      earlier batches, `lakejax.stats.twins.predictable_twin`).
     max_seeds: the most seeds the arm may run (fixes its keys).
     batch: seeds added per look (static: one compile serves every batch).
     level: the sequence's time-uniform coverage.
-    method: `"betting"` or `"eb"` (see `lakejax.stats.sequential.confidence_sequence`).
+    method: `"betting"`, `"eb"` or `"clt"` (see `lakejax.stats.sequential.confidence_sequence`);
+      None: `"clt"` for a twin, else `"betting"` (`sequence_method`). A twin takes only `"clt"`.
   """
 
   halfwidth: float | None = None
@@ -89,7 +106,7 @@ class Until:
   max_seeds: int = 4096
   batch: int = 128
   level: float = 0.95
-  method: str = "betting"
+  method: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -281,8 +298,11 @@ def _check_until(arm: Arm) -> None:
     raise ValueError(f"{where}: batch ({u.batch}) must be at most max_seeds ({u.max_seeds})")
   if not 0 < u.level < 1:
     raise ValueError(f"{where}: level must be in (0, 1), got {u.level!r}")
-  if u.method not in ("betting", "eb"):
-    raise ValueError(f"{where}: method must be 'betting' or 'eb', got {u.method!r}")
+  if u.method not in UNTIL_METHODS:
+    raise ValueError(f"{where}: method must be one of {list(UNTIL_METHODS)}, got {u.method!r}")
+  if u.metric in TWIN_METRICS and u.method not in (None, "clt"):
+    raise ValueError(f"{where}: metric {u.metric!r} is not bounded in [0, 1], so method must "
+                     f"be 'clt' or None, got {u.method!r}")
   if arm.sweep or arm.num_maps is not None or arm.keys is not None:
     raise ValueError(f"{where}: a precision target needs an unswept arm on one env with "
                      "keys from its key_path")

@@ -30,6 +30,7 @@ import numpy as np
 
 from lakejax import stats
 from lakejax.runner import TrainResult
+from lakejax.stats import twins as twins_lib
 from lakejax.study.results import ArmResult
 from lakejax.study.results import Series
 from lakejax.study.results import flatten_maps
@@ -39,6 +40,7 @@ from lakejax.study.spec import value_label
 
 __all__ = (
     "SAMPLED_RATES",
+    "TWINS",
     "Leader",
     "LEARNED_FRACTION",
     "MILESTONES",
@@ -57,6 +59,8 @@ __all__ = (
     "series_block",
     "summarise_arm",
     "threshold_episodes",
+    "twin_block",
+    "twin_parts",
     "versions",
 )
 
@@ -64,6 +68,9 @@ __all__ = (
 # is 0 (or 1) the bootstrap is the degenerate [0, 0], so they get the exact binomial interval
 # over the pooled episodes instead.
 SAMPLED_RATES = ("final_success", "success_all_episodes")
+# The control-variate twin of each sampled success rate (`lakejax.stats.twins`): the
+# same mean, scored from the exact decision gaps. Runs without decision gaps have none.
+TWINS = {"final_success_cv": "final_success", "success_all_episodes_cv": "success_all_episodes"}
 
 
 def interval(x, method: str = "bootstrap") -> dict:
@@ -302,9 +309,42 @@ def series_block(result: TrainResult, log_every: int, smooth_windows: int, optim
   if result.model_steps is not None:
     block["model_steps"] = int(np.asarray(result.model_steps, np.int64).sum())
     block["model_steps_per_env_step"] = block["model_steps"] / max(1, block["env_steps"])
+  if result.decision_gap is not None:
+    for name in TWINS:
+      block[name] = twin_block(*twin_parts(result, name, optimum))
   if np.ndim(optimum) == 0:
     block["above_optimum"] = above_optimum_note(block, float(optimum))
   return block
+
+
+def twin_parts(result: TrainResult, metric: str, optimum) -> tuple[np.ndarray, np.ndarray]:
+  """`(y, c)`, each `[..., seeds]`: the raw per-seed score of a twin `metric` (a key of
+  `TWINS`) and its control variate `y - (V* - mean decision gap)` over the same episodes.
+  `optimum`: `V*`, a number or, for a batch of maps' flat runs, `[maps]` (map-major)."""
+  if result.decision_gap is None:
+    raise ValueError(f"metric {metric!r} needs the run's decision gaps (runs without them "
+                     "have no twin)")
+  base = TWINS[metric]
+  y = final_scores(result, base)
+  gap = (stats.tail_mean(result.decision_gap, FINAL_FRACTION) if base == "final_success"
+         else np.asarray(result.decision_gap, np.float64).mean(-1))
+  v = np.asarray(optimum, np.float64)
+  if v.ndim == 1 and y.ndim == 1:  # flat map-major runs
+    v = _per_seed(v, y.shape[0])
+  elif v.ndim == 1:  # [maps, seeds]
+    v = v.reshape((-1,) + (1,) * (y.ndim - 1))
+  return y, twins_lib.control_variate(y, gap, v)
+
+
+def twin_block(y, c) -> dict:
+  """A twin's block: the interval of `y - beta c` over seeds with `beta` fitted on them
+  (`twins_lib.fitted_beta`; fixed-n, as every block interval), `beta`, and
+  `variance_ratio` (raw per-seed variance over the twin's; None where the twin's is 0 and the
+  raw one's is not)."""
+  beta = twins_lib.fitted_beta(y, c)
+  scores = y - beta * c
+  return {**interval(scores), "beta": beta,
+          "variance_ratio": twins_lib.variance_ratio(y, scores)}
 
 
 def above_optimum_note(block: dict, optimum: float) -> str | None:
@@ -321,11 +361,19 @@ def above_optimum_note(block: dict, optimum: float) -> str | None:
           f"{z:.1f} SE above it); no policy can beat the optimum in expectation")
 
 
-def final_scores(result: TrainResult, metric: str) -> np.ndarray:
-  """`[..., seeds]` per-run scores in [0, 1]: `final_success` (last 10% of windows),
-  `success_all_episodes` (every window), `greedy_success` (the last exact evaluation), and with
+def final_scores(result: TrainResult, metric: str, optimum=None) -> np.ndarray:
+  """`[..., seeds]` per-run scores: `final_success` (last 10% of windows),
+  `success_all_episodes` (every window), `greedy_success` (the last exact evaluation), with
   regret `final_regret` (last 10% of windows) or `mean_regret` (over the run: cumulative regret /
-  episodes)."""
+  episodes), all in [0, 1]; or, with `optimum` (`V*`), a twin `final_success_cv` or
+  `success_all_episodes_cv` with `beta` fitted over the seeds (not bounded)."""
+  if metric in TWINS:
+    if optimum is None:
+      raise ValueError(f"metric {metric!r} needs the exact optimum")
+    y, c = twin_parts(result, metric, optimum)
+    flat_y, flat_c = y.reshape(-1, y.shape[-1]), c.reshape(-1, c.shape[-1])
+    betas = np.array([twins_lib.fitted_beta(a, b) for a, b in zip(flat_y, flat_c)])
+    return (flat_y - betas[:, None] * flat_c).reshape(y.shape)
   if metric == "final_success":
     return stats.tail_mean(result.success, FINAL_FRACTION)
   if metric == "success_all_episodes":
@@ -336,8 +384,9 @@ def final_scores(result: TrainResult, metric: str) -> np.ndarray:
     return stats.tail_mean(result.regret, FINAL_FRACTION)
   if metric == "mean_regret" and result.regret is not None:  # cumulative regret / episodes
     return np.asarray(result.regret, np.float64).mean(-1)
-  raise ValueError("metric must be final_success, success_all_episodes, greedy_success or (with "
-                   f"regret) final_regret or mean_regret, got {metric!r}")
+  raise ValueError("metric must be final_success, success_all_episodes, greedy_success, "
+                   f"{', '.join(TWINS)} or (with regret) final_regret or mean_regret, got "
+                   f"{metric!r}")
 
 
 def compare(x, y, paired: bool = False) -> dict:
@@ -398,8 +447,8 @@ def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int
     block["sweep"] = {k: [float(v) for v in vs] for k, vs in arm.sweep.items()}
     block["values"] = [s.block for s in series]
     if arm.reference is not None:
-      block["best"] = {m: best_value(final_scores(result, m), arm.sweep, arm.reference)
-                       for m in ("final_success", "greedy_success")}
+      block["best"] = {m: best_value(final_scores(result, m, optimum), arm.sweep, arm.reference)
+                       for m in _compared_metrics(result)}
   block["env_steps"] = int(np.asarray(result.env_steps, np.int64).sum())
   block["env_steps_per_s"] = block["env_steps"] / max(float(timing.run_s), 1e-9)
   block["wall_us_per_env_step"] = 1e6 * float(timing.run_s) / max(1, block["env_steps"])
@@ -409,9 +458,17 @@ def summarise_arm(arm, result: TrainResult, timing, optimum, smooth_windows: int
                    series=series)
 
 
+def _compared_metrics(*results: TrainResult) -> tuple[str, ...]:
+  """`final_success` and `greedy_success`, and `final_success_cv` where every run has decision
+  gaps."""
+  twins = all(r.decision_gap is not None for r in results)
+  return ("final_success", "greedy_success") + (("final_success_cv",) if twins else ())
+
+
 def comparisons(study, arms: dict) -> list[dict]:
   """`study.comparisons` (default: every pair of unswept arms), in order: `{x, y,
-  final_success: compare(x, y), greedy_success: compare(x, y)}` over all runs of each arm."""
+  final_success: compare(x, y), greedy_success: compare(x, y)}` over all runs of each arm, and
+  `final_success_cv` where both have decision gaps (each arm's `beta` fitted on its runs)."""
   pairs = study.comparisons
   if pairs is None:
     plain = [a.name for a in study.arms if not a.sweep]
@@ -419,8 +476,8 @@ def comparisons(study, arms: dict) -> list[dict]:
   out = []
   for x, y in pairs:
     row = {"x": x, "y": y}
-    for metric in ("final_success", "greedy_success"):
-      row[metric] = compare(final_scores(arms[x].result, metric).reshape(-1),
-                            final_scores(arms[y].result, metric).reshape(-1))
+    for metric in _compared_metrics(arms[x].result, arms[y].result):
+      row[metric] = compare(final_scores(arms[x].result, metric, arms[x].optimum).reshape(-1),
+                            final_scores(arms[y].result, metric, arms[y].optimum).reshape(-1))
     out.append(row)
   return out

@@ -6,6 +6,8 @@ A study is the methods section of an experiment. The package has one module per 
 * `running`: `run_study`, the output folder and its lock, seed keys, exact optima (and the
   random policy's exact regret);
 * `adaptive`: `Until` arms run in batches until their answer is known, `Decide` pairs in step;
+* `races`: best-arm elimination over `Race` groups of `Until` arms (the leader, the arms decided
+  worse, the seeds an undecided arm would need);
 * `results`: `StudyResult` (`select`, `series`, `group` by tags), `ArmResult`, `Series`, `Extra`;
 * `summary`: the per-arm blocks of `summary.json`, comparisons, the best swept value, and the
   analysis pieces scripts share (`leader` against its runner-up, `threshold_episodes`,
@@ -56,7 +58,8 @@ A study is the methods section of an experiment. The package has one module per 
   twin metric), `fixed_n_interval`
   (the bootstrap, for reference), `seeds_not_run`, `time_saved_s_estimate`; a study with
   `decide` has `decisions` (`x`, `y`, `metric`, `reason`, `num_seeds`, `difference_sequence`,
-  `bootstrap_difference`).
+  `bootstrap_difference`); a study with `races` has `races` (`races.summary`: `leader`,
+  `not_decided_worse`, per arm `status`, `leader_minus_arm`, `seeds_needed`).
 * `curves.npz`: every arm's `<arm>/<field>` arrays (`[seeds, windows]`, `[seeds, evals]`); the
   exact regret is measured from the arm's `optimal_success` (rounded once to float32).
 * the figures (PNG and PDF) and `REPORT.md`.
@@ -107,6 +110,7 @@ from lakejax.study.spec import FINAL_FRACTION
 from lakejax.study.spec import Arm
 from lakejax.study.spec import Budget
 from lakejax.study.spec import Decide
+from lakejax.study.spec import Race
 from lakejax.study.spec import Study
 from lakejax.study.spec import Until
 from lakejax.study.spec import check_study
@@ -141,6 +145,7 @@ __all__ = (
     "FINAL_FRACTION",
     "Launch",
     "Leader",
+    "Race",
     "Series",
     "Study",
     "StudyResult",

@@ -25,6 +25,7 @@ from lakejax.runner import Timing
 from lakejax.runner import TrainResult
 from lakejax.stats import sequential
 from lakejax.stats import twins as twins_lib
+from lakejax.study import races as races_lib
 from lakejax.study import summary as summary_lib
 from lakejax.study.spec import TWIN_METRICS
 from lakejax.study.spec import Study
@@ -79,12 +80,15 @@ def run_until_arms(study: Study, arms, keys: dict, prepare, optima: dict):
     optima: arm name -> exact optimum `V*` (the twins' gap scores are measured from it).
 
   Returns:
-    `(results, decisions)`: arm name -> `(TrainResult, Timing, stopping block)`, and one block
-    per `Decide`, in order.
+    `(results, decisions, races)`: arm name -> `(TrainResult, Timing, stopping block)`, one
+    block per `Decide` and one per `Race`, in order.
   """
   state = {a.name: {"arm": a, "parts": [], "timings": [], "sizes": [], "n": 0, "reason": None}
            for a in arms}
   pairs = {i: None for i in range(len(study.decide))}  # index -> its stopping Decision
+  races = [races_lib.RaceState(r) for r in study.races]
+  races_of = {n: [r for r in races if n in r.race.arms] for n in state}
+  until_of = lambda name: state[name]["arm"].budget.num_seeds
   while any(s["reason"] is None for s in state.values()):
     for s in state.values():
       if s["reason"] is not None:
@@ -107,6 +111,10 @@ def run_until_arms(study: Study, arms, keys: dict, prepare, optima: dict):
         pairs[i] = _pair_decision(d, scores, m, min(ux.max_seeds, uy.max_seeds), ux)
         if not pairs[i].stop:
           pairs[i] = None
+    for r in races:
+      u = until_of(r.race.arms[0])
+      races_lib.look(r, {n: state[n]["n"] for n in r.race.arms}, scores,
+                     {n: until_of(n).max_seeds for n in r.race.arms}, u.level, u.method)
     for name, s in state.items():
       if s["reason"] is not None:
         continue
@@ -115,11 +123,14 @@ def run_until_arms(study: Study, arms, keys: dict, prepare, optima: dict):
           scores(name, u.metric), halfwidth=u.halfwidth, batch=u.batch, max_seeds=u.max_seeds,
           level=u.level, method=sequence_method(u.metric, u.method))
       mine = [i for i, d in enumerate(study.decide) if name in (d.x, d.y)]
+      in_races = races_of[name]
+      # An arm of a race runs until it is decided worse or the race is done, in every race.
+      races_over = all(r.done or name in r.out for r in in_races)
       if s["n"] >= u.max_seeds:
         s["reason"] = "max_seeds"
-      elif (own is None or own.stop) and (own is not None or mine) and all(
-          pairs[i] is not None for i in mine):
-        s["reason"] = own.reason if own is not None and not mine else (
+      elif races_over and (own is None or own.stop) and (
+          own is not None or mine or in_races) and all(pairs[i] is not None for i in mine):
+        s["reason"] = own.reason if own is not None and not mine and not in_races else (
             "decided" if all(pairs[i].reason == "decided" for i in mine) else "target_met")
   results = {}
   for name, s in state.items():
@@ -151,7 +162,11 @@ def run_until_arms(study: Study, arms, keys: dict, prepare, optima: dict):
         "bootstrap_difference": {**summary_lib.compare(
             scores(d.x, d.metric)[:m], scores(d.y, d.metric)[:m])["difference"],
                                  "valid": VALID_FIXED}})
-  return results, decisions
+  labels = {name: s["arm"].display for name, s in state.items()}
+  race_blocks = [races_lib.summary(r, scores, {n: state[n]["n"] for n in r.race.arms},
+                                   until_of(r.race.arms[0]).level,
+                                   until_of(r.race.arms[0]).method, labels) for r in races]
+  return results, decisions, race_blocks
 
 
 def _arm_compile_s(sizes: list[int], timings: list[Timing]) -> float | None:

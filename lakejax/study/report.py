@@ -150,10 +150,33 @@ def _stopping_sections(done) -> list[str]:
         [[f"{labels[d['x']]} vs {labels[d['y']]}", d["metric"], d["reason"], d["num_seeds"],
           format_difference(d["difference_sequence"]), format_difference(d["bootstrap_difference"])]
          for d in decisions])
+  for r in done.summary.get("races", []):
+    lines += _race_lines(r)
   note = wide_line(wide)
   if note:
     lines += ["", note]
   return lines
+
+
+def _race_lines(r: dict) -> list[str]:
+  """A race's answer: its leader, the arms not decided worse, and one row per arm."""
+  labels = {row["arm"]: row["label"] for row in r["rows"]}
+  kept = ", ".join(labels[n] for n in r["not_decided_worse"])
+  lines = ["", f"## Race on {r['metric']}: {labels[r['leader']]} leads", "",
+           f"Not decided worse than the leader: {kept} ({len(r['not_decided_worse'])} of "
+           f"{len(r['rows'])}; stopped: {r['reason']}). Each arm still in the race was compared "
+           f"with the leader after every batch by a paired difference sequence at level "
+           f"{r['pair_level']:.4f} (Bonferroni over the race's pairs), and left the race once it "
+           f"was decided worse: {r['valid']}.", ""]
+  rows = []
+  for row in r["rows"]:
+    diff = "-" if row["leader_minus_arm"] is None else format_difference(row["leader_minus_arm"])
+    need = "-" if row["status"] != "not decided worse" else (
+        "out of reach" if row["seeds_needed"] is None else f"{row['seeds_needed']:,}")
+    rows.append([row["label"], row["num_seeds"], f"{row['score']:.3f}", row["status"],
+                 "-" if row["decided_at"] is None else row["decided_at"], diff, need])
+  return lines + table(["arm", "seeds", "mean score", "status", "decided at (seeds)",
+                        "leader minus arm (sequence)", "seeds per arm to decide"], rows)
 
 
 def _twin_cell(block: dict) -> str:

@@ -367,9 +367,10 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
     runs = {arm.name: driver.run_prepared(driver.with_optimal_value(
         prepared[arm.name], optima[arm.name] if arm.regret else None)) + (None,) for arm in fixed}
     prepare = _prepare(study, out, resume, progress, optima)  # Until arms' batches
-    decisions = []
+    decisions, race_blocks = [], []
     if until:
-      adaptive_runs, decisions = adaptive.run_until_arms(study, until, keys, prepare, optima)
+      adaptive_runs, decisions, race_blocks = adaptive.run_until_arms(study, until, keys, prepare,
+                                                                      optima)
       runs.update(adaptive_runs)
     arms = {}
     for arm in study.arms:
@@ -385,6 +386,7 @@ def run_study(study: Study, out: str, *, config: dict | None = None,
         "arms": {name: a.block for name, a in arms.items()},
         "comparisons": summary_lib.comparisons(study, arms),
         **({"decisions": decisions} if study.decide else {}),
+        **({"races": race_blocks} if study.races else {}),
         "nothing_learned": flat, "nothing_learned_message": NOTHING_LEARNED if flat else None,
     }
     done = StudyResult(study=study, out=out, config=config, arms=arms, summary=summary)

@@ -131,6 +131,31 @@ class Decide:
 
 
 @dataclasses.dataclass(frozen=True)
+class Race:
+  """Best-arm elimination over `Until` arms seeded in step: the seeds go to the contenders.
+
+  After every look, over the seeds every arm still in the race has run, the arm of the highest
+  mean is the leader, and each other arm still in the race gets the paired difference sequence
+  of the leader minus it (the arms share seed keys); an arm whose sequence lies above 0 is
+  *decided worse* and stops taking seeds. Every difference sequence runs at level `1 - (1 -
+  level) / (K (K - 1) / 2)` for K arms (Bonferroni over every pair that could be compared, as
+  the leader may change), so that every "decided worse" holds together with probability at
+  least `level`, at whatever looks the race stopped. The race ends when at most `keep` arms
+  remain, or when every remaining arm has its `max_seeds`. An arm may be in several races (on
+  several metrics): it takes seeds until every race it is in is over for it.
+
+  Attributes:
+    arms: names of the `Until` arms (at least 2, one batch size and one key path: paired seeds).
+    metric: as in `Until` (a twin is scored by predictable twins and the `"clt"` sequence).
+    keep: the race ends once at most this many arms are not decided worse (>= 1).
+  """
+
+  arms: tuple[str, ...]
+  metric: str = "final_success"
+  keep: int = 1
+
+
+@dataclasses.dataclass(frozen=True)
 class Budget:
   """How much one arm runs.
 
@@ -204,6 +229,7 @@ class Study:
     name: the study's name (the report's title unless `title` is given).
     arms: the arms, run in this order.
     decide: `Decide`s: pairs of `Until` arms seeded until their difference is known.
+    races: `Race`s: groups of `Until` arms seeded until all but the best are decided worse.
     comparisons: pairs of arm names `(x, y)` compared on final and exact greedy success
       (difference of means x - y and P(X > Y), each with a 95% CI), reported in this order;
       None: every pair of unswept arms.
@@ -220,6 +246,7 @@ class Study:
   arms: tuple[Arm, ...]
   comparisons: tuple[tuple[str, str], ...] | None = None
   decide: tuple[Decide, ...] = ()
+  races: tuple[Race, ...] = ()
   seed: int = 0
   title: str | None = None
   intro: str = ""
@@ -276,10 +303,38 @@ def check_study(study: Study) -> None:
     if d.metric not in METRICS or (d.halfwidth is not None and not 0 < d.halfwidth < 1):
       raise ValueError(f"decide {d.x!r} vs {d.y!r}: metric must be one of {list(METRICS)} and "
                        f"halfwidth in (0, 1) or None")
+  _check_races(study, until)
   keys = study.figures if not isinstance(study.figures, Mapping) else list(study.figures)
   unknown = sorted(set(keys or ()) - set(FIGURES))
   if unknown:
     raise ValueError(f"figures {unknown} are not standard figures; choose from {sorted(FIGURES)}")
+
+
+def _check_races(study: Study, until: Mapping[str, Until]) -> None:
+  """Each `Race`: at least two distinct `Until` arms of one batch size and one key path, a
+  metric of `METRICS`, `keep` in [1, arms); no two races of the same arms and metric (an arm
+  may be in several races, e.g. on two metrics: it runs until every one is over for it)."""
+  paths = {a.name: a.key_path for a in study.arms}
+  seen = {}
+  for r in study.races:
+    names = tuple(getattr(r, "arms", ()) or ())
+    where = f"race {list(names)!r}"
+    if not isinstance(r, Race) or len(names) < 2 or len(set(names)) != len(names) or not set(
+        names) <= set(until):
+      raise ValueError(f"{where} must name at least two different arms with Until budgets "
+                       f"({sorted(until)})")
+    if len({until[n].batch for n in names}) != 1:
+      raise ValueError(f"{where}: its Until budgets must share one batch size")
+    if len({paths[n] for n in names}) != 1 or paths[names[0]] is None:
+      raise ValueError(f"{where}: its arms must share one key_path (paired seeds)")
+    if r.metric not in METRICS:
+      raise ValueError(f"{where}: metric must be one of {list(METRICS)}, got {r.metric!r}")
+    if not layout_lib.is_int(r.keep) or not 1 <= r.keep < len(names):
+      raise ValueError(f"{where}: keep must be an int in [1, {len(names) - 1}], got {r.keep!r}")
+    key = (tuple(sorted(names)), r.metric)
+    if key in seen:
+      raise ValueError(f"{where}: the same arms race twice on {r.metric!r}")
+    seen[key] = names
 
 
 def _check_until(arm: Arm) -> None:

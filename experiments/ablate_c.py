@@ -2,27 +2,28 @@
 
 Groups: Optimized MCTS on 4x4 and 8x8, and MCTS with Policy on 4x4 and 8x8 at each of
 `policy_simulations` simulations per move. Every value of c of a group is one arm with an
-`Until` budget (seeds added a batch at a time until its score is known to `halfwidth`, or to
-`max_seeds`), and all arms of a group share their seed keys (common random numbers), so any two
-values of c compare seed by seed.
+`Until` budget, all arms of a group share their seed keys (common random numbers), and the
+group is a `study.Race`: after every batch of seeds the leader is compared with each other value
+still in the race by a paired difference sequence (Bonferroni over the group's pairs), and a
+value decided worse takes no more seeds, so the seeds go to the contenders, up to `max_seeds`.
 
-The score. Optimized MCTS learns over thousands of episodes: its score is the final success
-(the last 10% of episodes). MCTS with Policy plans before every move and succeeds from its
-first episodes, and its runs are short (tens of episodes, each costing a search per step): its
-score is the success over all the run's episodes, the same question of the whole budget with a
-tenth of the final success's sampling variance (the last 10% of 20 episodes is 2 episodes).
+The score: the control-variate twin of the success rate (`lakejax.stats.twins`), which scores
+every decision by its exact loss under the known model: the same mean as the raw success,
+without the slip noise. Optimized MCTS learns over thousands of episodes: its score is the twin
+of the final success (the last 10% of episodes), and a second race scores it by the exact
+success of its greedy policy after the last episode. MCTS with Policy plans before every move
+and succeeds from its first episodes, and its runs are short (tens of episodes, each costing a
+search per step): its score is the twin of the success over all the run's episodes.
 
-Per group the report gives the best c (the highest mean score) with its confidence
-sequence, the set of c values not decided worse than it (a value is decided worse when the paired
-difference sequence of the best minus it, `lakejax.stats.sequential.difference_sequence`, lies
-above 0; the sequences are time-uniform, so they stay valid at the seeds the arms stopped at), the
-place of the paper's c = 1.4 and of sqrt(2) in that set, and the best's difference from each.
-The figure `success_vs_c` draws the score against c with 95% bands, one panel per group.
+Per group the report gives the best c (the leader) with its confidence sequence, the set of c
+values not decided worse than it, the place of the paper's c = 1.4 (and of sqrt(2), when the
+grid holds it: the two are the same c to two digits) in that set, the best's difference from
+each, and, for a value not decided worse, the seeds per value its measured difference would
+need. The figure `success_vs_c` draws the score against c with 95% bands, one panel per group.
 
 Most of the default's time is MCTS with Policy (its page gives the wall time), whose cost per
-episode grows with the simulations and, on 8x8, with episodes about 7 times longer: its arms run
-at most 32 seeds of 20 episodes (4x4) or 5 (8x8), so their half-width target is rarely met;
-raise `policy_max_seeds` for a sharper answer.
+episode grows with the simulations and, on 8x8, with episodes about 7 times longer; raise
+`policy_max_seeds` for a sharper answer.
 
 Examples:
   python -m experiments.ablate_c                 # every group (make results runs it)
@@ -36,21 +37,21 @@ import dataclasses
 import math
 import os
 
-import numpy as np
-
 import lakejax
 from lakejax import agents
 from lakejax import study
-from lakejax.stats import sequential
 
 ALGORITHMS = ("optimized_mcts", "mcts_with_policy")
 LABELS = {"optimized_mcts": "Optimized MCTS", "mcts_with_policy": "MCTS with Policy"}
 SQRT2 = math.sqrt(2.0)
 PAPER_C = 1.4
 # Each agent's score (see the module docstring): a metric of `study.Until`.
-METRICS = {"optimized_mcts": "final_success", "mcts_with_policy": "success_all_episodes"}
-METRIC_LABELS = {"final_success": "final success",
-                 "success_all_episodes": "success over all episodes"}
+METRICS = {"optimized_mcts": "final_success_cv", "mcts_with_policy": "success_all_episodes_cv"}
+# Optimized MCTS's second answer: the exact success of its greedy policy after the last episode.
+GREEDY = "greedy_success"
+METRIC_LABELS = {"final_success_cv": "final success (twin)",
+                 "success_all_episodes_cv": "success over all episodes (twin)",
+                 GREEDY: "exact greedy success"}
 LEARNED_FRACTION = 0.1  # below this fraction of the exact optimum, no value of c has learned
 
 
@@ -59,12 +60,11 @@ class AblateCConfig(study.Launch):
   """The c ablation of both MCTS agents, seeds sized by precision."""
 
   out: str = "results/ablate_c"
-  grid: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.4, SQRT2, 2.0, 4.0, 8.0)
-  """values of the UCT exploration constant c (1.4, the paper's, and sqrt(2) are distinct)"""
+  grid: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.4, 2.0, 4.0, 8.0)
+  """values of the UCT exploration constant c (the paper's 1.4 stands for sqrt(2) too: the same
+  c to two digits)"""
   maps: tuple[str, ...] = ("4x4", "8x8")
   """maps for Optimized MCTS: 4x4 (FrozenLake-v1, 100 steps), 8x8 (FrozenLake8x8-v1, 200)"""
-  halfwidth: float = 0.02
-  """target half-width of each arm's final success (Optimized MCTS)"""
   max_seeds: int = 256
   """the most seeds per value of c (Optimized MCTS)"""
   batch: int = 64
@@ -79,8 +79,6 @@ class AblateCConfig(study.Launch):
   """maps for MCTS with Policy (none: leave it out)"""
   policy_simulations: tuple[int, ...] = (25, 100)
   """simulations per real move of MCTS with Policy, one group per count"""
-  policy_halfwidth: float = 0.1
-  """target half-width of each arm's success over all episodes (MCTS with Policy)"""
   policy_max_seeds: int = 32
   """the most seeds per value of c (MCTS with Policy)"""
   policy_batch: int = 16
@@ -110,8 +108,6 @@ class AblateCConfig(study.Launch):
     self.check_counts("policy_simulations")
     if not self.maps and not self.policy_maps:
       raise ValueError("maps and policy_maps are both empty: nothing to run")
-    for name in ("halfwidth", "policy_halfwidth"):
-      self.check_range(name, 0.0, 1.0, include_low=False)
     for seeds, batch in (("max_seeds", "batch"), ("policy_max_seeds", "policy_batch")):
       if getattr(self, batch) > getattr(self, seeds):
         raise ValueError(f"{batch} ({getattr(self, batch)}) must be at most {seeds} "
@@ -139,18 +135,19 @@ def c_id(c: float) -> str:
 def make_study(config: AblateCConfig) -> study.Study:
   groups = [(m, "optimized_mcts", None) for m in config.maps] + [
       (m, "mcts_with_policy", s) for m in config.policy_maps for s in config.policy_simulations]
-  arms = []
+  arms, races = [], []
   for g, (map_name, algo, sims) in enumerate(groups):
     if algo == "optimized_mcts":
       episodes = config.episodes_4x4 if map_name == "4x4" else config.episodes_8x8
-      budget = study.Budget(study.Until(config.halfwidth, METRICS[algo], max_seeds=config.max_seeds,
+      budget = study.Budget(study.Until(None, METRICS[algo], max_seeds=config.max_seeds,
                                         batch=config.batch), episodes, config.log_every)
     else:
       budget = study.Budget(
-          study.Until(config.policy_halfwidth, METRICS[algo], max_seeds=config.policy_max_seeds,
+          study.Until(None, METRICS[algo], max_seeds=config.policy_max_seeds,
                       batch=config.policy_batch),
           config.policy_episodes_4x4 if map_name == "4x4" else config.policy_episodes_8x8,
           config.policy_log_every)
+    names = []
     for c in config.grid:
       c = float(c)
       agent = (agents.optimized_mcts(c=c) if algo == "optimized_mcts"
@@ -162,18 +159,22 @@ def make_study(config: AblateCConfig) -> study.Study:
           tags={"group": group_name(map_name, algo, sims), "map": map_name, "algorithm": algo,
                 "simulations": sims or 0, "c": c},
           key_path=(g,)))  # one key path per group: every c of it sees the same seeds
+      names.append(arms[-1].name)
+    races.append(study.Race(tuple(names), metric=METRICS[algo]))
+    if algo == "optimized_mcts":
+      races.append(study.Race(tuple(names), metric=GREEDY))
   grid = ", ".join(f"{c:.6g}" for c in config.grid)
   return study.Study(
-      "ablate_c", tuple(arms), comparisons=(), seed=config.seed,
+      "ablate_c", tuple(arms), comparisons=(), races=tuple(races), seed=config.seed,
       smooth_windows=config.smooth_windows, figures=(),
       title="Which c? The UCT exploration constant of both MCTS agents",
-      intro=f"Grid c = {grid}. Each value of c is one arm whose seeds are added a batch at a "
-            "time until its score (Optimized MCTS: final success; MCTS with Policy: success "
-            "over all episodes) is known to the target half-width or its seed cap; "
-            "every value of a group (agent, map, simulations) uses the same seed keys, so the "
-            "best c is compared with each other value by a paired difference sequence. The "
-            "answer depends on the episode budget: a larger c explores longer, so its success "
-            "rises later.")
+      intro=f"Grid c = {grid}. Each group (agent, map, simulations) is a race over its values "
+            "of c on one set of seed keys: after every batch of seeds the leader is compared "
+            "with each other value still in the race by a paired difference sequence, and a "
+            "value decided worse takes no more seeds. The score is the control-variate twin of "
+            "the success rate (Optimized MCTS: final success, and a second race on its exact "
+            "greedy success; MCTS with Policy: success over all episodes). The answer depends "
+            "on the episode budget: a larger c explores longer, so its success rises later.")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -184,68 +185,78 @@ def metric(a: study.ArmResult) -> str:
   return METRICS[a.tags["algorithm"]]
 
 
-def scores(a: study.ArmResult) -> np.ndarray:
-  return np.asarray(study.final_scores(a.result, metric(a)), np.float64)
+def race_of(summary: dict, names: set[str], metric_name: str) -> dict:
+  """The race of the arms `names` on `metric_name`, from `summary["races"]`."""
+  return next(r for r in summary["races"]
+              if set(r["arms"]) == names and r["metric"] == metric_name)
 
 
-def interval_dict(seq, n: int) -> dict:
-  """The last row of a `sequential` Interval as the summary's interval schema."""
-  return {"estimate": float(seq.estimate[-1]), "low": float(seq.low[-1]),
-          "high": float(seq.high[-1]), "level": seq.level, "method": seq.method, "n": int(n),
-          "valid": "at the stopping time (time-uniform paired difference sequence)"}
+def answer(race: dict, arms: list[study.ArmResult]) -> dict:
+  """One race's answer in c: `best_c`, the rows per c (`c`, `score`, `n`, `best_minus_c`,
+  `decided_worse`, `seeds_needed`) and `not_decided_worse`."""
+  c_of = {a.arm.name: a.tags["c"] for a in arms}
+  by_name = {a.arm.name: a for a in arms}
+  rows = []
+  for r in race["rows"]:
+    a = by_name[r["arm"]]
+    cs = (a.block.get("stopping") or {}).get("confidence_sequence")
+    score = cs if race["metric"] == a.block["stopping"]["rule"]["metric"] else None
+    rows.append({"c": c_of[r["arm"]], "score": score or a.block[race["metric"]],
+                 "n": r["num_seeds"], "best_minus_c": r["leader_minus_arm"],
+                 "decided_worse": r["status"] == "decided worse",
+                 "seeds_needed": r["seeds_needed"]})
+  rows.sort(key=lambda row: row["c"])
+  return {"best_c": c_of[race["leader"]], "values": rows,
+          "not_decided_worse": sorted(c_of[n] for n in race["not_decided_worse"]),
+          "reason": race["reason"], "pair_level": race["pair_level"]}
 
 
-def answer_group(arms: list[study.ArmResult]) -> dict:
-  """The best c of one group, the values not decided worse than it, and c = 1.4 and sqrt(2).
+def answer_group(arms: list[study.ArmResult], summary: dict) -> dict:
+  """The best c of one group (its race's leader), the values not decided worse than it, and
+  the places of c = 1.4 and sqrt(2) (None when the grid lacks one).
 
   Args:
     arms: the group's arms, one per value of c (tag `c`), with common seed keys.
+    summary: the study's summary (its `races`).
 
   Returns:
     `{"best_c", "metric" (the group's score), "best" (its confidence sequence), "values": [{c,
-    score, n,
-    best_minus_c (paired difference sequence over the seeds both ran), decided_worse}],
-    "not_decided_worse": [c], "paper_c": {...}, "sqrt2": {...}}`.
+    score, n, best_minus_c (the race's paired difference sequence), decided_worse,
+    seeds_needed}], "not_decided_worse": [c], "paper_c": {...}, "sqrt2": {...}}`, and for
+    Optimized MCTS `"greedy"`: the answer of its race on exact greedy success, with `agrees`.
   """
   arms = sorted(arms, key=lambda a: a.tags["c"])
-  means = [float(scores(a).mean()) for a in arms]
-  best = arms[int(np.argmax(means))]
-  x = scores(best)
-  rows = []
-  for a in arms:
-    y = scores(a)
-    n = min(len(x), len(y))
-    cs = (a.block.get("stopping") or {}).get("confidence_sequence")
-    row = {"c": a.tags["c"], "score": cs or a.block[metric(a)], "n": int(len(y))}
-    if a is not best:
-      diff = sequential.difference_sequence(x[:n], y[:n], paired=True)
-      row["best_minus_c"] = interval_dict(diff, n)
-      row["decided_worse"] = bool(row["best_minus_c"]["low"] > 0.0)
-    else:
-      row["best_minus_c"] = None
-      row["decided_worse"] = False
-    rows.append(row)
-  stopping = best.block.get("stopping") or {}
-  kept = [r["c"] for r in rows if not r["decided_worse"]]
+  names = {a.arm.name for a in arms}
+  m = metric(arms[0])
+  main = answer(race_of(summary, names, m), arms)
+  rows = main["values"]
+  best = next(a for a in arms if a.tags["c"] == main["best_c"])
+  means = [float(r["score"]["estimate"]) for r in rows]
 
   def place(c: float) -> dict | None:
-    row = next((r for r in rows if math.isclose(r["c"], c, rel_tol=0, abs_tol=1e-9)), None)
-    if row is None:
+    i = next((i for i, r in enumerate(rows) if math.isclose(r["c"], c, rel_tol=0, abs_tol=1e-9)),
+             None)
+    if i is None:
       return None
-    return {"c": c, "is_best": row["best_minus_c"] is None, "in_set": not row["decided_worse"],
-            "rank": 1 + sorted(means, reverse=True).index(float(scores(
-                next(a for a in arms if a.tags["c"] == row["c"])).mean())),
+    row = rows[i]
+    return {"c": c, "is_best": row["c"] == main["best_c"], "in_set": not row["decided_worse"],
+            "rank": 1 + sorted(means, reverse=True).index(means[i]),
             "best_minus_c": row["best_minus_c"]}
 
-  return {"label": group_label(best.tags["map"], best.tags["algorithm"],
-                               best.tags["simulations"] or None),
-          "map": best.tags["map"], "algorithm": best.tags["algorithm"],
-          "simulations": best.tags["simulations"] or None,
-          "optimal_success": float(best.optimum), "best_c": best.tags["c"], "metric": metric(best),
-          "nothing_learned": bool(max(means) < LEARNED_FRACTION * float(best.optimum)),
-          "best": stopping.get("confidence_sequence") or best.block[metric(best)],
-          "values": rows, "not_decided_worse": kept, "paper_c": place(PAPER_C),
-          "sqrt2": place(SQRT2)}
+  out = {"label": group_label(best.tags["map"], best.tags["algorithm"],
+                              best.tags["simulations"] or None),
+         "map": best.tags["map"], "algorithm": best.tags["algorithm"],
+         "simulations": best.tags["simulations"] or None,
+         "optimal_success": float(best.optimum), **main, "metric": m,
+         "nothing_learned": bool(max(means) < LEARNED_FRACTION * float(best.optimum)),
+         "best": best.block["stopping"]["confidence_sequence"],
+         "paper_c": place(PAPER_C), "sqrt2": place(SQRT2)}
+  if best.tags["algorithm"] == "optimized_mcts":
+    greedy = answer(race_of(summary, names, GREEDY), arms)
+    greedy["agrees"] = greedy["best_c"] in main["not_decided_worse"] and (
+        main["best_c"] in greedy["not_decided_worse"])
+    out["greedy"] = greedy
+  return out
 
 
 def _fmt_c(c: float) -> str:
@@ -273,6 +284,12 @@ def group_lines(g: dict) -> list[str]:
               f"+-{widest:.2f} wide. They are valid at any stopping time, so they are wider than "
               f"the figure's bootstrap bands, which hold only at a number of seeds fixed in "
               f"advance; more seeds (`{flag}`) sharpen the answer.", ""]
+  needed = [r["seeds_needed"] for r in g["values"] if r.get("seeds_needed")]
+  if needed:
+    lines += [f"The values not decided worse would need {min(needed):,} to {max(needed):,} seeds "
+              "each to be decided at their measured differences from the best (the asymptotic "
+              "sequence's width at the race's level; none where the measured difference is 0).",
+              ""]
   for key in ("paper_c", "sqrt2"):
     p = g[key]
     if p is None:
@@ -282,6 +299,13 @@ def group_lines(g: dict) -> list[str]:
     diff = "" if p["best_minus_c"] is None else (
         f"; best minus it {study.format_difference(p['best_minus_c'], 3)}")
     lines.append(f"- c = {_fmt_c(p['c'])}: rank {p['rank']} of {len(g['values'])}, {where}{diff}")
+  greedy = g.get("greedy")
+  if greedy is not None:
+    lines += ["", f"By exact greedy success after the last episode: best c = "
+              f"{_fmt_c(greedy['best_c'])}, not decided worse: c in "
+              f"{{{', '.join(_fmt_c(c) for c in greedy['not_decided_worse'])}}}; "
+              + ("the two scores agree (each best lies in the other's set)." if greedy["agrees"]
+                 else "the two scores pick different c (a best lies outside the other's set).")]
   lines += ["", f"| c | {score} (sequence) | seeds | best minus c (paired sequence) "
             "| decided worse |",
             "|---|---|---|---|---|"]
@@ -318,11 +342,13 @@ def moves(groups: list[dict]) -> list[str]:
 def analyse(done: study.StudyResult, config: AblateCConfig) -> study.Extra:
   """Per group the best c and its set (`which_c`), the report's tables, `success_vs_c`."""
   del config  # everything is read off the arms' tags
-  groups = {name: answer_group(arms) for name, arms in done.group("group").items()}
-  lines = ["", "Each interval is a confidence sequence (95%, valid at the seeds the arm "
-           "stopped at). A value is decided worse when the paired difference sequence of the "
-           "best minus it lies above 0; each value is compared with the best on its own, with no "
-           "correction for the number of values.", ""]
+  groups = {name: answer_group(arms, done.summary)
+            for name, arms in done.group("group").items()}
+  lines = ["", "Each interval is a confidence sequence (valid at the seeds the arm stopped at; "
+           "asymptotically for the twins). A value is decided worse when the paired difference "
+           "sequence of the leader minus it lies above 0, at the level that splits 5% over the "
+           "group's pairs (Bonferroni), so every 'decided worse' of a group holds together with "
+           "probability at least 95%.", ""]
   shifts = moves(list(groups.values()))
   if shifts:
     lines += ["## Does the best c move with the map or the budget?", "", *shifts, ""]

@@ -200,17 +200,19 @@ def test_ablate_c_end_to_end(tmp_path):
 
 def test_ablate_c_says_when_nothing_is_decided():
   ci = lambda e, lo, hi: {"estimate": e, "low": lo, "high": hi}
-  row = lambda c, worse, diff: {"c": c, "score": ci(0.5, 0.3, 0.7), "n": 32,
-                                "best_minus_c": diff, "decided_worse": worse}
+  row = lambda c, worse, diff, need=None: {"c": c, "score": ci(0.5, 0.3, 0.7), "n": 32,
+                                           "best_minus_c": diff, "decided_worse": worse,
+                                           "seeds_needed": need}
   group = dict(label="MCTS with Policy 4x4, 25 sims", algorithm="mcts_with_policy", best_c=1.0,
-               metric="success_all_episodes", optimal_success=0.7442, nothing_learned=False,
+               metric="success_all_episodes_cv", optimal_success=0.7442, nothing_learned=False,
                best=ci(0.5, 0.3, 0.7), paper_c=None, sqrt2=None,
-               values=[row(0.0, False, ci(0.4, -0.02, 0.82)), row(1.0, False, None)],
+               values=[row(0.0, False, ci(0.4, -0.02, 0.82), 1234), row(1.0, False, None)],
                not_decided_worse=[0.0, 1.0])
   text = "\n".join(ablate_c.group_lines(group))
   assert ("Nothing is decided at these seeds: the paired difference sequences are up to +-0.42"
           in text)
   assert "`--policy-max-seeds`" in text
+  assert "would need 1,234 to 1,234 seeds each" in text
   group.update(values=[row(0.0, True, ci(0.4, 0.1, 0.7)), row(1.0, False, None)],
                not_decided_worse=[1.0])
   assert "Nothing is decided" not in "\n".join(ablate_c.group_lines(group))

@@ -122,8 +122,10 @@ def summary(state: RaceState, scores: Callable[[str, str], np.ndarray], seeds: d
   `not_decided_worse` (names, the leader first), and per arm in the race's order `rows`: `arm`,
   `label`, `num_seeds`, `score` (mean over its seeds), `status` (`leader`, `decided worse`,
   `not decided worse`), `decided_at` (seeds at the look that decided it, else None),
-  `leader_minus_arm` (paired difference sequence over the seeds both ran) and `seeds_needed`
-  (for an arm not decided worse, `seeds_needed` of the measured differences, else None)."""
+  `leader_minus_arm` (the paired difference sequence: for an arm decided worse, from the look
+  that decided it, whose leader is `decided_against`; else from the final leader over the seeds
+  both ran) and `seeds_needed` (for an arm not decided worse, `seeds_needed` of the measured
+  differences, else None)."""
   race = state.race
   method = sequence_method(race.metric, method)
   alive = state.alive()
@@ -138,15 +140,16 @@ def summary(state: RaceState, scores: Callable[[str, str], np.ndarray], seeds: d
            "seeds_needed": None}
     if n == leader:
       row["status"] = "leader"
+    elif n in state.out:  # the difference from the leader of the look that decided it
+      out = state.out[n]
+      row.update(status="decided worse", decided_at=out["at_seeds"],
+                 decided_against=out["leader"], leader_minus_arm=out["leader_minus_arm"])
     else:
+      row["status"] = "not decided worse"
       row["leader_minus_arm"] = _difference(race, full[leader][:both], full[n][:both], level,
                                             method)
-      if n in state.out:
-        row["status"], row["decided_at"] = "decided worse", state.out[n]["at_seeds"]
-      else:
-        row["status"] = "not decided worse"
-        row["seeds_needed"] = seeds_needed(full[leader][:both] - full[n][:both],
-                                           pair_level(race, level))
+      row["seeds_needed"] = seeds_needed(full[leader][:both] - full[n][:both],
+                                         pair_level(race, level))
     rows.append(row)
   kept = [leader] + [n for n in alive if n != leader]
   return {"arms": list(race.arms), "metric": race.metric, "keep": race.keep, "level": level,

@@ -43,7 +43,8 @@ def _root_search(preset, num_simulations, **kwargs):
     state = agent.update(agent.init(init_key, env), step_key)
     tb = state.tables
     s0 = jnp.argmax(env.tiles.reshape(-1) == maps.START)
-    return tb.q[0, s0], tb.n_sa[0, s0], tb.v[0, s0], tb.solved[0, s0], state.model_steps
+    solved = jnp.zeros((), bool) if tb.solved is None else tb.solved[0, s0]  # labels only
+    return tb.q[0, s0], tb.n_sa[0, s0], tb.v[0, s0], solved, state.model_steps
 
   return jax.jit(jax.vmap(one, in_axes=(0, None)))
 
@@ -62,9 +63,9 @@ def _root_search(preset, num_simulations, **kwargs):
     ({"action_selection": "boltzmann", "epsilon": -0.1}, "epsilon"),
     ({"backup": "power_mean", "p": 0.5}, "p"), ({"temperature": 0.1}, "temperature"),
     ({"p": 2.0}, "p"), ({"action_selection": "greedy", "c": 1.0}, "c"),
-    ({"outcome_selection": "unsolved"}, "outcome_selection"),
-    ({"outcome_selection": "gap"}, "outcome_selection"),
-    ({"backup": "full_bellman"}, "leaf_value"),
+    ({"outcome_selection": "unsolved"}, "outcome"),
+    ({"outcome_selection": "gap"}, "outcome"),
+    ({"backup": "full_bellman"}, "leaf"),
     ({"entropy_bonus": True}, "entropy_bonus"),
     ({"action_selection": "boltzmann", "entropy_bonus": "yes"}, "entropy_bonus"),
     ({"action_selection": "boltzmann", "temperature": True}, "temperature"),
@@ -134,14 +135,19 @@ def test_lrtdp_converges_to_the_4x4_optimum():
 
 def test_bounds_bracket_the_optimum():
   """LRTDP's value is an upper bound at every (t, s); BRTDP's bounds bracket V*."""
+  assert thts.lrtdp().init(jax.random.key(0), lakejax.make()).tables.v_lo is None
   with solve.enable_x64():
     env = lakejax.make(max_episode_steps=12)
     values = np.asarray(solve.optimal_success(env).values)
+    keys = _keys(1, 8)
     for preset in ("lrtdp", "brtdp"):
       agent = thts.PRESETS[preset](num_simulations=50)
-      state = jax.jit(agent.update)(agent.init(jax.random.key(0), env), jax.random.key(1))
+      start = agent.init(jax.random.key(0), env)
+      state = jax.jit(jax.vmap(agent.update, in_axes=(None, 0)))(start, keys)
       assert (np.asarray(state.tables.v) >= values - 1e-12).all(), preset
-      assert (np.asarray(state.tables.v_lo) <= values + 1e-12).all(), preset
+      if preset == "brtdp":  # LRTDP keeps no lower bound
+        assert (np.asarray(state.tables.v_lo) <= values + 1e-12).all(), preset
+
 
 
 # ----------------------------------------------------------------------------------------------
@@ -299,3 +305,98 @@ def test_model_calls_count_one_per_trial_edge_and_rollout_step():
   _, _, _, solved, calls = _root_search("lrtdp", 20)(_keys(0, 3), env)
   assert np.asarray(solved).all()  # solved by the first trial: one edge, 4 rows read
   np.testing.assert_array_equal(np.asarray(calls), 4)
+
+
+# ----------------------------------------------------------------------------------------------
+# Ingredients as values: combinations, tables, a user's own ingredient, partial updates.
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(backup=thts.full_bellman(), leaf=thts.rollout()),
+     r"^leaf rollout\(\) cannot go with backup full_bellman\(bounds=False\): "),
+    (dict(outcome=thts.unsolved()), r"^outcome unsolved\(\) cannot go with labels=False: "),
+    (dict(backup=thts.partial_bellman(), outcome=thts.gap(), leaf=thts.one()),
+     r"^outcome gap\(tau=10.0\) cannot go with backup partial_bellman\(\): "),
+    (dict(backup=thts.full_bellman(bounds=True), outcome=thts.gap(), leaf=thts.one(),
+          labels=True), r"^outcome gap\(tau=10.0\) cannot go with labels=True: "),
+    (dict(backup=thts.full_bellman(bounds=True), leaf=thts.zero()),
+     r"^leaf zero\(\) cannot go with backup full_bellman\(bounds=True\): "),
+    (dict(backup=thts.full_bellman(), leaf=thts.one(), recommend=thts.lower_bound()),
+     r"^recommend lower_bound\(\) cannot go with backup full_bellman\(bounds=False\): "),
+    (dict(select=thts.ucb1(1.0), c=2.0), "^c must be None: "),
+    (dict(select=thts.ucb1(1.0), action_selection="greedy"), "^action_selection must be None "),
+    (dict(select="ucb"), "^select must be one of "),
+    (dict(leaf=3), "^leaf must be a Leaf or one of "),
+])
+def test_combinations_that_cannot_work_are_refused_in_one_line(kwargs, message):
+  with pytest.raises(ValueError, match=message):
+    thts.thts(**kwargs)
+
+
+def test_each_preset_allocates_only_the_tables_its_ingredients_read():
+  env = lakejax.make()
+  expected = {"uct": set(), "max_uct": {"n_out"}, "dp_uct": {"n_out", "solved", "solved_sa"},
+              "uct_star": {"n_out", "solved", "solved_sa"}, "lrtdp": {"solved", "solved_sa"},
+              "brtdp": {"v_lo", "q_lo"}, "bts": {"n_out"}, "dents": {"n_out", "h_v", "h_q"},
+              "power_uct": {"n_out"}}
+  for name, make in thts.PRESETS.items():
+    tables = jax.eval_shape(lambda make=make: make().init(jax.random.key(0), env)).tables
+    optional = {k for k in thts.tables.OPTIONAL if getattr(tables, k) is not None}
+    assert optional == expected[name], name
+
+
+def test_a_user_written_selection_runs_sweeps_and_matches_ucb1():
+  """An `ActionSelection` from the user's own file (`tests/helpers/custom_ucb.py`): UCB1 written
+  from its formula is bit for bit `thts.ucb1` in DP-UCT; another bonus changes the search; `c`
+  stays a sweepable leaf."""
+  from helpers import custom_ucb
+
+  env = lakejax.make(max_episode_steps=12)
+  keys = _keys(4, 8)
+
+  def search(select):
+    agent = thts.dp_uct(num_simulations=24, select=select)
+
+    def one(key, c):
+      init_key, step_key = jax.random.split(key)
+      state = agent.init(init_key, env)
+      state = state.replace(params=state.params.replace(c=c))
+      return agent.update(state, step_key).tables.n_sa
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None)))
+
+  c = jnp.float32(1.4)
+  mine = search(custom_ucb.my_ucb1())
+  np.testing.assert_array_equal(np.asarray(mine(keys, c)),
+                                np.asarray(search(thts.ucb1())(keys, c)))
+  assert not np.array_equal(np.asarray(search(custom_ucb.ucb_sqrt())(keys, c)),
+                            np.asarray(mine(keys, c)))
+  assert not np.array_equal(np.asarray(mine(keys, jnp.float32(0.0))), np.asarray(mine(keys, c)))
+  sweep_lib.check_sweep(thts.dp_uct(select=custom_ucb.ucb_sqrt()), env, {"c": [0.5, 1.0]})
+
+
+def test_partial_update_is_update_bit_for_bit():
+  """UCT* (labels, rollouts, partial Bellman backups): `partial_update` called with one key until
+  its real move gives exactly `update`'s state, tables and counters included, on a move that
+  takes several chunks."""
+  env = lakejax.make(max_episode_steps=25)
+  agent = thts.uct_star(num_simulations=24)
+
+  def both(key):
+    init_key, step_key = jax.random.split(key)
+    state = agent.init(init_key, env)
+    state = agent.update(state, jax.random.fold_in(step_key, 0))  # a second move: warm tables
+    key_1 = jax.random.fold_in(step_key, 1)
+    moved = agent.update(state, key_1)
+
+    def body(carry):
+      return agent.partial_update(carry[0], key_1), carry[1] + 1
+
+    stepped, calls = jax.lax.while_loop(lambda c: (c[1] == 0) | c[0].planning, body, (state, 0))
+    return moved, stepped, calls
+
+  moved, stepped, calls = jax.jit(jax.vmap(both))(_keys(9, 4))
+  assert (np.asarray(calls) > 1).all()
+  for (path, a), b in zip(jax.tree_util.tree_flatten_with_path(moved)[0],
+                          jax.tree.leaves(stepped), strict=True):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=str(path))

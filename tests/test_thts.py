@@ -147,7 +147,19 @@ def test_bounds_bracket_the_optimum():
       assert (np.asarray(state.tables.v) >= values - 1e-12).all(), preset
       if preset == "brtdp":  # LRTDP keeps no lower bound
         assert (np.asarray(state.tables.v_lo) <= values + 1e-12).all(), preset
-
+    # BRTDP's real move is the paper's anytime policy: greedy in the lower bound, ties by the real
+    # step's third word; greedy in the upper bound would have moved elsewhere on some seeds.
+    s0, t0 = start.env_state.pos, start.env_state.time
+    moved = {}
+    for rule in ("q_lo", "q"):
+      def landing(key, tables, rule=rule):
+        real_bits = jax.random.bits(jax.random.split(key)[0], (3,), jnp.uint32)
+        action = base.argmax_random_tie(real_bits[2], getattr(tables, rule)[t0, s0])
+        step = base.real_step(env, start.env_state, start.stats, action, real_bits[:2])
+        return step.next_env_state.pos
+      moved[rule] = np.asarray(jax.vmap(landing)(keys, state.tables))
+    np.testing.assert_array_equal(np.asarray(state.env_state.pos), moved["q_lo"])
+    assert not np.array_equal(moved["q"], moved["q_lo"])
 
 
 # ----------------------------------------------------------------------------------------------

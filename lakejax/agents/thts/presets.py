@@ -19,7 +19,7 @@ from lakejax.agents.thts.leaves import zero
 from lakejax.agents.thts.outcomes import gap
 from lakejax.agents.thts.outcomes import sample
 from lakejax.agents.thts.outcomes import unsolved
-from lakejax.agents.thts.recommend import upper_bound
+from lakejax.agents.thts.recommend import lower_bound
 from lakejax.agents.thts.selection import boltzmann
 from lakejax.agents.thts.selection import greedy
 from lakejax.agents.thts.selection import ucb1
@@ -106,12 +106,11 @@ def brtdp(tau=10.0, **kwargs) -> base.Agent:
   Paper: upper and lower bounds `U >= V* >= L` (from 1 and 0), greedy actions in `U`, the next
   state sampled with probability proportional to `P(s' | s, a) (U(s') - L(s'))`, the trial ended
   when that expected gap falls below the root's gap over `tau`, both bounds backed up along the
-  trial. The real move is greedy in `U` (`recommend=upper_bound()`), as every full Bellman
-  preset's; the paper's anytime policy is greedy in the pessimistic bound `L`
-  (`recommend=lower_bound()`).
+  trial. The real move is the paper's anytime policy, greedy in the pessimistic bound `L`
+  (`recommend=lower_bound()`; `recommend=upper_bound()` acts on `U` as RTDP does).
   """
   return _preset("brtdp", kwargs, backup=full_bellman(bounds=True), select=greedy(),
-                 outcome=gap(tau), trial=to_horizon(), leaf=one(), recommend=upper_bound())
+                 outcome=gap(tau), trial=to_horizon(), leaf=one(), recommend=lower_bound())
 
 
 def bts(temperature=0.1, epsilon=1.0, **kwargs) -> base.Agent:

@@ -210,7 +210,7 @@ def _move(tb, p: PlanState, row, t_n, s_n, bits, params, ctx: Context, planner) 
   child = jax.tree.map(lambda r, h, la, old: jnp.where(rolling, r, jnp.where(
       stop_here, h, jnp.where(steps & ends, la, old))), from_rollout, here, landed, p.child)
   dep = ((landed.v > 2) | (landed.v_lo > 2) | landed.solved | (landed.h_v > 2) | (here.h_v > 2)
-         | (row.n_node < 0) | is_new)
+         | (row.n_node < 0) | is_new | stop_here | (root_gap > 2))
   return Move(a=a, c=c, t_next=t_next, s_next=s_next, moves=steps | rolling, stop_here=stop_here,
               to_rollout=to_rollout, to_backup=to_backup, child=child,
               leaf_new=(steps & new) | rolling, ret=jnp.where(rolling, ret, p.ret),

@@ -277,7 +277,8 @@ def _agent(planner: search.Planner, make_params, name: str) -> base.Agent:
     tables, p, ctx = start(state, plan_key, state.params.persistent)
     tables, p = jax.lax.while_loop(
         lambda carry: carry[1].sim < num_simulations,
-        lambda carry: search.plan_chunk(*carry, state.params, ctx, planner), (tables, p))
+        lambda carry: search.plan_chunk(*carry, state.params, ctx, planner,
+                                        search.STEPS_PER_UPDATE_CHUNK), (tables, p))
     return real_move(state, tables, p, real_bits)
 
   def partial_update(state: THTSState, key: jax.Array) -> THTSState:

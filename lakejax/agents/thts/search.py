@@ -28,10 +28,12 @@ from lakejax.agents.thts import tables as tables_lib
 from lakejax.agents.thts.backups import Update
 from lakejax.agents.thts.selection import sample
 
-# Steps per iteration of the planning loop and per `partial_update` (a no-op once the move's
-# trials are done). Under `vmap` each iteration of the loop over chunks selects the whole carry,
-# tables included, so a longer chunk pays that less often.
+# Steps per `partial_update` (a no-op once the move's trials are done), and per iteration of
+# `update`'s loop over chunks: under `vmap` each iteration selects the whole carry, tables
+# included, so `update` takes longer chunks and pays that less often. Results do not depend on
+# either length.
 STEPS_PER_CHUNK = 64
+STEPS_PER_UPDATE_CHUNK = 1024
 
 DESCEND, ROLLOUT, BACKUP = 0, 1, 2
 
@@ -331,7 +333,8 @@ def plan_step(tb: tables_lib.Tables, p: PlanState, params, ctx: Context, planner
       child=jax.tree.map(lambda bk, mv: jnp.where(write, bk, mv), up, m.child))
 
 
-def plan_chunk(tb, p: PlanState, params, ctx: Context, planner: Planner):
-  """`STEPS_PER_CHUNK` steps of the move's trials: `(tables, plan)`."""
+def plan_chunk(tb, p: PlanState, params, ctx: Context, planner: Planner,
+               num_steps: int = STEPS_PER_CHUNK):
+  """`num_steps` steps of the move's trials: `(tables, plan)`."""
   return jax.lax.fori_loop(
-      0, STEPS_PER_CHUNK, lambda _, carry: plan_step(*carry, params, ctx, planner), (tb, p))
+      0, num_steps, lambda _, carry: plan_step(*carry, params, ctx, planner), (tb, p))

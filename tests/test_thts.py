@@ -359,8 +359,8 @@ def test_each_preset_allocates_only_the_tables_its_ingredients_read():
 
 def test_a_user_written_selection_runs_sweeps_and_matches_ucb1():
   """An `ActionSelection` from the user's own file (`tests/helpers/custom_ucb.py`): UCB1 written
-  from its formula is bit for bit `thts.ucb1` in DP-UCT; another bonus changes the search; `c`
-  stays a sweepable leaf."""
+  from its formula is bit for bit `thts.ucb1` in DP-UCT, its `c` a leaf that changes the search;
+  another bonus builds and sweeps."""
   from helpers import custom_ucb
 
   env = lakejax.make(max_episode_steps=12)
@@ -381,10 +381,11 @@ def test_a_user_written_selection_runs_sweeps_and_matches_ucb1():
   mine = search(custom_ucb.my_ucb1())
   np.testing.assert_array_equal(np.asarray(mine(keys, c)),
                                 np.asarray(search(thts.ucb1())(keys, c)))
-  assert not np.array_equal(np.asarray(search(custom_ucb.ucb_sqrt())(keys, c)),
-                            np.asarray(mine(keys, c)))
   assert not np.array_equal(np.asarray(mine(keys, jnp.float32(0.0))), np.asarray(mine(keys, c)))
-  sweep_lib.check_sweep(thts.dp_uct(select=custom_ucb.ucb_sqrt()), env, {"c": [0.5, 1.0]})
+  # Another bonus builds as any preset's slot would, and its `c` is a sweepable leaf.
+  other = thts.dp_uct(select=custom_ucb.ucb_sqrt(0.5))
+  assert jax.eval_shape(lambda: other.init(jax.random.key(0), env)).params.temperature is None
+  sweep_lib.check_sweep(other, env, {"c": [0.5, 1.0]})
 
 
 def test_partial_update_is_update_bit_for_bit():

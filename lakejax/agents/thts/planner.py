@@ -245,8 +245,12 @@ def _agent(planner: search.Planner, make_params, name: str) -> base.Agent:
   def start(state: THTSState, plan_key, keep):
     """The tables (reset unless `keep`) and plan a move's search starts from."""
     ctx = search.context(state.env, state.env_state, plan_key)
-    tables = jax.tree.map(lambda old, new: jnp.where(keep, old, new), state.tables,
-                          fresh(state.env, state.tables.v.dtype))
+    # A loop of at most one iteration, not a `where`: under `vmap` its body runs only when some
+    # search resets, so a call where none does makes no pass over the tables.
+    _, tables = jax.lax.while_loop(
+        lambda carry: carry[0],
+        lambda carry: (jnp.zeros((), bool), fresh(state.env, state.tables.v.dtype)),
+        (~jnp.asarray(keep, bool), state.tables))
     return tables, search.init_plan(tables, ctx, planner), ctx
 
   def init(key: jax.Array, env: env_lib.FrozenLake) -> THTSState:

@@ -304,7 +304,10 @@ def plan_step(tb: tables_lib.Tables, p: PlanState, params, ctx: Context, planner
   t_n = jnp.where(p.phase == BACKUP, ctx.root.time + d_b, p.t)
   s_n = jnp.where(p.phase == BACKUP, s_b, p.s)
   row = tables_lib.read_row(tb, ctx.model, ctx.over, jnp.minimum(t_n, ctx.horizon - 1), s_n)
-  m = _move(tb, p, row, t_n, s_n, rng.fold_in(ctx.key, p.steps), params, ctx, planner)
+  # The step's bits once, materialised: XLA would otherwise recompute the hash inside each of
+  # the fusions that read them (10 of them a step).
+  bits = jax.lax.optimization_barrier(rng.fold_in(ctx.key, p.steps))
+  m = _move(tb, p, row, t_n, s_n, bits, params, ctx, planner)
   # The table values the step reads and writes nowhere enter the writes' out-of-bounds index
   # (`off` or `off + 1`, both dropped): every read is then an ancestor of every write, which
   # keeps the writes in place (XLA copies a table whose read is not, twice per step).

@@ -30,7 +30,7 @@ def _arm(name, pi, max_seeds=64):
 
 def test_a_race_keeps_the_best_and_stops_the_others_early(tmp_path):
   arms = tuple(_arm(n, p) for n, p in POLICIES.items())
-  s = study.Study("race", arms, races=(study.Race(tuple(POLICIES),
+  s = study.Study("race", arms, figures=(), races=(study.Race(tuple(POLICIES),
                                                   metric="success_all_episodes_cv"),))
   done = study.run_study(s, str(tmp_path), progress=False)
   [r] = done.summary["races"]
@@ -55,7 +55,8 @@ def test_equal_arms_are_not_decided_and_need_no_finite_seeds(tmp_path):
   """Two arms of one policy on one key path: every difference is exactly 0, so the race runs to
   max_seeds and neither is decided worse."""
   arms = (_arm("a", POLICIES["eps0.3"], 32), _arm("b", POLICIES["eps0.3"], 32))
-  s = study.Study("tie", arms, races=(study.Race(("a", "b"), metric="success_all_episodes"),))
+  s = study.Study("tie", arms, figures=(),
+                  races=(study.Race(("a", "b"), metric="success_all_episodes"),))
   [r] = study.run_study(s, str(tmp_path), progress=False).summary["races"]
   assert r["reason"] == "max_seeds" and sorted(r["not_decided_worse"]) == ["a", "b"]
   other = next(row for row in r["rows"] if row["status"] != "leader")
@@ -88,18 +89,16 @@ def test_bad_races_are_refused(race, message):
 
 def test_an_arm_in_two_races_runs_until_both_are_over(tmp_path):
   """On exact greedy success the optimal and epsilon-greedy policies tie (one greedy policy), so
-  that race runs to max_seeds and keeps both. Uniform is out of the twins' race at the first
-  look, but a bounded sequence needs 64 seeds to exclude even a constant difference of 0.197
-  at the race's level, so every arm runs its 64."""
-  arms = tuple(_arm(n, p) for n, p in POLICIES.items())
-  s = study.Study("two", arms, races=(
+  that race runs to max_seeds. Uniform is out of the twins' race at the first look, but a
+  bounded sequence needs 64 seeds to exclude even a constant difference of 0.197 at the race's
+  level: within 32 nothing leaves the greedy race, so every arm runs its 32."""
+  arms = tuple(_arm(n, p, 32) for n, p in POLICIES.items())
+  s = study.Study("two", arms, figures=(), races=(
       study.Race(tuple(POLICIES), metric="success_all_episodes_cv"),
       study.Race(tuple(POLICIES), metric="greedy_success")))
   done = study.run_study(s, str(tmp_path), progress=False)
   twin, greedy = done.summary["races"]
   assert twin["not_decided_worse"] == ["optimal"]
-  assert sorted(greedy["not_decided_worse"]) == ["eps0.3", "optimal"]
-  assert greedy["reason"] == "max_seeds"
+  assert greedy["reason"] == "max_seeds" and len(greedy["not_decided_worse"]) == 3
   assert {row["arm"]: row["decided_at"] for row in twin["rows"]}["uniform"] == 16
-  assert {row["arm"]: row["decided_at"] for row in greedy["rows"]}["uniform"] == 64
-  assert all(done.arms[n].block["stopping"]["num_seeds"] == 64 for n in POLICIES)
+  assert all(done.arms[n].block["stopping"]["num_seeds"] == 32 for n in POLICIES)

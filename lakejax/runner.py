@@ -51,8 +51,8 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from lakejax import _checks
 from lakejax import env as env_lib
 from lakejax import layout as layout_lib
 from lakejax import rng
@@ -262,17 +262,11 @@ def _train(agent: Agent, env: env_lib.FrozenLake, keys: jax.Array, layout: RunLa
   return result_of(agent, metrics, states)
 
 
-def _check_flag(name: str, value) -> bool:
-  if not isinstance(value, (bool, np.bool_)):
-    raise ValueError(f"{name} must be a bool, got {value!r}")
-  return bool(value)
-
-
 def _prepare(agent, env, keys, num_episodes, log_every, eval_every, regret=False,
              decision_gaps=True):
   layout_lib.check_agent_env(agent, env)
   layout_lib.check_regret(agent, regret)
-  _check_flag("decision_gaps", decision_gaps)
+  _checks.check_bool("decision_gaps", decision_gaps, static=True)
   layout = layout_lib.make_layout(num_episodes, log_every, eval_every)
   return for_run(agent, layout.num_episodes), layout, layout_lib.as_raw_keys(keys)
 
@@ -359,7 +353,7 @@ def train_on_maps(agent: Agent, envs: env_lib.FrozenLake, keys, num_episodes: in
   """
   layout_lib.check_agent(agent)
   layout_lib.check_regret(agent, regret)
-  _check_flag("decision_gaps", decision_gaps)
+  _checks.check_bool("decision_gaps", decision_gaps, static=True)
   if not isinstance(envs, env_lib.FrozenLake) or envs.tiles.ndim != 3:
     raise ValueError("envs must be a batched FrozenLake with tiles of shape [maps, nrow, ncol], "
                      f"got {getattr(getattr(envs, 'tiles', None), 'shape', type(envs).__name__)}")

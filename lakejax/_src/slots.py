@@ -19,7 +19,7 @@ Two loops, each with a named carry:
 step.) A seed's `t`-th step always uses `fold_in(step_key, t)`, so its results do not depend on
 which slot runs it, or when.
 
-Decision gaps (`optimal_q` given): every real step from `(t, s)` with action `a` adds its exact
+Decision gaps (`q_table` given): every real step from `(t, s)` with action `a` adds its exact
 loss `V*_t(s) - Q*_t(s, a)` to the slot's running sum for the episode, read from the `(t, s)` of
 the state before the step and the action the step records (`EpisodeStats.last_action`); an
 episode's sum goes to its window when it ends. A seed is handed back only at an episode end, so
@@ -58,7 +58,7 @@ class SlotInfo(NamedTuple):
   valid: jax.Array  # [slots] bool, holds a seed
   key: jax.Array  # [slots, 2] the seed's step key
   first: jax.Array  # [slots] the seed's episodes at the start of the period
-  q_row: jax.Array  # [slots] int32, the seed's row of a per-seed `optimal_q` (else unused)
+  q_row: jax.Array  # [slots] int32, the seed's row of a per-seed `q_table` (else unused)
 
 
 class SlotCarry(NamedTuple):
@@ -133,12 +133,12 @@ class Period:
   regret: bool
   # Q*_t(s, a) that decision gaps are read from: `[T, S, A]` shared by every seed, or `[R, T, S,
   # A]` with seed i on row `q_rows[i]`; None: no decision gaps.
-  optimal_q: jax.Array | None = None
-  q_rows: jax.Array | None = None  # [seeds] int32 with a per-seed `optimal_q`
+  q_table: jax.Array | None = None
+  q_rows: jax.Array | None = None  # [seeds] int32 with a per-seed `q_table`
 
   @property
   def gaps(self) -> bool:
-    return self.optimal_q is not None
+    return self.q_table is not None
 
   @property
   def num_seeds(self) -> int:
@@ -184,8 +184,8 @@ class Period:
 
   def decision_gap(self, info: SlotInfo, before, action: jax.Array) -> jax.Array:
     """`[slots]` exact loss `V*_t(s) - Q*_t(s, a)` of each slot's action `a` taken from the
-    env state `before` (`(t, s)`): one row of `optimal_q` per slot."""
-    q = self.optimal_q
+    env state `before` (`(t, s)`): one row of `q_table` per slot."""
+    q = self.q_table
     if q.ndim == 3:
       rows = q[before.time, before.pos]  # [slots, A]
     else:
@@ -285,7 +285,7 @@ class Period:
 
 def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayout,
                     num_slots: int, env: env_lib.FrozenLake | None = None,
-                    regret: bool = False, optimal_q: jax.Array | None = None,
+                    regret: bool = False, q_table: jax.Array | None = None,
                     q_rows: jax.Array | None = None):
   """Steps every seed until it has `layout.eval_every` more episodes, `num_slots` at a time.
 
@@ -297,14 +297,14 @@ def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayou
     num_slots: seeds stepped at once (static, at most the number of seeds).
     env: the env shared by every seed, None: each state's own.
     regret: static; also sum each episode's exact `V^{pi_k}`.
-    optimal_q: `[T, S, A]` Q* of the shared env, or `[R, T, S, A]` with seed i's on row
+    q_table: `[T, S, A]` Q* of the shared env, or `[R, T, S, A]` with seed i's on row
       `q_rows[i]`: also sum each episode's decision gaps. None: no gaps.
-    q_rows: `[seeds] int32` with a per-seed `optimal_q`; None: row i for seed i.
+    q_rows: `[seeds] int32` with a per-seed `q_table`; None: row i for seed i.
 
   Returns:
     `(states, sums [seeds, windows_per_eval, M])`: per window the sums of success, return and
     length over its `log_every` episodes, then with `regret` of `V^{pi_k}` and with
-    `optimal_q` of the episodes' decision gaps (M = 3 to 5).
+    `q_table` of the episodes' decision gaps (M = 3 to 5).
   """
   # A planner steps in bounded pieces, so that no slot waits for another's planning; a piece
   # that did not reach its real step leaves `stats.steps` (and so the step's key) unchanged.
@@ -316,7 +316,7 @@ def run_eval_period(agent: Agent, step_keys: jax.Array, states, layout: RunLayou
                   first_episode=states.stats.episodes, update=update,
                   start=jax.vmap(episode_start_fn(agent, env, regret)),
                   starts=regret or agent.begin_episode is not None, regret=regret,
-                  optimal_q=optimal_q, q_rows=q_rows)
+                  q_table=q_table, q_rows=q_rows)
   pool = jax.lax.while_loop(lambda pool: jnp.any(pool.seed < period.num_seeds), period.swap,
                             period.initial_pool(states))
   return pool.all_states, pool.all_sums
